@@ -1,0 +1,34 @@
+"""birotor: modelling, nonlinear control and simulation of tilt-rotor bicopters.
+
+Public API (everything else is internal):
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from birotor.config import ConfigError
+from birotor.controllers import CONTROLLERS, AbstractController, make_controller, register
+from birotor.conventions import Actuators, Inputs, State, StateIndex
+from birotor.references import (
+    Circle,
+    FigureEight,
+    Hover,
+    Paraboloid,
+    Waypoints,
+    load_waypoints,
+    make_reference,
+)
+from birotor.simulate import Result, SimConfig, Status, simulate, simulate_batch, stack_vehicles
+from birotor.vehicle import Vehicle, load_vehicle, paper_vehicle
+
+try:
+    __version__ = version("birotor")
+except PackageNotFoundError:  # running from a source tree without installation
+    __version__ = "0.0.0"
+
+__all__ = [
+    "Actuators", "AbstractController", "CONTROLLERS", "Circle", "ConfigError", "FigureEight",
+    "Hover", "Inputs", "Paraboloid", "Result", "SimConfig", "State", "StateIndex", "Status",
+    "Vehicle", "Waypoints", "load_vehicle", "load_waypoints", "make_controller",
+    "make_reference", "paper_vehicle", "register", "simulate", "simulate_batch",
+    "stack_vehicles", "__version__",
+]

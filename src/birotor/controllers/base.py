@@ -1,0 +1,91 @@
+"""The controller interface and the registry of controllers by name.
+
+A controller is an immutable object built once from a nominal vehicle (the controller's model,
+which may differ from the simulated plant), its gains and the control period ``dt``.  Its two
+methods are pure functions, so the simulator can ``jit``, ``scan`` and ``vmap`` them:
+
+* ``init(state, ref) -> controller_state`` (a pytree: integrators, filters, memories);
+* ``step(t, state, ref, controller_state) -> (inputs, new_controller_state, info)`` where
+  ``inputs`` are the virtual inputs ``(u1, u2, u3, u4)`` of eq. (22) and ``info`` is a dict of
+  scalars to log (commanded angles, Lyapunov functions, ...).  ``info`` always holds the keys of
+  :data:`INFO_KEYS` (``singular`` is true where the demand cannot be realised).
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+from jax import Array
+
+from birotor.config import ConfigError, build, suggest
+from birotor.conventions import Inputs, State
+from birotor.references import RefSample
+from birotor.vehicle import Vehicle
+
+#: Keys every controller's ``info`` holds (logged in ``timeseries.csv``).
+INFO_KEYS: tuple[str, ...] = ("phi_cmd", "theta_cmd", "V_phi", "V_theta", "V_psi", "singular")
+
+
+class AbstractController(abc.ABC):
+    """Base class of all controllers (abstract-or-final: subclasses are final)."""
+
+    name: ClassVar[str]
+    gains_class: ClassVar[type]
+    #: extra ``info`` keys this controller logs beyond :data:`INFO_KEYS`
+    extra_info: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, vehicle: Vehicle, gains: Any, dt: float) -> None:
+        self.vehicle = vehicle
+        self.gains = gains
+        self.dt = float(dt)
+        self.check(vehicle)
+
+    def check(self, vehicle: Vehicle) -> None:  # noqa: B027 - optional hook
+        """Reject a vehicle the controller cannot handle (raise :class:`ConfigError`)."""
+
+    @abc.abstractmethod
+    def init(self, state: State, ref: RefSample) -> Any:
+        """Initial controller state (a pytree) for a run starting at ``state``."""
+
+    @abc.abstractmethod
+    def step(
+        self, t: Array, state: State, ref: RefSample, cstate: Any
+    ) -> tuple[Inputs, Any, dict[str, Array]]:
+        """One control update: virtual inputs, new controller state, logged info."""
+
+
+CONTROLLERS: dict[str, type[AbstractController]] = {}
+
+
+def register(name: str) -> Callable[[type[AbstractController]], type[AbstractController]]:
+    """Class decorator adding a controller to the registry under ``name``."""
+
+    def deco(cls: type[AbstractController]) -> type[AbstractController]:
+        cls.name = name
+        CONTROLLERS[name] = cls
+        return cls
+
+    return deco
+
+
+def make_controller(
+    name: str, vehicle: Vehicle, params: dict[str, Any] | None = None, dt: float = 1e-3,
+    source: str = "controller",
+) -> AbstractController:
+    """Build a registered controller by name with gains from ``params`` (strictly checked)."""
+    if name not in CONTROLLERS:
+        raise ConfigError(
+            f"unknown controller {name!r}{suggest(name, CONTROLLERS)}; "
+            f"choose from {', '.join(sorted(CONTROLLERS))}"
+        )
+    cls = CONTROLLERS[name]
+    gains = build(cls.gains_class, params or {}, source)
+    return cls(vehicle, gains, dt)
+
+
+def gains_to_dict(gains: Any) -> dict[str, Any]:
+    """Resolved gains as a plain dict (for ``run.json``)."""
+    return dataclasses.asdict(gains)

@@ -1,0 +1,119 @@
+"""Control laws shared by the paper's controllers (section 4), as pure elementwise functions.
+
+* :func:`fl_acceleration` - the feedback-linearising outer law, eq. (57)-(59);
+* :func:`backstep` - the two-step backstepping law of eq. (67)-(82) for one double integrator;
+* :func:`attitude_commands` - commanded roll, pitch and thrust from virtual inputs,
+  eq. (48)-(55) with the corrected sign of eq. (52)/(54);
+* :func:`check_hurwitz`, :func:`check_positive` - the stability conditions of section 4.3.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from birotor.config import ConfigError
+
+
+def fl_acceleration(
+    e: Array, e_dot: Array, e_int: Array, a_ref: Array, kp: float, kd: float, ki: float
+) -> Array:
+    """Desired acceleration of eq. (57): ``a_r + kD e' + kP e + kI int(e)``, ``e = x_r - x``.
+
+    Substituted into the double integrator it gives eq. (59), whose characteristic polynomial
+    is eq. (61): ``s^3 + kD s^2 + kP s + kI``.
+    """
+    return a_ref + kd * e_dot + kp * e + ki * e_int
+
+
+class Backstep(NamedTuple):
+    """Result of :func:`backstep`: desired second derivative and the Lyapunov functions."""
+
+    acc: Array  # desired x'' = x_r'' + Delta, eq. (67) without the model terms
+    e1: Array  # e_{2i-1} = x_r - x, eq. (68)
+    e2: Array  # e_{2i} = x' - x_r' - c1 e1, eq. (74)
+    W: Array  # eq. (69): e1^2 / 2
+    V: Array  # eq. (78): (e1^2 + e2^2) / 2
+
+
+def backstep(
+    x: Array, x_dot: Array, x_r: Array, x_r_dot: Array, x_r_ddot: Array, c1: float, c2: float
+) -> Backstep:
+    """Backstepping for ``x'' = f + g u``, eq. (65)-(82).
+
+    With ``e1 = x_r - x`` (eq. 68) and ``e2 = x' - x_r' - c1 e1`` (eq. 74), the law of eq. (67)
+    sets ``f + g u = x_r'' + Delta`` with ``Delta = e1 - c1 (e2 + c1 e1) - c2 e2`` (eq. 84, 86,
+    88), which gives ``V' = -c1 e1^2 - c2 e2^2`` (eq. 82) for ``V = (e1^2 + e2^2)/2`` (eq. 78).
+    """
+    e1 = x_r - x
+    e2 = x_dot - x_r_dot - c1 * e1
+    delta = e1 - c1 * (e2 + c1 * e1) - c2 * e2
+    return Backstep(x_r_ddot + delta, e1, e2, 0.5 * e1 * e1, 0.5 * (e1 * e1 + e2 * e2))
+
+
+class AttitudeCommand(NamedTuple):
+    """Commanded roll and pitch and the thrust ``u2`` realising virtual inputs (eq. 51-55)."""
+
+    phi: Array
+    theta: Array
+    u2: Array
+    singular: Array  # true where u_z <= 0: the demand cannot be met upright
+
+
+def attitude_commands(ux: Array, uy: Array, uz: Array, psi: Array) -> AttitudeCommand:
+    """Eq. (51)-(55): roll and pitch commands and ``u2`` from ``(u_x, u_y, u_z)`` of eq. (48)-(50).
+
+    Projecting eq. (48)-(50) on the heading gives ``u_x cos psi + u_y sin psi = cos phi sin
+    theta u2``, ``u_x sin psi - u_y cos psi = sin phi u2`` and ``u_z = cos phi cos theta u2``, so
+
+    .. math::
+        \\theta_c = \\arctan\\frac{u_x\\cos\\psi + u_y\\sin\\psi}{u_z}, \\quad
+        \\varphi_c = \\arctan\\frac{\\cos\\theta_c (u_x\\sin\\psi - u_y\\cos\\psi)}{u_z}, \\quad
+        u_2 = \\frac{u_z}{\\cos\\varphi_c\\cos\\theta_c}.
+
+    The paper prints ``+ u_y cos psi`` in eq. (52)/(54) (errata E7).  ``arctan2`` with ``u_z``
+    as second argument equals the printed ``arctan`` for ``u_z > 0``; where ``u_z <= 0`` the
+    command is flagged ``singular``.
+    """
+    cp, sp = jnp.cos(psi), jnp.sin(psi)
+    theta_c = jnp.arctan2(ux * cp + uy * sp, uz)  # eq. (53)
+    phi_c = jnp.arctan2(jnp.cos(theta_c) * (ux * sp - uy * cp), uz)  # eq. (54), corrected
+    u2 = uz / (jnp.cos(phi_c) * jnp.cos(theta_c))  # eq. (55)
+    return AttitudeCommand(phi_c, theta_c, u2, uz <= 0.0)
+
+
+def hurwitz_roots(kp: float, kd: float, ki: float) -> np.ndarray:
+    """Roots of eq. (61), ``s^3 + kD s^2 + kP s + kI``; without integral action, of ``s^2 + kD s + kP``."""
+    if ki == 0.0:
+        return np.roots([1.0, kd, kp])
+    return np.roots([1.0, kd, kp, ki])
+
+
+def check_hurwitz(
+    name: str, kp: Sequence[float], kd: Sequence[float], ki: Sequence[float], axes: str = "xyz"
+) -> None:
+    """Refuse PID gains whose eq. (61) polynomial is not Hurwitz, reporting its roots."""
+    for i, ax in enumerate(axes):
+        if ki[i] < 0:
+            raise ConfigError(f"{name}: ki[{i}] ({ax}) must be non-negative, got {ki[i]!r}")
+        roots = hurwitz_roots(kp[i], kd[i], ki[i])
+        if not np.all(roots.real < 0):
+            txt = ", ".join(f"{r.real:.4g}{r.imag:+.4g}j" for r in roots)
+            raise ConfigError(
+                f"{name}: gains of axis {ax} (kp={kp[i]!r}, kd={kd[i]!r}, ki={ki[i]!r}) violate "
+                f"eq. (61): s^3 + kD s^2 + kP s + kI is not Hurwitz (roots {txt})"
+            )
+
+
+def check_positive(name: str, values: Sequence[float], label: str) -> None:
+    """Refuse backstepping gains that are not positive (section 4.4, eq. 73, 82)."""
+    for i, v in enumerate(values):
+        if not v > 0:
+            raise ConfigError(
+                f"{name}: backstepping gain {label}[{i}] must be positive (eq. 73, 82 need "
+                f"c > 0 for V' < 0), got {v!r}"
+            )

@@ -1,0 +1,43 @@
+"""Figures of merit of a run: the integrals of Table 4 and position-error statistics.
+
+The integrals are accumulated inside the simulation loop at every control step (so they do
+not depend on ``log_every``): ``int u_i^2 dt`` exactly for the zero-order-held inputs, and
+``int e^2 dt`` by the left rectangle rule, with the paper's error ``e = x - x_r``.
+``int_e_sq`` is ``int (e_x^2 + e_y^2 + e_z^2) dt``, the last row of Table 4 (which there equals
+the sum of the three rows above it).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+METRIC_KEYS: tuple[str, ...] = (
+    "int_u1_sq", "int_u2_sq", "int_ex_sq", "int_ey_sq", "int_ez_sq",
+    "int_e_sq", "rms_position_error", "final_position_error", "max_position_error",
+)
+
+
+def finish_metrics(
+    acc: tuple[Any, ...], end_time: Any, final_state: Any, state: Any, ref: Any, valid: Any
+) -> dict[str, np.ndarray]:
+    """Complete the metrics from the in-loop integrals and the logged rows.
+
+    ``rms_position_error`` is ``sqrt(int_e_sq / T)`` over the valid time ``T``;
+    ``final_position_error`` is the distance to the reference at the last valid logged row;
+    ``max_position_error`` the largest distance over the valid logged rows.
+    """
+    out = {k: np.asarray(v, dtype=float) for k, v in zip(METRIC_KEYS[:5], acc, strict=True)}
+    out["int_e_sq"] = out["int_ex_sq"] + out["int_ey_sq"] + out["int_ez_sq"]
+    T = np.asarray(end_time, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["rms_position_error"] = np.where(T > 0, np.sqrt(out["int_e_sq"] / np.where(T > 0, T, 1)), np.nan)
+    pos = np.asarray(state)[..., [0, 2, 4]]
+    err = np.linalg.norm(pos - np.asarray(ref)[..., :3], axis=-1)
+    v = np.asarray(valid, dtype=bool)
+    err_v = np.where(v, err, -np.inf)
+    last = np.where(v.any(axis=-1), v.shape[-1] - 1 - np.argmax(v[..., ::-1], axis=-1), 0)
+    out["final_position_error"] = np.take_along_axis(err, last[..., None], axis=-1)[..., 0]
+    out["max_position_error"] = np.max(err_v, axis=-1)
+    return out
