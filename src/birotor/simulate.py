@@ -1,9 +1,9 @@
 """Fixed-step closed-loop simulation: controller at the control rate, zero-order hold, RK4 plant.
 
-One code path serves a single run and a batch: :func:`simulate` runs the single-run function
-under ``jit``; :func:`simulate_batch` runs the *same* function under ``jit(vmap(...))`` over
-initial states and (optionally) plant parameters.  The time loop is a ``lax.scan`` whose carry
-holds the state as a tuple of scalars (see :class:`~birotor.conventions.State`).
+One code path serves a single run and a batch: the single-run function is written once and
+always executed under ``jit(vmap(...))`` over initial states and plant parameters;
+:func:`simulate` is a batch of one (see :func:`_run_padded` for why batches are padded).  The
+time loop is a ``lax.scan`` whose carry holds the state as a tuple of scalars (see :class:`~birotor.conventions.State`).
 
 Each control step ``k`` (time ``t_k = k dt``):
 
@@ -243,9 +243,28 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool):
-    run = _make_run(controller, reference, cfg)
-    return jax.jit(jax.vmap(run) if batched else run)
+def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig):
+    """The jitted, vmapped run for one (controller, reference, settings) triple."""
+    return jax.jit(jax.vmap(_make_run(controller, reference, cfg)))
+
+
+def _run_padded(controller: AbstractController, reference: Any, cfg: SimConfig,
+                plants: Vehicle, xs: State) -> dict[str, Any]:
+    """Run a batch, padded to an even size (at least 2) by repeating its last run.
+
+    With FMA-capable CPUs XLA's vectorised loop bodies contract ``a*b + c`` into FMAs while
+    the scalar remainder loop (one odd element) does not, so a run's bits would depend on its
+    place in the batch.  Padding keeps every run on the vector path: a single run and any
+    batch give bit-identical results for the same inputs (``tests/test_simulate.py``).
+    """
+    n = xs.x.shape[0]
+    pad = 1 if n % 2 else 0
+    if pad:
+        rep = lambda a: jnp.concatenate([a, a[-1:]], axis=0)
+        xs = jax.tree_util.tree_map(rep, xs)
+        plants = jax.tree_util.tree_map(rep, plants)
+    out = _compiled(controller, reference, cfg)(plants, xs)
+    return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
 def _to_result(out: dict[str, Any], cfg: SimConfig) -> Result:
@@ -295,8 +314,10 @@ def simulate(
     plant = plant or controller.vehicle
     if not math.isclose(controller.dt, cfg.dt):
         raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
-    out = _compiled(controller, reference, cfg, False)(plant, _initial_state(x0))
-    return _to_result(out, cfg)
+    xs = jax.tree_util.tree_map(lambda a: a[None], _initial_state(x0))
+    plants = stack_vehicles([plant])
+    out = _run_padded(controller, reference, cfg, plants, xs)
+    return _to_result(jax.tree_util.tree_map(lambda a: a[0], out), cfg)
 
 
 def simulate_batch(
@@ -316,7 +337,7 @@ def simulate_batch(
     nb = xs.x.shape[0]
     if plants is None:
         plants = stack_vehicles([controller.vehicle] * nb)
-    out = _compiled(controller, reference, cfg, True)(plants, xs)
+    out = _run_padded(controller, reference, cfg, plants, xs)
     return _to_result(out, cfg)
 
 

@@ -1,0 +1,119 @@
+"""Closed loop: CBFL tracking of eq. (90)/(91), batch == loop, reproducibility, statuses."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import birotor
+from birotor.simulate import SimConfig, Status, _compiled, simulate, simulate_batch, stack_vehicles
+
+SHORT = SimConfig(duration=3.0)
+
+
+@pytest.fixture(scope="module")
+def cbfl(vehicle):
+    return birotor.make_controller("cbfl", vehicle)
+
+
+@pytest.mark.parametrize("traj", ["circle", "paraboloid"])
+def test_cbfl_tracks_paper_paths_from_rest(cbfl, traj):
+    """Eq. (90) and eq. (91) from rest at the origin: 50 s, final error well under 5 cm."""
+    res = simulate(cbfl, birotor.make_reference(traj), SimConfig(duration=50.0, log_every=10))
+    assert res.status_enum() is Status.OK
+    assert float(res.end_time) == 50.0
+    assert float(res.metrics["final_position_error"]) < 0.02
+    # the initial error is the paper's (10 m in y and z): large at first, then it decays
+    assert float(res.metrics["max_position_error"]) == pytest.approx(np.sqrt(200.0), rel=0.01)
+    last10 = res.t >= 40.0
+    err = np.linalg.norm(res.state[last10][:, [0, 2, 4]] - res.ref[last10][:, :3], axis=1)
+    assert err.max() < 0.05
+    assert float(res.info["loop_residual"].max()) < 1e-6  # decision (a): loop solved exactly
+
+
+def test_batch_equals_loop_exactly(cbfl, vehicle, rng):
+    ref = birotor.make_reference("paraboloid")
+    x0 = np.zeros((3, 12))
+    x0[:, [0, 2, 4]] = rng.normal(scale=0.5, size=(3, 3))
+    plants = [dataclasses.replace(vehicle, m=vehicle.m * s) for s in (1.0, 1.05, 0.97)]
+    batch = simulate_batch(cbfl, ref, SHORT, plants=stack_vehicles(plants), x0=x0)
+    for i in range(3):
+        single = simulate(cbfl, ref, SHORT, plant=plants[i], x0=x0[i])
+        np.testing.assert_array_equal(batch.state[i], single.state)
+        np.testing.assert_array_equal(batch.inputs[i], single.inputs)
+        np.testing.assert_array_equal(batch.final_state[i], single.final_state)
+        for k in single.metrics:
+            np.testing.assert_array_equal(batch.metrics[k][i], single.metrics[k])
+
+
+def test_same_config_is_bit_identical(cbfl):
+    ref = birotor.make_reference("circle")
+    a = simulate(cbfl, ref, SHORT)
+    _compiled.cache_clear()  # recompile from scratch
+    b = simulate(cbfl, ref, SHORT)
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.actuators, b.actuators)
+    assert all(np.array_equal(a.metrics[k], b.metrics[k]) for k in a.metrics)
+
+
+def test_log_every_does_not_change_results(cbfl):
+    ref = birotor.make_reference("paraboloid")
+    a = simulate(cbfl, ref, SHORT)
+    b = simulate(cbfl, ref, dataclasses.replace(SHORT, log_every=10))
+    np.testing.assert_allclose(b.state, a.state[::10], rtol=1e-12, atol=1e-12)
+    for k in ("int_u1_sq", "int_u2_sq", "int_e_sq"):
+        assert float(b.metrics[k]) == pytest.approx(float(a.metrics[k]), rel=1e-12)
+
+
+def test_substeps_converge(cbfl):
+    ref = birotor.make_reference("paraboloid")
+    a = simulate(cbfl, ref, SHORT)
+    b = simulate(cbfl, ref, dataclasses.replace(SHORT, substeps=4))
+    np.testing.assert_allclose(b.final_state, a.final_state, rtol=1e-6, atol=1e-8)
+
+
+def test_leaving_the_envelope_stops_the_run_and_keeps_what_was_computed(cbfl):
+    cfg = dataclasses.replace(SHORT, max_position=2.0)
+    res = simulate(cbfl, birotor.make_reference("paraboloid"), cfg)
+    assert res.status_enum() is Status.DIVERGED
+    end = float(res.end_time)
+    assert 0.0 < end < 3.0
+    # rows up to and including the last state inside the envelope are kept
+    assert res.valid.sum() == round(end / cfg.dt) + 1
+    assert np.all(np.abs(res.state[res.valid][:, [0, 2, 4]]) <= 2.0)
+    assert np.all(np.isfinite(res.state)) and np.isfinite(res.metrics["int_e_sq"])
+    assert np.abs(res.final_state[[0, 2, 4]]).max() <= 2.0
+
+
+def test_singular_demand_is_reported(vehicle):
+    """Decision (a): using the previous step's u1 instead of solving the loop fails quickly."""
+    ctrl = birotor.make_controller("cbfl", vehicle, {"loop": "previous"})
+    res = simulate(ctrl, birotor.make_reference("paraboloid"), SHORT)
+    assert res.status_enum() in (Status.SINGULAR, Status.DIVERGED, Status.NAN)
+    assert res.status_enum().failed and float(res.end_time) < 3.0
+
+
+def test_saturation_is_counted_and_reported(cbfl, vehicle):
+    plant = dataclasses.replace(vehicle, omega_max=700.0)
+    res = simulate(cbfl, birotor.make_reference("paraboloid"), SHORT, plant=plant)
+    assert int(res.saturated_steps) > 0
+    assert res.status_enum() is not Status.OK
+    assert res.actuators[res.valid][:, :2].max() <= 700.0
+
+
+def test_initial_state_validation(cbfl):
+    with pytest.raises(birotor.ConfigError, match="12 entries"):
+        simulate(cbfl, birotor.make_reference("hover"), SHORT, x0=np.zeros(5))
+    with pytest.raises(birotor.ConfigError, match="finite"):
+        simulate(cbfl, birotor.make_reference("hover"), SHORT, x0=np.full(12, np.nan))
+
+
+def test_sim_config_validation():
+    for kw, match in (({"dt": 0.0}, "'dt' must be positive"),
+                      ({"duration": 1.0005}, "whole number"),
+                      ({"log_every": 7}, "must divide"),
+                      ({"substeps": 0}, "'substeps' must be an integer >= 1")):
+        with pytest.raises(birotor.ConfigError, match=match):
+            birotor.config.build(SimConfig, kw, "sim")

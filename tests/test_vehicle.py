@@ -1,0 +1,105 @@
+"""Vehicle loading: Table 1, eq. (12)/(19), and every kind of bad vehicle file."""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+
+import pytest
+
+from birotor.config import ConfigError
+from birotor.vehicle import load_vehicle, paper_vehicle
+
+TABLE1 = resources.files("birotor").joinpath("data", "paper_table1.toml").read_text()
+
+
+def test_table1_values(vehicle):
+    assert vehicle.m == 5.549 and vehicle.l == 0.782 and vehicle.Ixz == -2.173e-3
+    assert vehicle.gamma_x == 0.0 and math.isinf(vehicle.omega_max)
+
+
+def test_eq12_eq19_table1_coefficients_agree():
+    # b = cT rho A R^2 (eq. 12), d = cD rho A R^3 (eq. 19) against Table 1's b and d
+    b = 0.0047 * 1.184 * 0.283 * 0.3**2
+    d = 0.228e-3 * 1.184 * 0.283 * 0.3**3
+    assert abs(b - 1.417e-4) / b < 1e-3
+    assert abs(d - 2.062e-6) / d < 1e-3
+
+
+def test_b_d_derived_when_omitted(tmp_path):
+    text = "\n".join(line for line in TABLE1.splitlines() if not line.startswith(("b =", "d =")))
+    p = tmp_path / "v.toml"
+    p.write_text(text)
+    v = load_vehicle(p)
+    assert v.b == pytest.approx(1.417e-4, rel=1e-3)
+    assert v.d == pytest.approx(2.062e-6, rel=1e-3)
+
+
+def test_hover_pitch_from_com_offset(vehicle):
+    assert vehicle.hover_pitch == pytest.approx(-math.atan(7.578e-3 / 3.039e-2))
+
+
+def _variant(tmp_path, replace: dict[str, str | None], extra: str = ""):
+    lines = []
+    for line in TABLE1.splitlines():
+        key = line.split("=")[0].strip() if "=" in line else None
+        if key in replace:
+            if replace[key] is not None:
+                lines.append(f"{key} = {replace[key]}")
+        else:
+            lines.append(line)
+    p = tmp_path / "bad.toml"
+    p.write_text("\n".join(lines) + "\n" + extra)
+    return p
+
+
+@pytest.mark.parametrize(
+    "replace, extra, match",
+    [
+        ({}, "mas = 3.0", r"unknown key 'mas' \(did you mean 'm'\?\)"),
+        ({}, "Ixx = 3.0", r"unknown key 'Ixx' \(did you mean 'Ix'"),
+        ({"m": '"heavy"'}, "", r"'m' must be a number, got 'heavy'"),
+        ({"m": "true"}, "", r"'m' must be a number"),
+        ({"m": "nan"}, "", r"'m' must be finite"),
+        ({"Iy": "inf"}, "", r"'Iy' must be finite"),
+        ({"m": "-5.549"}, "", r"'m' must be positive, got -5.549"),
+        ({"l": "0.0"}, "", r"'l' must be positive"),
+        ({"Ix": "0.0"}, "", r"'Ix' must be positive"),
+        ({"Ixz": "1.2"}, "", r"not positive definite"),
+        ({"gamma_x": "-1.0"}, "", r"'gamma_x' must be non-negative"),
+        ({"b": "2.0e-4"}, "", r"'b' = 0.0002 disagrees with eq. \(12\)"),
+        ({"d": "5.0e-6"}, "", r"'d' = 5e-06 disagrees with eq. \(19\)"),
+        ({"rho": None}, "", r"aerodynamic data incomplete, missing rho"),
+        ({"m": None}, "", r"missing key\(s\) 'm'"),
+        ({}, "omega_max = -1.0", r"'omega_max' .* must exceed 'omega_min'"),
+        ({}, "tilt_max = 0.0", r"'tilt_max' must be positive"),
+    ],
+)
+def test_bad_vehicle_file(tmp_path, replace, extra, match):
+    p = _variant(tmp_path, replace, extra)
+    with pytest.raises(ConfigError, match=match) as exc:
+        load_vehicle(p)
+    msg = str(exc.value)
+    assert "\n" not in msg and str(p) in msg
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    p = tmp_path / "x.toml"
+    p.write_text("m = = 3\n")
+    with pytest.raises(ConfigError, match="invalid TOML"):
+        load_vehicle(p)
+    with pytest.raises(ConfigError, match="file not found"):
+        load_vehicle(tmp_path / "nope.toml")
+
+
+def test_limits_accept_inf(tmp_path):
+    p = _variant(tmp_path, {}, "omega_max = inf\ntilt_max = 0.5")
+    v = load_vehicle(p)
+    assert math.isinf(v.omega_max) and v.tilt_max == 0.5
+
+
+def test_paper_vehicle_is_hashable_and_frozen():
+    v = paper_vehicle()
+    hash(v)
+    with pytest.raises(AttributeError):
+        v.m = 3.0  # type: ignore[misc]
