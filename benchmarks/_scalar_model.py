@@ -210,26 +210,27 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
         for _ in range(n_sub):
             a1x, a1y, a1z, b1p, b1t, b1s = deriv(xd, yd, zd, ph, phd, th, thd, ps, psd,
                                                  wu1, wu2, Mx, My, Mz, sx, sz)
-            # stage 2: s + 0.5 h k1 (k1 = (xd, a1x, yd, a1y, ...))
-            x2, xd2 = x + half_h * xd, xd + half_h * a1x
-            y2, yd2 = y + half_h * yd, yd + half_h * a1y
-            z2, zd2 = z + half_h * zd, zd + half_h * a1z
+            # stage 2: s + 0.5 h k1 (k1 = (xd, a1x, yd, a1y, ...)); positions do not enter
+            # the derivative, so only their final update is computed
+            xd2 = xd + half_h * a1x
+            yd2 = yd + half_h * a1y
+            zd2 = zd + half_h * a1z
             ph2, phd2 = ph + half_h * phd, phd + half_h * b1p
             th2, thd2 = th + half_h * thd, thd + half_h * b1t
             ps2, psd2 = ps + half_h * psd, psd + half_h * b1s
             a2x, a2y, a2z, b2p, b2t, b2s = deriv(xd2, yd2, zd2, ph2, phd2, th2, thd2, ps2, psd2,
                                                  wu1, wu2, Mx, My, Mz, sx, sz)
-            x3, xd3 = x + half_h * xd2, xd + half_h * a2x
-            y3, yd3 = y + half_h * yd2, yd + half_h * a2y
-            z3, zd3 = z + half_h * zd2, zd + half_h * a2z
+            xd3 = xd + half_h * a2x
+            yd3 = yd + half_h * a2y
+            zd3 = zd + half_h * a2z
             ph3, phd3 = ph + half_h * phd2, phd + half_h * b2p
             th3, thd3 = th + half_h * thd2, thd + half_h * b2t
             ps3, psd3 = ps + half_h * psd2, psd + half_h * b2s
             a3x, a3y, a3z, b3p, b3t, b3s = deriv(xd3, yd3, zd3, ph3, phd3, th3, thd3, ps3, psd3,
                                                  wu1, wu2, Mx, My, Mz, sx, sz)
-            x4, xd4 = x + h * xd3, xd + h * a3x
-            y4, yd4 = y + h * yd3, yd + h * a3y
-            z4, zd4 = z + h * zd3, zd + h * a3z
+            xd4 = xd + h * a3x
+            yd4 = yd + h * a3y
+            zd4 = zd + h * a3z
             ph4, phd4 = ph + h * phd3, phd + h * b3p
             th4, thd4 = th + h * thd3, thd + h * b3t
             ps4, psd4 = ps + h * psd3, psd + h * b3s

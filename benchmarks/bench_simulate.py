@@ -179,6 +179,15 @@ def machine_header(mode: str) -> None:
           f"jaxlib {jaxlib.__version__}, numpy {np.__version__}, numba {nb}")
     print(f"  jax       backend {jax.default_backend()}, devices {jax.devices()}, "
           f"x64 {jax.config.jax_enable_x64}")
+    print(f"  load      {load_average()} (1/5/15 min, before the benchmark; other processes "
+          "on the machine skew the figures)")
+
+
+def load_average() -> str:
+    try:
+        return " / ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:
+        return "?"
 
 
 def batch_x0(n: int, seed: int) -> np.ndarray:
@@ -304,6 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         log.take()
         t_b, rb = timed(birotor.simulate_batch, ctrl, ref, cfg_b, None, x0b)
         recompiled = log.take().get("compile", 0.0)
+        recompiled = recompiled if recompiled > 0.5 else 0.0  # ignore tiny eager-op compiles
         steps = n * cfg_b.n_steps
         st = np.bincount(np.asarray(rb.status, dtype=int), minlength=5)
         e_sq = np.asarray(rb.metrics["int_e_sq"])
@@ -398,7 +408,8 @@ def main(argv: list[str] | None = None) -> int:
     print("notes")
     for n in notes:
         print("  " + n)
-    print(f"  total benchmark wall time {time.perf_counter() - t_start:.0f} s")
+    print(f"  total benchmark wall time {time.perf_counter() - t_start:.0f} s; load average at "
+          f"the end {load_average()}")
     return 0 if ok else 1
 
 

@@ -51,26 +51,42 @@ def inputs_from_actuators(act: Actuators, v: Vehicle) -> Inputs:
     )
 
 
-def actuators_from_inputs(u: Inputs, v: Vehicle) -> Actuators:
-    """Inverse map, eq. (32)-(35) corrected: rotor speeds and tilt angles from ``u``.
-
-    ``R = A^-1 u`` (eq. 35, closed form of eq. 32), ``w_i = (R_i^2 + R_{i+2}^2)^(1/4)``
-    (eq. 33 without the spurious ``1/b``), ``tilt_i = atan2(R_{i+2}, R_i)`` (eq. 34).
-    """
+def _inverse(u: Inputs, v: Vehicle) -> tuple[Array, Array, Array, Array]:
+    """``R = A^-1 u``, eq. (32)/(35), in closed form."""
     bl = v.b * v.l
     k = 2.0 * (bl * bl + v.d * v.d)
     half_u2 = u.u2 / (2.0 * v.b)
     half_u1 = u.u1 / (2.0 * v.b)
     dD = (bl * u.u4 - v.d * u.u3) / k  # (R1 - R2)/2
     dE = (bl * u.u3 + v.d * u.u4) / k  # -(R3 - R4)/2
-    R1, R2 = half_u2 + dD, half_u2 - dD
-    R3, R4 = half_u1 - dE, half_u1 + dE
+    return half_u2 + dD, half_u2 - dD, half_u1 - dE, half_u1 + dE
+
+
+def actuators_from_inputs(u: Inputs, v: Vehicle) -> Actuators:
+    """Inverse map, eq. (32)-(35) corrected: rotor speeds and tilt angles from ``u``.
+
+    ``R = A^-1 u`` (eq. 35, closed form of eq. 32), ``w_i = (R_i^2 + R_{i+2}^2)^(1/4)``
+    (eq. 33 without the spurious ``1/b``), ``tilt_i = atan2(R_{i+2}, R_i)`` (eq. 34).
+    """
+    R1, R2, R3, R4 = _inverse(u, v)
     return Actuators(
-        omega1=jnp.sqrt(jnp.sqrt(R1 * R1 + R3 * R3)),
+        omega1=jnp.sqrt(jnp.sqrt(R1 * R1 + R3 * R3)),  # eq. (33), corrected
         omega2=jnp.sqrt(jnp.sqrt(R2 * R2 + R4 * R4)),
-        tilt1=jnp.arctan2(R3, R1),
+        tilt1=jnp.arctan2(R3, R1),  # eq. (34)
         tilt2=jnp.arctan2(R4, R2),
     )
+
+
+def rotor_momentum_from_inputs(u: Inputs, v: Vehicle) -> tuple[Array, Array]:
+    """``(sigma_x, sigma_z)`` of eq. (24), (25) for the actuators that realise ``u``.
+
+    Since ``w_i^2 = |(R_i, R_{i+2})|``, ``w_i sin(tilt_i) = R_{i+2} / w_i`` and
+    ``w_i cos(tilt_i) = R_i / w_i``: no trigonometry needed.
+    """
+    R1, R2, R3, R4 = _inverse(u, v)
+    w1 = jnp.sqrt(jnp.sqrt(R1 * R1 + R3 * R3))
+    w2 = jnp.sqrt(jnp.sqrt(R2 * R2 + R4 * R4))
+    return R3 / w1 - R4 / w2, R1 / w1 - R2 / w2
 
 
 def saturate(act: Actuators, v: Vehicle) -> tuple[Actuators, Array]:

@@ -27,7 +27,10 @@ class ConfigError(ValueError):
 
 def suggest(key: str, valid: typing.Iterable[str]) -> str:
     """Return ``" (did you mean 'x'?)"`` for the closest valid key, or ``""``."""
-    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
+    valid = list(valid)
+    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
+    if not close:  # 'mass' -> 'm', 'Ixx' -> 'Ix': a valid key that the typo starts with
+        close = sorted((v for v in valid if key.lower().startswith(v.lower())), key=len)[-1:]
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 

@@ -1,9 +1,10 @@
 """Fixed-step closed-loop simulation: controller at the control rate, zero-order hold, RK4 plant.
 
-One code path serves a single run and a batch: the single-run function is written once and
-always executed under ``jit(vmap(...))`` over initial states and plant parameters;
-:func:`simulate` is a batch of one (see :func:`_run_padded` for why batches are padded).  The
-time loop is a ``lax.scan`` whose carry holds the state as a tuple of scalars (see :class:`~birotor.conventions.State`).
+One code path serves a single run and a batch: the single-run function is written once;
+:func:`simulate` runs it under ``jit`` and :func:`simulate_batch` under ``jit(vmap(...))`` over
+initial states and plant parameters (see :func:`_run_batch` for why batches are padded).  The
+time loop is a ``lax.scan`` whose carry holds the state as a tuple of scalars
+(see :class:`~birotor.conventions.State`).
 
 Each control step ``k`` (time ``t_k = k dt``):
 
@@ -37,6 +38,7 @@ from birotor.controllers.base import INFO_KEYS, AbstractController
 from birotor.conventions import N_STATES, Actuators, State, state_from_array
 from birotor.dynamics import actuator_wrench, rotational_acceleration, translational_acceleration
 from birotor.metrics import METRIC_KEYS
+from birotor.references import RefSample
 from birotor.vehicle import Vehicle
 
 jax.config.update("jax_enable_x64", True)
@@ -182,11 +184,13 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
             jnp.abs(s.psi_dot) <= cfg.max_rate)
         return pos_ok & vel_ok & ang_ok & rate_ok
 
-    def step(plant: Vehicle, carry: tuple, k: Array) -> tuple[tuple, tuple]:
+    info_keys = (*INFO_KEYS, *controller.extra_info)
+
+    def step(plant: Vehicle, carry: tuple, xs: tuple[Array, RefSample]) -> tuple[tuple, Array]:
         s, cs, status, end_k, n_sat, acc = carry
+        k, ref = xs
         alive = status <= Status.SATURATED
         t = k * dt
-        ref = reference.sample(t)
         u_cmd, cs_new, info = controller.step(t, s, ref, cs)
         act, clipped = saturate(actuators_from_inputs(u_cmd, nominal), plant)
         u = inputs_from_actuators(act, plant)
@@ -211,8 +215,10 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
         s_next = keep(s_new, s)
         cs_next = keep(cs_new, cs)
-        row = (t, s, (ref.p[0], ref.p[1], ref.p[2], ref.psi), u, act,
-               {kk: info[kk] for kk in (*INFO_KEYS, *controller.extra_info)}, alive & ~singular)
+        # one stacked row per step (a single buffer update instead of one per quantity)
+        row = jnp.stack([t, *s, ref.p[0], ref.p[1], ref.p[2], ref.psi, *u, *act,
+                         *(jnp.asarray(info[kk], dtype=float) for kk in info_keys),
+                         jnp.asarray(alive & ~singular, dtype=float)])
         return (s_next, cs_next, status, end_k, n_sat, acc), row
 
     def run(plant: Vehicle, x0: State) -> dict[str, Any]:
@@ -221,49 +227,61 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         carry0 = (x0, cs0, jnp.asarray(Status.OK, dtype=jnp.int32), jnp.asarray(0, dtype=jnp.int32),
                   jnp.asarray(0, dtype=jnp.int32), tuple(z for _ in METRIC_KEYS[:5]))
         stepf = functools.partial(step, plant)
+        # the reference does not depend on the run: sampled once, outside the loop
+        ks = jnp.arange(n_steps)
+        refs = reference.sample(ks * dt)
         if le == 1:
-            carry, rows = jax.lax.scan(stepf, carry0, jnp.arange(n_steps), unroll=cfg.unroll)
+            carry, rows = jax.lax.scan(stepf, carry0, (ks, refs), unroll=cfg.unroll)
         else:
-            def block(c: tuple, kb: Array) -> tuple[tuple, tuple]:
-                ks = kb * le + jnp.arange(le)
-                c, first = stepf(c, ks[0])
-                c, _ = jax.lax.scan(stepf, c, ks[1:], unroll=min(cfg.unroll, le - 1) or 1)
+            blocks = jax.tree_util.tree_map(lambda a: a.reshape(n_rows, le), (ks, refs))
+
+            def block(c: tuple, xs: tuple) -> tuple[tuple, Array]:
+                c, first = stepf(c, jax.tree_util.tree_map(lambda a: a[0], xs))
+                rest = jax.tree_util.tree_map(lambda a: a[1:], xs)
+                c, _ = jax.lax.scan(stepf, c, rest, unroll=min(cfg.unroll, le - 1) or 1)
                 return c, first
-            carry, rows = jax.lax.scan(block, carry0, jnp.arange(n_rows))
+            carry, rows = jax.lax.scan(block, carry0, blocks)
         s_end, _, status, end_k, n_sat, acc = carry
-        t, st, ref, u, act, info, valid = rows
+        ni = len(info_keys)
         return {
-            "t": t, "state": jnp.stack(st, -1), "ref": jnp.stack(ref, -1),
-            "inputs": jnp.stack(u, -1), "actuators": jnp.stack(act, -1), "info": info,
-            "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
+            "t": rows[:, 0], "state": rows[:, 1:13], "ref": rows[:, 13:17],
+            "inputs": rows[:, 17:21], "actuators": rows[:, 21:25],
+            "info": {kk: rows[:, 25 + i] for i, kk in enumerate(info_keys)},
+            "valid": rows[:, 25 + ni] > 0.5, "final_state": jnp.stack(s_end, -1), "status": status,
             "end_time": end_k * dt, "saturated_steps": n_sat, "acc": acc,
         }
 
     return run
 
 
+#: Batches are padded to a multiple of this many runs (see :func:`_run_batch`).
+BATCH_MULTIPLE = 8
+
+
 @functools.lru_cache(maxsize=32)
-def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig):
-    """The jitted, vmapped run for one (controller, reference, settings) triple."""
-    return jax.jit(jax.vmap(_make_run(controller, reference, cfg)))
+def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool):
+    """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings)."""
+    run = _make_run(controller, reference, cfg)
+    return jax.jit(jax.vmap(run) if batched else run)
 
 
-def _run_padded(controller: AbstractController, reference: Any, cfg: SimConfig,
-                plants: Vehicle, xs: State) -> dict[str, Any]:
-    """Run a batch, padded to an even size (at least 2) by repeating its last run.
+def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
+               plants: Vehicle, xs: State) -> dict[str, Any]:
+    """Run a batch, padded to a multiple of :data:`BATCH_MULTIPLE` runs by repeating its last.
 
-    With FMA-capable CPUs XLA's vectorised loop bodies contract ``a*b + c`` into FMAs while
-    the scalar remainder loop (one odd element) does not, so a run's bits would depend on its
-    place in the batch.  Padding keeps every run on the vector path: a single run and any
-    batch give bit-identical results for the same inputs (``tests/test_simulate.py``).
+    On FMA-capable CPUs XLA's vectorised loop body and the scalar code of a single run agree
+    bit for bit, but the remainder loop that handles the last few elements of a batch whose
+    size is not a multiple of the vector width does not (it does not contract ``a*b + c``
+    into FMAs).  Padding keeps every run of a batch in the vector body, so a batch equals a
+    loop of single runs exactly (``tests/test_simulate.py::test_batch_equals_loop_exactly``).
     """
     n = xs.x.shape[0]
-    pad = 1 if n % 2 else 0
+    pad = -n % BATCH_MULTIPLE
     if pad:
-        rep = lambda a: jnp.concatenate([a, a[-1:]], axis=0)
+        rep = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)], axis=0)
         xs = jax.tree_util.tree_map(rep, xs)
         plants = jax.tree_util.tree_map(rep, plants)
-    out = _compiled(controller, reference, cfg)(plants, xs)
+    out = _compiled(controller, reference, cfg, True)(plants, xs)
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
@@ -276,7 +294,9 @@ def _to_result(out: dict[str, Any], cfg: SimConfig) -> Result:
     return Result(
         t=np.asarray(o["t"]), state=np.asarray(o["state"]), ref=np.asarray(o["ref"]),
         inputs=np.asarray(o["inputs"]), actuators=np.asarray(o["actuators"]),
-        info={k: np.asarray(v) for k, v in o["info"].items()}, valid=np.asarray(o["valid"]),
+        info={k: (np.asarray(v) > 0.5 if k == "singular" else np.asarray(v))
+              for k, v in o["info"].items()},
+        valid=np.asarray(o["valid"]),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),
         end_time=np.asarray(o["end_time"]), saturated_steps=np.asarray(o["saturated_steps"]),
         metrics=metrics,
@@ -314,10 +334,8 @@ def simulate(
     plant = plant or controller.vehicle
     if not math.isclose(controller.dt, cfg.dt):
         raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
-    xs = jax.tree_util.tree_map(lambda a: a[None], _initial_state(x0))
-    plants = stack_vehicles([plant])
-    out = _run_padded(controller, reference, cfg, plants, xs)
-    return _to_result(jax.tree_util.tree_map(lambda a: a[0], out), cfg)
+    out = _compiled(controller, reference, cfg, False)(plant, _initial_state(x0))
+    return _to_result(out, cfg)
 
 
 def simulate_batch(
@@ -337,7 +355,7 @@ def simulate_batch(
     nb = xs.x.shape[0]
     if plants is None:
         plants = stack_vehicles([controller.vehicle] * nb)
-    out = _run_padded(controller, reference, cfg, plants, xs)
+    out = _run_batch(controller, reference, cfg, plants, xs)
     return _to_result(out, cfg)
 
 

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from birotor.allocation import actuators_from_inputs
+from birotor.allocation import rotor_momentum_from_inputs
 from birotor.config import ConfigError
 from birotor.controllers.base import AbstractController, register
 from birotor.controllers.laws import (
@@ -99,12 +99,15 @@ class CommandFilter(NamedTuple):
 
 
 class CBFLState(NamedTuple):
-    """Controller state: position-error integrals, last ``u1``, last actuators, filters."""
+    """Controller state: position-error integrals, last ``u1``, last rotor momentum, filters.
+
+    ``filt`` is ``None`` unless ``cmd_derivatives="filter"``.
+    """
 
     e_int: tuple[Array, Array, Array]
     u1: Array
-    act: Actuators
-    filt: CommandFilter
+    sigma: tuple[Array, Array]
+    filt: CommandFilter | None
 
 
 def hover_inputs(v: Vehicle) -> Inputs:
@@ -191,11 +194,10 @@ class CBFL(AbstractController):
         v = self.vehicle
         hov = hover_inputs(v)
         z = jnp.zeros_like(state.x)
-        act = actuators_from_inputs(Inputs(*(z + u for u in hov)), v)
-        return CBFLState(
-            e_int=(z, z, z), u1=z + hov.u1, act=act,
-            filt=CommandFilter(state.phi, z, state.theta, z, state.phi, state.theta),
-        )
+        filt = (CommandFilter(state.phi, z, state.theta, z, state.phi, state.theta)
+                if self.gains.cmd_derivatives == "filter" else None)
+        sigma = rotor_momentum_from_inputs(Inputs(*(z + u for u in hov)), v)
+        return CBFLState(e_int=(z, z, z), u1=z + hov.u1, sigma=sigma, filt=filt)
 
     def step(
         self, t: Array, s: State, ref: RefSample, cs: CBFLState
@@ -204,8 +206,7 @@ class CBFL(AbstractController):
         Fx, Fy, Fz = position_force(s, ref, cs.e_int, g.kp, g.kd, g.ki, v)
         ct, st = jnp.cos(s.theta), jnp.sin(s.theta)
         cp, sp = jnp.cos(s.psi), jnp.sin(s.psi)
-        sigma = (cs.act.omega1 * jnp.sin(cs.act.tilt1) - cs.act.omega2 * jnp.sin(cs.act.tilt2),
-                 cs.act.omega1 * jnp.cos(cs.act.tilt1) - cs.act.omega2 * jnp.cos(cs.act.tilt2))
+        sigma = cs.sigma  # decision (d): rotor momentum of the previous step
         if g.cmd_derivatives == "filter":
             wf, f = g.filter_bandwidth, cs.filt
             phi_d, theta_d = f.phi_d, f.theta_d
@@ -244,10 +245,10 @@ class CBFL(AbstractController):
             filt = CommandFilter(fp, fpd, ft, ftd, ac.phi, ac.theta)
         else:
             filt = cs.filt
-        act = actuators_from_inputs(inputs, v)
+        sigma_new = rotor_momentum_from_inputs(inputs, v)
         info = {
             "phi_cmd": ac.phi, "theta_cmd": ac.theta, "V_phi": il.V_phi, "V_theta": il.V_theta,
             "V_psi": il.V_psi, "singular": ac.singular, "loop_residual": residual,
         }
-        return inputs, CBFLState(e_int, u1, act, filt), info  # type: ignore[arg-type]
+        return inputs, CBFLState(e_int, u1, sigma_new, filt), info  # type: ignore[arg-type]
 

@@ -1,0 +1,144 @@
+"""The command line: outputs of `birotor simulate`, exit codes and one-line errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import birotor
+from birotor.cli import main
+from birotor.experiment import BASE_COLUMNS
+
+ISSUE_COLUMNS = (
+    "t, x, x_dot, y, y_dot, z, z_dot, phi, phi_dot, theta, theta_dot, psi, psi_dot, x_ref, y_ref, "
+    "z_ref, psi_ref, u1, u2, u3, u4, omega1, omega2, tilt1, tilt2, phi_cmd, theta_cmd"
+).split(", ")
+
+
+@pytest.fixture(autouse=True)
+def _no_cache(monkeypatch):
+    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
+
+
+def _run(args, capsys):
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse errors
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_simulate_writes_outputs(tmp_path, capsys):
+    out = tmp_path / "run"
+    code, stdout, _ = _run(["simulate", "--controller", "cbfl", "--trajectory", "paraboloid",
+                            "--duration", "2", "--log-every", "5", "--out", str(out)], capsys)
+    assert code == 0 and "ok" in stdout
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[: len(ISSUE_COLUMNS)] == ISSUE_COLUMNS
+    assert header[: len(BASE_COLUMNS)] == list(BASE_COLUMNS)
+    data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    assert data.shape == (400, len(header))
+    metrics = json.loads((out / "metrics.json").read_text())
+    for k in ("int_u1_sq", "int_u2_sq", "int_ex_sq", "int_ey_sq", "int_ez_sq", "int_e_sq",
+              "rms_position_error", "final_position_error"):
+        assert np.isfinite(metrics[k])
+    assert metrics["status"] == "ok"
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["sim"]["duration"] == 2.0 and run["config"]["sim"]["log_every"] == 5
+    assert run["config"]["controller"]["kp"] == [2.0, 2.0, 2.0]
+    assert run["config"]["vehicle"]["m"] == 5.549
+    assert run["seed"] == 0 and "jax" in run["versions"] and run["status"] == "ok"
+    assert "simulate_s" in run["timing"]
+
+
+def test_csv_round_trips_exactly(tmp_path, capsys, vehicle):
+    out = tmp_path / "run"
+    assert _run(["simulate", "--trajectory", "circle", "--duration", "1", "--out", str(out)],
+                capsys)[0] == 0
+    data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    res = birotor.simulate(birotor.make_controller("cbfl", vehicle), birotor.make_reference("circle"),
+                           birotor.SimConfig(duration=1.0))
+    np.testing.assert_array_equal(data[:, 1:13], res.state)
+    np.testing.assert_array_equal(data[:, 17:21], res.inputs)
+    np.testing.assert_array_equal(data[:, 21:25], res.actuators)
+
+
+def test_set_overrides_and_config_file(tmp_path, capsys):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[trajectory]\nkind = 'circle'\nradius = 3.0\n[initial]\nz = 1.0\n")
+    out = tmp_path / "r"
+    code, _, _ = _run(["simulate", "--config", str(cfg), "--duration", "1", "--set",
+                       "controller.kp=[3,3,3]", "--set", "vehicle.m=6.0", "--out", str(out)], capsys)
+    assert code == 0
+    run = json.loads((out / "run.json").read_text())["config"]
+    assert run["trajectory"]["radius"] == 3.0 and run["controller"]["kp"] == [3.0, 3.0, 3.0]
+    assert run["vehicle"]["m"] == 6.0 and run["initial"]["z"] == 1.0
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--set", "vehicle.mass=3"], "unknown key 'mass' (did you mean 'm'?)"),
+        (["--set", "vehicle.m=-1"], "'m' must be positive, got -1.0"),
+        (["--set", "controller.kp=[1,2]"], "'kp' must have 3 entries"),
+        (["--set", "controller.c=[5,6,5,6,5,-6]"], "backstepping gain c[5] must be positive"),
+        (["--set", "sim.dtt=0.1"], "unknown key 'dtt' (did you mean 'dt'?)"),
+        (["--set", "foo.x=1"], "unknown section 'foo'"),
+        (["--set", "novalue"], "expected section.key=value"),
+        (["--set", "initial.zz=1"], "unknown state 'zz' (did you mean 'z'?)"),
+        (["--controller", "fll"], "unknown controller 'fll'"),
+        (["--trajectory", "parabola"], "unknown trajectory 'parabola' (did you mean 'paraboloid'?)"),
+        (["--vehicle", "/nonexistent/v.toml"], "file not found"),
+        (["--duration", "abc"], "--duration must be a number"),
+        (["--duration", "nan"], "--duration must be positive and finite"),
+        (["--dt", "0"], "--dt must be positive"),
+        (["--log-every", "7", "--duration", "1"], "'log_every' (7) must divide"),
+        (["--waypoints", "/nonexistent.csv"], "cannot read waypoint file"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, match):
+    code, _, err = _run(["simulate", *args, "--out", str(tmp_path / "o")], capsys)
+    assert code == 2
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("birotor: error:") and match in lines[0], err
+    assert "Traceback" not in err
+
+
+def test_argparse_errors_exit_2_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--duration", "-3", "--out", "x"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "must be positive" in err[0]
+
+
+def test_bad_vehicle_file_via_cli(tmp_path, capsys):
+    v = tmp_path / "v.toml"
+    v.write_text("m = 5.0\nIx = 1.0\n")
+    code, _, err = _run(["simulate", "--vehicle", str(v), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "missing key(s)" in err and str(v) in err
+
+
+def test_failed_run_exits_1_and_keeps_results(tmp_path, capsys):
+    out = tmp_path / "o"
+    code, _, err = _run(["simulate", "--duration", "3", "--set", "sim.max_position=2.0",
+                         "--out", str(out)], capsys)
+    assert code == 1 and "diverged" in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "diverged" and metrics["failed"] and 0 < metrics["end_time"] < 3
+    data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    assert data[-1, 0] == pytest.approx(metrics["end_time"])
+
+
+def test_waypoints_cli(tmp_path, capsys):
+    wp = tmp_path / "wp.csv"
+    wp.write_text("t,x,y,z\n0,0,0,0\n3,1,1,2\n6,2,0,2\n")
+    out = tmp_path / "o"
+    code, _, _ = _run(["simulate", "--waypoints", str(wp), "--duration", "8", "--out", str(out)],
+                      capsys)
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["final_position_error"] < 0.1
