@@ -42,7 +42,7 @@ from birotor.controllers.laws import (
     check_positive,
     fl_acceleration,
 )
-from birotor.conventions import Actuators, Inputs, State
+from birotor.conventions import Inputs, State
 from birotor.dynamics import coefficients, rotational_drift, torques_from_torque_inputs
 from birotor.references import RefSample
 from birotor.vehicle import Vehicle
