@@ -121,11 +121,21 @@ def single_run(ctrl: Any, ref: Any, cfg: Any) -> tuple[Any, tuple, str]:
 
 
 def batch_fn(ctrl: Any, ref: Any, cfg: Any, n: int) -> tuple[Any, tuple]:
-    """The jitted batch function and arguments that ``simulate_batch`` uses for ``n`` runs."""
+    """The jitted batch function and arguments (shapes) that ``simulate_batch`` uses for ``n``.
+
+    ``simulate_batch`` may pad a batch (to a multiple of ``BATCH_MULTIPLE`` runs, or to an even
+    size in an older form); the arguments here have the padded size so that compiling them
+    ahead of time warms exactly the executable the timed call uses.
+    """
+    if hasattr(bsim, "BATCH_MULTIPLE"):
+        n += -n % int(bsim.BATCH_MULTIPLE)
+    elif hasattr(bsim, "_run_padded"):
+        n += n % 2
     plants = stack_vehicles([ctrl.vehicle] * n)
+    xs = _initial_state(np.zeros((n, 12)))
     if "batched" in inspect.signature(_compiled).parameters:
-        return _compiled(ctrl, ref, cfg, True), (plants,)
-    return _compiled(ctrl, ref, cfg), (plants,)
+        return _compiled(ctrl, ref, cfg, True), (plants, xs)
+    return _compiled(ctrl, ref, cfg), (plants, xs)
 
 
 def rel(a: float, b: float) -> float:
@@ -197,20 +207,56 @@ def batch_x0(n: int, seed: int) -> np.ndarray:
     return rng.normal(size=(n, 12)) * sigma
 
 
+def _hlo_op(line: str) -> str | None:
+    """The opcode of one HLO instruction line ``%name = TYPE op(...)`` (TYPE may be a tuple)."""
+    if " = " not in line:
+        return None
+    rest = line.split(" = ", 1)[1].lstrip()
+    if rest.startswith("("):  # tuple type: skip to its closing parenthesis
+        depth = 0
+        for i, ch in enumerate(rest):
+            depth += (ch == "(") - (ch == ")")
+            if depth == 0:
+                rest = rest[i + 1:]
+                break
+    else:
+        rest = rest.split(" ", 1)[1] if " " in rest else ""
+    m = re.match(r"\s*([a-z][\w\-]*)\(", rest)
+    return m.group(1) if m else None
+
+
 def xla_loop_stats(jitted, args: tuple, unroll: int, n_steps: int, run_s: float) -> str:
-    """XLA cost analysis and kernel count of the compiled single run (cached: no new compile)."""
-    comp = jitted.lower(*args).compile()
-    ca = comp.cost_analysis()
-    if isinstance(ca, list | tuple):
-        ca = ca[0]
-    txt = comp.as_text()
-    fusions = len(re.findall(r"= \S+ fusion\(", txt))
+    """Kernels (fusions, copies, ...) in the body of the compiled time loop, per control step."""
+    txt = jitted.lower(*args).compile().as_text()
+    comps: dict[str, list[str]] = {}
+    cur = None
+    for line in txt.splitlines():
+        m = re.match(r"^(?:ENTRY )?%?([\w.\-]+) \(.*\{$", line)
+        if m:
+            cur = m.group(1)
+            comps[cur] = []
+        elif line.startswith("}"):
+            cur = None
+        elif cur is not None:
+            comps[cur].append(line)
+    bodies = re.findall(r"body=%?([\w.\-]+)", txt)
+    ops: dict[str, int] = {}
+    for b in bodies:
+        for line in comps.get(b, []):
+            op = _hlo_op(line)
+            if op:
+                ops[op] = ops.get(op, 0) + 1
+    ops = {k: v for k, v in ops.items()
+           if k not in ("get-tuple-element", "tuple", "parameter", "constant", "bitcast")}
+    kernels = sum(ops.values())
     per_step_ns = run_s / n_steps * 1e9
-    return (f"XLA: {fusions} fusions in the module (loop body holds {unroll} control steps), "
-            f"cost analysis per body: {ca.get('flops', 0):.0f} flops, "
-            f"{ca.get('transcendentals', 0):.0f} transcendentals; measured {per_step_ns:.0f} ns "
-            f"per control step, i.e. ~{per_step_ns * unroll / max(fusions, 1):.0f} ns per fused "
-            f"kernel (upper bound)")
+    per_step_k = kernels / unroll
+    top = ", ".join(f"{k} {v}" for k, v in sorted(ops.items(), key=lambda kv: -kv[1])[:4])
+    return (f"XLA time-loop body ({len(bodies)} while loop(s), {unroll} control steps per "
+            f"iteration): {kernels} kernels ({top}), i.e. {per_step_k:.0f} per control step. "
+            f"At {per_step_ns:.0f} ns per step that is ~{per_step_ns / max(per_step_k, 1):.0f} "
+            "ns per kernel (the scalar numba step does all of it in well under a microsecond): "
+            "per-kernel dispatch in the loop, not arithmetic, dominates the single run")
 
 
 def run_cli(duration: float) -> tuple[list[float] | None, str]:
@@ -306,14 +352,17 @@ def main(argv: list[str] | None = None) -> int:
                 "random initial offsets")
     for n in batches:
         x0b = batch_x0(n, seed=n)
-        fb, (plants,) = batch_fn(ctrl, ref, cfg_b, n)
+        fb, bargs = batch_fn(ctrl, ref, cfg_b, n)
         log.take()
-        t_c, _ = timed(lambda fb=fb, x0b=x0b, plants=plants:
-                       fb.lower(plants, _initial_state(x0b)).compile())
+        t_c, _ = timed(lambda fb=fb, bargs=bargs: fb.lower(*bargs).compile())
         log.take()
         t_b, rb = timed(birotor.simulate_batch, ctrl, ref, cfg_b, None, x0b)
         recompiled = log.take().get("compile", 0.0)
         recompiled = recompiled if recompiled > 0.5 else 0.0  # ignore tiny eager-op compiles
+        if recompiled and n * cfg_b.n_steps <= 10**8:  # warm-up missed: time it again, cached
+            del rb
+            t_b, rb = timed(birotor.simulate_batch, ctrl, ref, cfg_b, None, x0b)
+            recompiled = -recompiled
         steps = n * cfg_b.n_steps
         st = np.bincount(np.asarray(rb.status, dtype=int), minlength=5)
         e_sq = np.asarray(rb.metrics["int_e_sq"])
@@ -321,8 +370,10 @@ def main(argv: list[str] | None = None) -> int:
         tab.add(f"batch {n:,}: simulate_batch wall", t_b, steps, rate_jax,
                 note=f"{t_b / steps * 1e9:.0f} ns/traj-step; status OK/SAT/NAN/DIV/SING "
                      f"{'/'.join(str(int(s)) for s in st)}; int_e_sq {e_sq.min():.4g}.."
-                     f"{e_sq.max():.4g}" + (f"; RECOMPILED ({recompiled:.1f} s)" if recompiled
-                                            else ""))
+                     f"{e_sq.max():.4g}" + (f"; RECOMPILED in the timed call ({recompiled:.1f} s)"
+                                            if recompiled > 0 else "")
+                     + (f"; timed twice (1st call compiled, {-recompiled:.1f} s)"
+                        if recompiled < 0 else ""))
         del rb
 
     # 3. / 4. scalar baselines ---------------------------------------------------------------------

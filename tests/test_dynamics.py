@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from birotor.allocation import actuators_from_inputs, inputs_from_actuators
-from birotor.controllers.cbfl import hover_inputs
+from birotor.controllers.cascade import hover_inputs
 from birotor.conventions import Actuators, State, state_from_array, state_to_array
 from birotor.dynamics import (
     actuator_wrench,

@@ -141,7 +141,7 @@ def timeseries_columns(spec: RunSpec) -> list[str]:
     """Header of ``timeseries.csv`` for this run's controller."""
     from birotor.controllers import INFO_KEYS
 
-    info = [k for k in (*INFO_KEYS, *spec.controller.extra_info) if k != "singular"]
+    info = [k for k in (*INFO_KEYS, *spec.controller.extra_info) if k not in ("singular", "cmd_limited")]
     return [*BASE_COLUMNS, *info]
 
 

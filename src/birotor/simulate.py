@@ -48,7 +48,7 @@ class Status(enum.IntEnum):
     """Outcome of a run (stored per run in a batch)."""
 
     OK = 0  # ran to the end, no actuator ever clipped
-    SATURATED = 1  # ran to the end, but actuators were clipped at some steps
+    SATURATED = 1  # ran to the end, but actuators or commands were clipped at some steps
     NAN = 2  # the state stopped being finite
     DIVERGED = 3  # the state left the envelope of SimConfig
     SINGULAR = 4  # the controller could not realise its demand (e.g. u_z <= 0)
@@ -193,6 +193,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         t = k * dt
         u_cmd, cs_new, info = controller.step(t, s, ref, cs)
         act, clipped = saturate(actuators_from_inputs(u_cmd, nominal), plant)
+        clipped = clipped | info["cmd_limited"]
         u = inputs_from_actuators(act, plant)
         s_new = rk4_step(s, act, plant, dt, n_sub)
         finite = jnp.all(jnp.stack([jnp.isfinite(c) for c in s_new]))
@@ -294,7 +295,7 @@ def _to_result(out: dict[str, Any], cfg: SimConfig) -> Result:
     return Result(
         t=np.asarray(o["t"]), state=np.asarray(o["state"]), ref=np.asarray(o["ref"]),
         inputs=np.asarray(o["inputs"]), actuators=np.asarray(o["actuators"]),
-        info={k: (np.asarray(v) > 0.5 if k == "singular" else np.asarray(v))
+        info={k: (np.asarray(v) > 0.5 if k in ("singular", "cmd_limited") else np.asarray(v))
               for k, v in o["info"].items()},
         valid=np.asarray(o["valid"]),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),

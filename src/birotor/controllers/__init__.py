@@ -1,4 +1,8 @@
-"""Controllers behind one interface, by name: ``make_controller("cbfl", vehicle)``."""
+"""Controllers behind one interface, by name: ``make_controller("cbfl", vehicle)``.
+
+Registered: ``cbfl`` (section 4.2), ``bs`` (backstepping on all loops), ``fl`` (feedback
+linearization on all loops).  See :mod:`birotor.controllers.cascade` for their shared structure.
+"""
 
 from birotor.controllers.base import (
     CONTROLLERS,
@@ -8,9 +12,13 @@ from birotor.controllers.base import (
     make_controller,
     register,
 )
+from birotor.controllers.bs import Backstepping, BSGains
+from birotor.controllers.cascade import CascadeController
 from birotor.controllers.cbfl import CBFL, CBFLGains
+from birotor.controllers.fl import FeedbackLinearization, FLGains
 
 __all__ = [
-    "CBFL", "CBFLGains", "CONTROLLERS", "INFO_KEYS", "AbstractController", "gains_to_dict",
+    "BSGains", "Backstepping", "CBFL", "CBFLGains", "CONTROLLERS", "CascadeController",
+    "FLGains", "FeedbackLinearization", "INFO_KEYS", "AbstractController", "gains_to_dict",
     "make_controller", "register",
 ]

@@ -8,7 +8,8 @@ methods are pure functions, so the simulator can ``jit``, ``scan`` and ``vmap`` 
 * ``step(t, state, ref, controller_state) -> (inputs, new_controller_state, info)`` where
   ``inputs`` are the virtual inputs ``(u1, u2, u3, u4)`` of eq. (22) and ``info`` is a dict of
   scalars to log (commanded angles, Lyapunov functions, ...).  ``info`` always holds the keys of
-  :data:`INFO_KEYS` (``singular`` is true where the demand cannot be realised).
+  :data:`INFO_KEYS` (``singular`` is true where the demand cannot be realised, ``cmd_limited``
+  where a command limit of the controller was active: the run then counts as saturated).
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ from birotor.references import RefSample
 from birotor.vehicle import Vehicle
 
 #: Keys every controller's ``info`` holds (logged in ``timeseries.csv``).
-INFO_KEYS: tuple[str, ...] = ("phi_cmd", "theta_cmd", "V_phi", "V_theta", "V_psi", "singular")
+INFO_KEYS: tuple[str, ...] = (
+    "phi_cmd", "theta_cmd", "V_phi", "V_theta", "V_psi", "singular", "cmd_limited",
+)
 
 
 class AbstractController(abc.ABC):

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -61,10 +62,13 @@ class AttitudeCommand(NamedTuple):
     phi: Array
     theta: Array
     u2: Array
-    singular: Array  # true where u_z <= 0: the demand cannot be met upright
+    singular: Array  # true where u_z <= 0 (and no thrust floor): the demand cannot be met
+    limited: Array  # true where a command limit (max_tilt, min_uz) was active
 
 
-def attitude_commands(ux: Array, uy: Array, uz: Array, psi: Array) -> AttitudeCommand:
+def attitude_commands(
+    ux: Array, uy: Array, uz: Array, psi: Array, max_tilt: float = math.inf, min_uz: float = 0.0
+) -> AttitudeCommand:
     """Eq. (51)-(55): roll and pitch commands and ``u2`` from ``(u_x, u_y, u_z)`` of eq. (48)-(50).
 
     Projecting eq. (48)-(50) on the heading gives ``u_x cos psi + u_y sin psi = cos phi sin
@@ -77,13 +81,24 @@ def attitude_commands(ux: Array, uy: Array, uz: Array, psi: Array) -> AttitudeCo
 
     The paper prints ``+ u_y cos psi`` in eq. (52)/(54) (errata E7).  ``arctan2`` with ``u_z``
     as second argument equals the printed ``arctan`` for ``u_z > 0``; where ``u_z <= 0`` the
-    command is flagged ``singular``.
+    command is flagged ``singular``.  Two limits, not in the paper and off by default, turn such
+    demands into saturation instead (flagged ``limited``): ``min_uz > 0`` raises ``u_z`` to at
+    least ``min_uz`` (a vehicle cannot pull itself down), and a finite ``max_tilt`` clips both
+    commands to ``[-max_tilt, max_tilt]``.
     """
     cp, sp = jnp.cos(psi), jnp.sin(psi)
+    limited = jnp.zeros(jnp.shape(uz), dtype=bool)
+    if min_uz > 0.0:
+        limited = uz < min_uz
+        uz = jnp.maximum(uz, min_uz)
     theta_c = jnp.arctan2(ux * cp + uy * sp, uz)  # eq. (53)
     phi_c = jnp.arctan2(jnp.cos(theta_c) * (ux * sp - uy * cp), uz)  # eq. (54), corrected
+    if math.isfinite(max_tilt):
+        limited = limited | (jnp.abs(theta_c) > max_tilt) | (jnp.abs(phi_c) > max_tilt)
+        theta_c = jnp.clip(theta_c, -max_tilt, max_tilt)
+        phi_c = jnp.clip(phi_c, -max_tilt, max_tilt)
     u2 = uz / (jnp.cos(phi_c) * jnp.cos(theta_c))  # eq. (55)
-    return AttitudeCommand(phi_c, theta_c, u2, uz <= 0.0)
+    return AttitudeCommand(phi_c, theta_c, u2, uz <= 0.0, limited)
 
 
 def hurwitz_roots(kp: float, kd: float, ki: float) -> np.ndarray:
@@ -94,7 +109,8 @@ def hurwitz_roots(kp: float, kd: float, ki: float) -> np.ndarray:
 
 
 def check_hurwitz(
-    name: str, kp: Sequence[float], kd: Sequence[float], ki: Sequence[float], axes: str = "xyz"
+    name: str, kp: Sequence[float], kd: Sequence[float], ki: Sequence[float],
+    axes: Sequence[str] = ("x", "y", "z"),
 ) -> None:
     """Refuse PID gains whose eq. (61) polynomial is not Hurwitz, reporting its roots."""
     for i, ax in enumerate(axes):

@@ -1,0 +1,47 @@
+"""BS: backstepping on all six loops (eq. 65-82 applied to position and attitude).
+
+Gains of Table 2: ``[c1, ..., c12] = [Q, K, Q, K, H, H, 4, 4, H, H, c11, c12]`` with ``H = 3``,
+``K = 2``, ``Q = 0.5``.  Table 2 lists only ten of the twelve gains; the yaw pair is taken equal
+to the roll pair, ``(c11, c12) = (4, 4)``: yaw is, like roll, driven by a torque input through
+an inertia of the same size (``Iz = 1.135`` against ``Ix = 1.161``), so the same gains give it
+the same closed-loop poles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from birotor.controllers.base import register
+from birotor.controllers.cascade import CascadeController, Law, LoopOptions
+from birotor.controllers.laws import check_positive
+
+H, K, Q = 3.0, 2.0, 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class BSGains(LoopOptions):
+    """``c = (c1, ..., c12)``: pairs for ``x, y, z, phi, theta, psi`` (eq. 67, 72, 74)."""
+
+    c: tuple[float, float, float, float, float, float, float, float, float, float, float, float] = (
+        Q, K, Q, K, H, H, 4.0, 4.0, H, H, 4.0, 4.0)
+
+    def validate(self, source: str) -> None:
+        check_positive(source, self.c, "c")
+        self.check_options(source)
+
+
+@register("bs")
+class Backstepping(CascadeController):
+    """Backstepping tracking controller on position and attitude (section 4.4)."""
+
+    gains_class = BSGains
+
+    @property
+    def outer_laws(self) -> tuple[Law, Law, Law]:
+        c = self.gains.c
+        return tuple(Law("bs", c[2 * i], c[2 * i + 1]) for i in range(3))  # type: ignore[return-value]
+
+    @property
+    def inner_laws(self) -> tuple[Law, Law, Law]:
+        c = self.gains.c
+        return tuple(Law("bs", c[6 + 2 * i], c[7 + 2 * i]) for i in range(3))  # type: ignore[return-value]

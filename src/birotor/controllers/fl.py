@@ -1,0 +1,57 @@
+"""FL: feedback linearization on all six loops (eq. 56-61 for position and attitude).
+
+The paper gives no gains for it.  They are chosen so that every FL loop has closed-loop poles
+that the paper's own gains give the same loop in one of the other two methods:
+
+* position ``(x, y, z)``: Table 2's PD gains ``kP = (2, 2, 2)``, ``kD = (2, 2, 3)`` - the outer
+  loop of CBFL is already feedback linearization (poles ``-1 +- 1j`` in x, y; ``-1, -2`` in z);
+* attitude ``(phi, theta, psi)``: the PD gains equivalent to Table 2's backstepping gains,
+  ``kP = 1 + c1 c2``, ``kD = c1 + c2`` with ``(c1, c2) = (4, 4), (3, 3), (4, 4)``:
+  ``kP = (17, 10, 17)``, ``kD = (8, 6, 8)`` (poles ``-4 +- 1j``, ``-3 +- 1j``, ``-4 +- 1j``).
+
+So FL pairs CBFL's outer loop with BS's inner loop; the three methods differ only in gains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from birotor.controllers.base import register
+from birotor.controllers.cascade import CascadeController, Law, LoopOptions
+from birotor.controllers.laws import check_hurwitz
+
+F3 = tuple[float, float, float]
+
+
+@dataclasses.dataclass(frozen=True)
+class FLGains(LoopOptions):
+    """PD(+I) gains of eq. (57) for position (``kp, kd, ki``) and attitude (``*_att``)."""
+
+    kp: F3 = (2.0, 2.0, 2.0)
+    kd: F3 = (2.0, 2.0, 3.0)
+    ki: F3 = (0.0, 0.0, 0.0)
+    kp_att: F3 = (17.0, 10.0, 17.0)
+    kd_att: F3 = (8.0, 6.0, 8.0)
+    ki_att: F3 = (0.0, 0.0, 0.0)
+
+    def validate(self, source: str) -> None:
+        check_hurwitz(source, self.kp, self.kd, self.ki)
+        check_hurwitz(source, self.kp_att, self.kd_att, self.ki_att, axes=("phi", "theta", "psi"))
+        self.check_options(source)
+
+
+@register("fl")
+class FeedbackLinearization(CascadeController):
+    """Feedback-linearization tracking controller on position and attitude (section 4.3)."""
+
+    gains_class = FLGains
+
+    @property
+    def outer_laws(self) -> tuple[Law, Law, Law]:
+        g = self.gains
+        return tuple(Law("fl", g.kp[i], g.kd[i], g.ki[i]) for i in range(3))  # type: ignore[return-value]
+
+    @property
+    def inner_laws(self) -> tuple[Law, Law, Law]:
+        g = self.gains
+        return tuple(Law("fl", g.kp_att[i], g.kd_att[i], g.ki_att[i]) for i in range(3))  # type: ignore[return-value]
