@@ -323,8 +323,8 @@ def main(argv: list[str] | None = None) -> int:
             note=f"{t_run / n_steps * 1e6:.2f} us/step")
     t_sim, res = best_of(3, birotor.simulate, ctrl, ref, cfg)
     tab.add("birotor.simulate() wall, compiled (best of 3)", t_sim, n_steps, rate_jax,
-            note=f"incl. {t_sim - t_run:.3f} s to NumPy + metrics; status "
-                 f"{res.status_enum().name}")
+            note=f"minus run = {t_sim - t_run:+.3f} s (to NumPy + metrics, within noise); "
+                 f"status {res.status_enum().name}")
     if "batched" not in inspect.signature(_compiled).parameters:
         # for comparison: the same single run without vmap/padding, plain jit(run)
         f1 = jax.jit(bsim._make_run(ctrl, ref, cfg))

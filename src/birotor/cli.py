@@ -82,6 +82,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="recorded in run.json (runs are deterministic)")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r = sub.add_parser("reproduce", help="reproduce the paper's figures, Table 4 and a report")
+    r._sub = "reproduce"  # type: ignore[attr-defined]
+    r.add_argument("--out", default="results", metavar="DIR", help="output folder (results)")
+    r.add_argument("--list", action="store_true", help="list what can be reproduced and exit")
+    r.add_argument("--only", action="append", metavar="ITEM",
+                   help="reproduce only these items (e.g. table4, fig12 or 12; comma-separated)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     return p
 
 
@@ -123,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "simulate":
             return cmd_simulate(args, argv)
-        if args.command == "reproduce":  # added by the reproduction module
+        if args.command == "reproduce":
             from birotor.report.reproduce import cmd_reproduce
 
             return cmd_reproduce(args)

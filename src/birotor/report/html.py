@@ -1,0 +1,176 @@
+"""The self-contained reproduction report: one HTML page, figures embedded, no network needed."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+from typing import Any
+
+from birotor.report.table4 import (
+    CONTROLLER_ORDER,
+    CONTROLLER_TITLES,
+    PAPER_TABLE4,
+    _fmt,
+    ex_bound_text,
+    status_note,
+)
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1100px;margin:2em auto;
+padding:0 1em;color:#222;line-height:1.45}
+h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.8em}
+table{border-collapse:collapse;font-size:.85em;margin:.8em 0}
+th,td{border:1px solid #bbb;padding:.3em .5em;text-align:right}th{background:#f0f0f0}
+td:first-child,th:first-child{text-align:left}
+.fail{color:#a00}.ok{color:#070}figure{margin:1.5em 0}figcaption{font-size:.9em;color:#444}
+img{max-width:100%;border:1px solid #eee}pre{background:#f7f7f7;padding:.6em;overflow-x:auto;
+font-size:.8em}details{margin:.4em 0}code{background:#f3f3f3;padding:0 .2em}
+"""
+
+
+def _esc(x: Any) -> str:
+    return html.escape(str(x))
+
+
+def _table4_html(rows: list[dict[str, Any]]) -> str:
+    head = "<tr><th rowspan=2>Integral</th>" + "".join(
+        f"<th colspan=4>{_esc(CONTROLLER_TITLES[c])}</th>" for c in CONTROLLER_ORDER) + "</tr>"
+    head += "<tr>" + "<th>ours</th><th>ours (bounded)</th><th>paper</th><th>diff</th>" * 3 + "</tr>"
+    body = []
+    for r in rows:
+        cells = [f"<td>{_esc(r['label'])}</td>"]
+        for c in CONTROLLER_ORDER:
+            for v in ("strict", "bounded"):
+                val = r.get(f"{c}_{v}")
+                note = status_note(r, c, v)
+                cls = ' class="fail"' if note.startswith(" (") and "sat." not in note else ""
+                cells.append(f"<td{cls}>{'—' if val is None else _esc(_fmt(val) + note)}</td>")
+            cells.append(f"<td>{_esc(_fmt(r[f'{c}_paper']))}</td>")
+            rel = r.get(f"{c}_rel")
+            failed = r.get(f"{c}_strict_status") not in (None, "ok", "saturated")
+            cells.append(f"<td>{'—' if rel is None or failed else f'{100 * rel:+.1f} %'}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table>{head}{''.join(body)}</table>"
+
+
+def _runs_html(summary: dict[str, Any]) -> str:
+    rows = []
+    for k, r in summary["runs"].items():
+        cls = "fail" if r["failed"] else "ok"
+        m = r["metrics"]
+        rows.append(
+            f"<tr><td>{_esc(k)}</td><td class={cls}>{_esc(r['status'])}</td>"
+            f"<td>{r['end_time']:.3f}</td><td>{r['saturated_steps']}</td>"
+            f"<td>{_fmt(m['int_e_sq'])}</td><td>{m['final_position_error']:.4g}</td>"
+            f"<td>{_esc(r['reason'])}</td></tr>")
+    return ("<table><tr><th>run (scenario-variant-controller)</th><th>status</th><th>end time [s]"
+            "</th><th>saturated steps</th><th>∫e² dt</th><th>final error [m]</th><th>reason</th>"
+            "</tr>" + "".join(rows) + "</table>")
+
+
+def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> list[str]:
+    """Paragraphs (HTML) of the honest discussion, with the numbers of this run."""
+    runs = summary["runs"]
+    par: list[str] = []
+    if rows is not None:
+        rel = {r["metric"]: r.get("cbfl_rel") for r in rows}
+        ours_ex = next(r["cbfl_strict"] for r in rows if r["metric"] == "int_ex_sq")
+        good = [k for k in ("int_u1_sq", "int_u2_sq", "int_ey_sq", "int_ez_sq")
+                if rel.get(k) is not None]
+        txt = ", ".join(f"{k.replace('int_', '∫').replace('_sq', '²')} {100 * rel[k]:+.1f} %"
+                        for k in good)
+        cfg = summary["configs"].get("paraboloid-strict-cbfl", {}).get("controller", {})
+        kp, kd = cfg.get("kp", [2.0])[0], cfg.get("kd", [2.0])[0]
+        J, sentence = ex_bound_text(kp, kd, -1.25)
+        par.append(
+            "<b>CBFL against Table 4.</b> With the printed gains, our CBFL integrals of u1², u2², "
+            f"e_y² and e_z² differ from the paper's by {txt}. Our ∫e_x² dt is "
+            f"{_fmt(ours_ex)} against the paper's {PAPER_TABLE4['int_ex_sq']['cbfl']}: "
+            f"{_esc(sentence)} Our value sits above that linear figure ({J:.3f}) because the "
+            "vehicle starts level and must first pitch to its hover attitude, and the forward "
+            "thrust u1 that pitches it also pushes it along x. The paper's entry is not reachable "
+            "with its own x gains (docs/errata.md, E12).")
+    strict_fail = [k for k, r in runs.items() if "-strict-" in k and r["failed"]]
+    if strict_fail:
+        lst = ", ".join(f"{k} ({runs[k]['status']} at {runs[k]['end_time']:.2f} s)"
+                        for k in strict_fail)
+        par.append(
+            "<b>Backstepping and feedback linearization with the paper's gains do not complete "
+            f"the flights in our model:</b> {_esc(lst)}. In both, the outer loop asks for more "
+            "than the vehicle can give within a second of the start: from 10 m of initial error "
+            "the demanded vertical force u_z turns negative (the vehicle would have to pull itself "
+            "down) or the roll and pitch commands run towards 90°, and eq. (53)-(55) have no "
+            "solution. Backstepping's Table 2 gains make the altitude loop (poles -3, -3) as fast "
+            "as the pitch loop (poles -3 ± 1j), so the cascade has no separation of time scales; "
+            "CBFL's inner loop (poles -5.5 ± 0.87j) is about twice as fast as BS's. The paper "
+            "reports all three completing and does not say how it handled such demands.")
+    bounded = {k: r for k, r in runs.items() if "-bounded-" in k}
+    if bounded:
+        lst = ", ".join(f"{k.split('-')[-1]}: {r['status']}, ∫e² = {_fmt(r['metrics']['int_e_sq'])}"
+                        for k, r in bounded.items())
+        par.append(
+            "<b>With bounded commands</b> (roll/pitch commands limited to 0.5 rad and a thrust floor "
+            f"u_z ≥ 0.2 m g, which the paper does not have) on eq. (91): {_esc(lst)}. These runs "
+            "are saturated by construction during the first seconds; they show the ranking the "
+            "controllers reach when their demands are kept realisable.")
+    done = {k.split("-")[-1]: r for k, r in runs.items() if k.startswith("paraboloid-strict-")
+            and not r["failed"]}
+    if len(done) > 1:
+        best = min(done, key=lambda c: done[c]["metrics"]["int_e_sq"])
+        par.append(f"<b>Which controller is best?</b> Among the completed eq. (91) runs with the paper's "
+                   f"gains, {CONTROLLER_TITLES[best]} has the smallest ∫e² dt.")
+    elif len(done) == 1:
+        par.append("<b>Which controller is best?</b> With the paper's gains only "
+                   f"{CONTROLLER_TITLES[next(iter(done))]} completes eq. (91) in our model, so the "
+                   "paper's claim that CBFL beats the other two cannot be checked on equal terms; "
+                   "the bounded variant above compares them where all three complete.")
+    par.append(
+        "<b>Where the model differs from the printed equations.</b> We integrate the equations of "
+        "motion derived from Euler's equation with the full inertia of eq. (8) and the rotor momentum; "
+        "several printed signs disagree with that derivation (eq. 1, 21, 23, 29, 39, 46, 47) and eq. (33) "
+        "has a dimensional slip; each departure is listed in docs/errata.md with the test that shows it. "
+        "Friction coefficients are zero (the paper gives none). The ADAMS co-simulation is not "
+        "reproduced: Fig. 7 shows our model alone on the eq. (89) circle. The algebraic loop between "
+        "eq. (62)-(64) and eq. (85) is solved exactly at every step (Newton), and the commanded "
+        "angles' derivatives are neglected, as eq. (83)-(88) print them; the feedback-linearization "
+        "gains are ours (the paper gives none: docs/controllers.md).")
+    return par
+
+
+def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]] | None,
+                 fig_files: dict[str, list[Path]], results: dict[Any, Any]) -> Path:
+    """Write the report page; figures are embedded as base64 PNG (no external URL)."""
+    from birotor.report.reproduce import FIGURES, ITEMS
+
+    parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>birotor: "
+             f"reproduction of 'Lyapunov-Based Tracking Control of a Bi-Rotor'</title>"
+             f"<style>{CSS}</style></head><body>",
+             "<h1>Reproduction of <i>Lyapunov-Based Tracking Control of a Bi-Rotor</i></h1>",
+             f"<p>Generated by <code>birotor reproduce</code> in {summary['elapsed_s']:.0f} s. Items: "
+             f"{_esc(', '.join(summary['items']))}. All runs start at rest at the origin and fly 50 s at "
+             "1 kHz with the paper's gains (Table 2, 3) on the Table 1 vehicle.</p>"]
+    parts.append("<h2>Discussion</h2>" + "".join(f"<p>{p}</p>" for p in discussion(summary, rows)))
+    if rows is not None:
+        parts.append("<h2>Table 4</h2><p>Integrals over the paraboloid-hyperbolic flight of eq. (91). "
+                     "<i>ours</i>: the paper's gains, no limits; <i>bounded</i>: the same gains with "
+                     "roll/pitch commands within 0.5 rad and u_z ≥ 0.2 m g; <i>diff</i>: (ours − paper)/"
+                     "paper for runs that completed.</p>" + _table4_html(rows))
+    parts.append("<h2>Runs</h2>" + _runs_html(summary))
+    if fig_files:
+        parts.append("<h2>Figures</h2>")
+        for it, files in fig_files.items():
+            png = next(p for p in files if p.suffix == ".png")
+            data = base64.b64encode(png.read_bytes()).decode("ascii")
+            parts.append(f"<figure id={it}><img alt='{_esc(ITEMS[it])}' src='data:image/png;base64,"
+                         f"{data}'><figcaption>{_esc(FIGURES[it][2])} (files: figures/{it}.png, "
+                         f"figures/{it}.svg)</figcaption></figure>")
+    parts.append("<h2>Resolved configurations and versions</h2>")
+    parts.append(f"<pre>{_esc(json.dumps(summary['versions'], indent=2))}</pre>")
+    for k, cfg in summary["configs"].items():
+        parts.append(f"<details><summary>{_esc(k)}</summary><pre>"
+                     f"{_esc(json.dumps(cfg, indent=2, default=str))}</pre></details>")
+    parts.append("</body></html>\n")
+    path.write_text("".join(parts), encoding="utf-8")
+    return path
