@@ -80,6 +80,7 @@ class CompileLog:
         key = self.EVENTS.get(event)
         if key:
             self.totals[key] = self.totals.get(key, 0.0) + duration
+            self.totals[key + "_max"] = max(self.totals.get(key + "_max", 0.0), duration)
 
     def take(self) -> dict[str, float]:
         out, self.totals = self.totals, {}
@@ -357,8 +358,11 @@ def main(argv: list[str] | None = None) -> int:
         t_c, _ = timed(lambda fb=fb, bargs=bargs: fb.lower(*bargs).compile())
         log.take()
         t_b, rb = timed(birotor.simulate_batch, ctrl, ref, cfg_b, None, x0b)
-        recompiled = log.take().get("compile", 0.0)
-        recompiled = recompiled if recompiled > 0.5 else 0.0  # ignore tiny eager-op compiles
+        # a compile of the simulation itself takes seconds; eager padding/slicing ops take ms
+        ev_b = log.take()
+        recompiled = ev_b.get("compile_max", 0.0)
+        recompiled = recompiled if recompiled > 0.5 else 0.0
+        small = ev_b.get("compile", 0.0) - recompiled
         if recompiled and n * cfg_b.n_steps <= 10**8:  # warm-up missed: time it again, cached
             del rb
             t_b, rb = timed(birotor.simulate_batch, ctrl, ref, cfg_b, None, x0b)
@@ -373,7 +377,9 @@ def main(argv: list[str] | None = None) -> int:
                      f"{e_sq.max():.4g}" + (f"; RECOMPILED in the timed call ({recompiled:.1f} s)"
                                             if recompiled > 0 else "")
                      + (f"; timed twice (1st call compiled, {-recompiled:.1f} s)"
-                        if recompiled < 0 else ""))
+                        if recompiled < 0 else "")
+                     + (f"; incl. {small:.2f} s compiling small eager ops (batch padding)"
+                        if small > 0.05 else ""))
         del rb
 
     # 3. / 4. scalar baselines ---------------------------------------------------------------------

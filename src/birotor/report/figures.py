@@ -3,7 +3,8 @@
 Each figure function takes ``runs``: controller name -> :class:`~birotor.simulate.Result` of one
 scenario, and returns the matplotlib figure.  Angles are plotted in degrees (labels only); the
 position error is ``e = x - x_r`` as in the paper's Fig. 12.  A run that stopped early is drawn
-up to where it stopped, with a cross at its end and its status in the legend.
+up to where it stopped, with a cross at its end and its status in the legend; where the
+reproduction has it, the same controller with bounded commands is drawn beside it (dotted).
 """
 
 from __future__ import annotations
@@ -20,8 +21,11 @@ import numpy as np  # noqa: E402
 
 from birotor.simulate import Result  # noqa: E402
 
-STYLE = {"cbfl": ("C0", "-"), "bs": ("C3", "--"), "fl": ("C2", "-.")}
-NAMES = {"cbfl": "CBFL", "bs": "Backstepping", "fl": "Feedback linearization"}
+STYLE = {"cbfl": ("C0", "-"), "bs": ("C3", "--"), "fl": ("C2", "-."),
+         "bs (bounded)": ("C1", ":"), "fl (bounded)": ("C4", ":")}
+NAMES = {"cbfl": "CBFL", "bs": "Backstepping", "fl": "Feedback linearization",
+         "bs (bounded)": "Backstepping, bounded commands",
+         "fl (bounded)": "Feedback linearization, bounded commands"}
 
 
 def _label(name: str, res: Result) -> str:

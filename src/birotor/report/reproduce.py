@@ -84,6 +84,8 @@ def needed_runs(items: list[str]) -> list[tuple[str, str, str]]:
         else:
             sc = FIGURES[it][0]
             new = [(sc, "strict", c) for c in SCENARIOS[sc][1]]
+            # bounded runs too, drawn for the controllers whose strict run stops early
+            new += [(sc, "bounded", c) for c in SCENARIOS[sc][1] if c != "cbfl"]
         runs += [r for r in new if r not in runs]
     return runs
 
@@ -153,6 +155,9 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
             continue
         sc, kind, title = FIGURES[it]
         runs = {c: results[(sc, "strict", c)][1] for c in SCENARIOS[sc][1]}
+        for c in SCENARIOS[sc][1]:
+            if runs[c].status_enum().failed and (sc, "bounded", c) in results:
+                runs[f"{c} (bounded)"] = results[(sc, "bounded", c)][1]
         fig_files[it] = F.save(F.KINDS[kind](runs, title), out / "figures", it)
         bar.advance(f"{it}")
 

@@ -1,0 +1,308 @@
+"""The paper's controllers (section 4): gain conditions, laws, Lyapunov decrease, tracking.
+
+Eq. (61) and the positivity of the backstepping gains are enforced when a controller is built;
+the shared laws are checked against eq. (48)-(55) and (84); the inner loop's Lyapunov functions
+(eq. 78, 82 and ``z^T P z`` for FL) are checked to decrease on the exact model; and each
+controller is flown on the paper's paths, eq. (90) and (91).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import birotor
+from birotor.allocation import actuators_from_inputs, rotor_momentum_from_inputs
+from birotor.cli import main
+from birotor.controllers.cascade import Law, apply_law, hover_inputs, lyapunov_matrix
+from birotor.controllers.laws import attitude_commands, backstep, fl_acceleration
+from birotor.conventions import Inputs, State
+from birotor.dynamics import (
+    coefficients,
+    rotation_matrix,
+    rotational_drift,
+    torques_from_torque_inputs,
+)
+from birotor.simulate import SimConfig, Status, rk4_step, simulate
+
+BOUNDED = {"max_tilt_cmd": 0.5, "min_thrust": 0.2}
+LONG = SimConfig(duration=50.0, log_every=10)
+
+
+# --- eq. (61) and the sign of the backstepping gains ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("name", "params", "axis"),
+    [
+        ("cbfl", {"kp": [2.0, -1.0, 2.0]}, "y"),  # s^2 + 2 s - 1: a root at +0.41
+        ("fl", {"kd_att": [8.0, -6.0, 8.0]}, "theta"),  # s^2 - 6 s + 10: roots 3 +- 1j
+        ("cbfl", {"kp": [1.0, 2.0, 2.0], "kd": [1.0, 2.0, 3.0], "ki": [5.0, 0.0, 0.0]}, "x"),
+        ("fl", {"kp": [1.0, 2.0, 2.0], "kd": [1.0, 2.0, 3.0], "ki": [5.0, 0.0, 0.0]}, "x"),
+    ],
+)
+def test_eq61_hurwitz_refused(vehicle, name, params, axis):
+    """Gains whose eq. (61) polynomial has a root with Re >= 0 are refused, with the roots."""
+    with pytest.raises(birotor.ConfigError) as exc:
+        birotor.make_controller(name, vehicle, params)
+    msg = str(exc.value)
+    assert "not Hurwitz" in msg and "roots" in msg and "eq. (61)" in msg
+    assert f"axis {axis}" in msg
+    # the reported roots are those of eq. (61): at least one in the closed right half-plane
+    txt = msg.split("roots ")[1].rstrip(")")
+    roots = [complex(r.replace(" ", "")) for r in txt.split(", ")]
+    assert any(r.real >= 0 for r in roots)
+    assert "\n" not in msg
+
+
+def test_eq61_hurwitz_refused_ki_routh(vehicle):
+    """kD kP > kI is the Routh condition of eq. (61): just above it passes, just below fails."""
+    ok = {"kp": [1.0, 2.0, 2.0], "kd": [1.0, 2.0, 3.0], "ki": [0.9, 0.0, 0.0]}
+    birotor.make_controller("cbfl", vehicle, ok)
+    bad = dict(ok, ki=[1.1, 0.0, 0.0])
+    with pytest.raises(birotor.ConfigError, match="not Hurwitz"):
+        birotor.make_controller("cbfl", vehicle, bad)
+
+
+def test_eq61_hurwitz_refused_by_cli(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
+    out = tmp_path / "run"
+    code = main(["simulate", "--set", "controller.kp=[2,-1,2]", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("birotor: error:")
+    assert "not Hurwitz" in err and "roots" in err and "Traceback" not in err
+    assert not (out / "timeseries.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("name", "c", "index"),
+    [
+        ("bs", [0.5, 2.0, 0.5, 2.0, 3.0, 0.0, 4.0, 4.0, 3.0, 3.0, 4.0, 4.0], 5),
+        ("bs", [0.5, 2.0, 0.5, 2.0, 3.0, 3.0, 4.0, 4.0, 3.0, 3.0, -4.0, 4.0], 10),
+        ("cbfl", [5.0, 6.0, -5.0, 6.0, 5.0, 6.0], 2),
+    ],
+)
+def test_backstepping_gains_must_be_positive(vehicle, name, c, index):
+    with pytest.raises(birotor.ConfigError) as exc:
+        birotor.make_controller(name, vehicle, {"c": c})
+    msg = str(exc.value)
+    assert "must be positive" in msg and f"c[{index}]" in msg and repr(c[index]) in msg
+
+
+# --- the laws ---------------------------------------------------------------------------------
+
+
+def _thrust_vector(phi, theta, psi, u2):
+    R = rotation_matrix(phi, theta, psi)
+    return np.stack([np.asarray(u2 * R[i][2]) for i in range(3)])
+
+
+def test_eq52_sign_of_uy_term(rng):
+    """Eq. (51)-(55) invert eq. (48)-(50) exactly with ``u_x sin psi - u_y cos psi``.
+
+    The printed eq. (52)/(54) (``+ u_y cos psi``) flips the roll command whenever
+    ``u_y cos psi`` is not zero (errata E7); it is not a question of ``psi != 0`` only.
+    """
+    n = 200
+    ux = rng.uniform(-20.0, 20.0, n)
+    uy = rng.uniform(-20.0, 20.0, n)
+    uz = rng.uniform(10.0, 80.0, n)
+    psi = rng.uniform(-np.pi, np.pi, n)
+    ac = attitude_commands(jnp.asarray(ux), jnp.asarray(uy), jnp.asarray(uz), jnp.asarray(psi))
+    assert not np.any(np.asarray(ac.singular)) and not np.any(np.asarray(ac.limited))
+    f = _thrust_vector(ac.phi, ac.theta, psi, ac.u2)
+    np.testing.assert_allclose(f, np.stack([ux, uy, uz]), rtol=1e-12, atol=1e-12 * 80.0)
+
+    # the printed formula
+    theta_p = np.arctan((ux * np.cos(psi) + uy * np.sin(psi)) / uz)  # eq. (53)
+    phi_p = np.arctan(np.cos(theta_p) * (ux * np.sin(psi) + uy * np.cos(psi)) / uz)  # eq. (54)
+    u2_p = uz / (np.cos(phi_p) * np.cos(theta_p))  # eq. (55)
+    np.testing.assert_allclose(theta_p, np.asarray(ac.theta), rtol=1e-12, atol=1e-14)
+    f_p = _thrust_vector(phi_p, theta_p, psi, u2_p)
+    miss = np.linalg.norm(f_p - np.stack([ux, uy, uz]), axis=0)
+    big = np.abs(uy * np.cos(psi)) > 1.0
+    assert big.sum() > 100
+    assert np.all(miss[big] > 0.1)
+    # at psi = 0 the printed roll command is the corrected one with the opposite sign
+    ac0 = attitude_commands(jnp.asarray(ux), jnp.asarray(uy), jnp.asarray(uz), 0.0)
+    th0 = np.arctan(ux / uz)
+    np.testing.assert_allclose(np.asarray(ac0.phi), -np.arctan(np.cos(th0) * uy / uz), rtol=1e-12)
+
+
+def test_eq84_backstepping_is_pd(rng):
+    """Expanding eq. (84): backstepping ``(c1, c2)`` is PD with ``kP = 1 + c1 c2``, ``kD = c1 + c2``."""
+    n = 500
+    x, xd, r, rd, rdd = (rng.normal(scale=s, size=n) for s in (3.0, 2.0, 3.0, 2.0, 5.0))
+    c1, c2 = rng.uniform(0.1, 10.0, n), rng.uniform(0.1, 10.0, n)
+    bs = backstep(x, xd, r, rd, rdd, c1, c2)
+    pd = fl_acceleration(r - x, rd - xd, 0.0, rdd, 1.0 + c1 * c2, c1 + c2, 0.0)
+    scale = np.abs(rdd) + (1 + c1 * c2) * np.abs(r - x) + (c1 + c2) * np.abs(rd - xd)
+    np.testing.assert_allclose(np.asarray(bs.acc), np.asarray(pd), rtol=1e-12,
+                               atol=0.0, err_msg="eq. (84) expanded")
+    assert np.all(np.abs(np.asarray(bs.acc) - np.asarray(pd)) <= 1e-13 * scale)
+    # and the Lyapunov functions of eq. (69) and (78)
+    e1, e2 = r - x, xd - rd - c1 * (r - x)
+    np.testing.assert_allclose(np.asarray(bs.W), 0.5 * e1**2, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(bs.V), 0.5 * (e1**2 + e2**2), rtol=1e-12)
+
+
+# --- eq. (78)-(82): the inner loop's Lyapunov functions on the exact model --------------------
+
+
+def _inner_loop_run(v, laws, x0, cmd, n_steps, dt=1e-3):
+    """Regulate the attitude to a constant ``cmd`` with the cascade's inner loop, exactly.
+
+    The same computation as :meth:`CascadeController.step` with ``u2 = m g``, zero command
+    derivatives and the rotor momentum of the inputs being applied (a fixed point, so the drift
+    ``F(X)`` is cancelled exactly).  Returns ``V`` and the ``V'`` the proof predicts, per axis
+    and per step, and the largest fixed-point residual of ``sigma``.
+    """
+    co = coefficients(v)
+    Ps = [lyapunov_matrix(w) if w.kind == "fl" else None for w in laws]
+    u2 = v.m * v.g
+    zero = 0.0
+
+    def control(s, sigma):
+        dr = rotational_drift(s, sigma[0], sigma[1], co, v)
+        out = [apply_law(laws[i], Ps[i], a, ad, cmd[i], zero, zero, zero)
+               for i, (a, ad) in enumerate(((s.phi, s.phi_dot), (s.theta, s.theta_dot),
+                                            (s.psi, s.psi_dot)))]
+        (acc_phi, V_phi), (acc_theta, V_theta), (acc_psi, V_psi) = out
+        u1 = (v.xc * u2 + (acc_theta - dr.f_theta) / co.a10) / v.zc  # eq. (85)
+        u3, u4 = torques_from_torque_inputs(acc_phi - dr.f_phi, acc_psi - dr.f_psi, v)  # (83, 87)
+        return Inputs(u1, u2 + 0.0 * u1, u3, u4), (V_phi, V_theta, V_psi)
+
+    def vdot(s):
+        """V' of eq. (82) (``bs``) or ``-|z|^2`` (``fl``) at ``s``."""
+        res = []
+        for i, (a, ad) in enumerate(((s.phi, s.phi_dot), (s.theta, s.theta_dot),
+                                     (s.psi, s.psi_dot))):
+            w = laws[i]
+            e = cmd[i] - a
+            if w.kind == "bs":
+                e2 = ad - w.a * e
+                res.append(-w.a * e * e - w.b * e2 * e2)
+            else:
+                res.append(-(e * e + ad * ad))
+        return tuple(res)
+
+    def step(carry, _):
+        s, sigma = carry
+        for _ in range(30):  # fixed point: sigma of the inputs that use sigma
+            u, V = control(s, sigma)
+            sigma_new = rotor_momentum_from_inputs(u, v)
+            sigma, dsig = sigma_new, jnp.maximum(jnp.abs(sigma_new[0] - sigma[0]),
+                                                 jnp.abs(sigma_new[1] - sigma[1]))
+        u, V = control(s, sigma)
+        s_new = rk4_step(s, actuators_from_inputs(u, v), v, dt)
+        return (s_new, sigma), (jnp.stack(V), jnp.stack(vdot(s)), dsig)
+
+    s0 = State(*(jnp.asarray(c, dtype=float) for c in x0))
+    sigma0 = rotor_momentum_from_inputs(hover_inputs(v), v)
+    run = jax.jit(lambda s, sg: jax.lax.scan(step, (s, sg), None, length=n_steps)[1])
+    V, Vd, dsig = run(s0, sigma0)
+    return np.asarray(V), np.asarray(Vd), float(np.max(dsig))
+
+
+X0_ATT = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.3, 0.5, -0.2, -0.3, 0.4, 0.2)
+CMD_ATT = (0.0, -0.1, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("laws", "n_steps"),
+    [
+        ((Law("bs", 5.0, 6.0),) * 3, 3500),  # CBFL's c = (5, 6, 5, 6, 5, 6)
+        ((Law("fl", 17.0, 8.0),) * 3, 5000),  # FL with kP = 17, kD = 8 on every axis
+    ],
+    ids=["bs-eq82", "fl-zPz"],
+)
+def test_eq82_lyapunov_decreases_inner_loop(vehicle, laws, n_steps):
+    """``V_i`` of eq. (78) (or ``z^T P z``) decreases at every step and as eq. (82) predicts."""
+    dt = 1e-3
+    V, Vd, dsig = _inner_loop_run(vehicle, laws, X0_ATT, CMD_ATT, n_steps, dt)
+    assert dsig < 1e-9  # the rotor momentum used in the drift is the applied one
+    for i, axis in enumerate(("phi", "theta", "psi")):
+        Vi = V[:, i]
+        assert Vi[0] > 1e-2
+        below = np.flatnonzero(Vi < 1e-12)
+        assert below.size, f"{axis}: V never fell below 1e-12 (min {Vi.min():.3g})"
+        k_end = below[0]
+        dV = np.diff(Vi[: k_end + 1])
+        assert np.all(dV < 0), f"{axis}: V increased at step {np.flatnonzero(dV >= 0)[:5]}"
+        # the discrete rate over one step against V' of eq. (82) (trapezoidal average)
+        for k in (10, 100):
+            rate = (Vi[k + 1] - Vi[k]) / dt
+            assert rate == pytest.approx(0.5 * (Vd[k, i] + Vd[k + 1, i]), rel=1e-3), axis
+            assert rate == pytest.approx(Vd[k, i], rel=0.03), axis
+
+
+# --- V_psi along closed-loop runs --------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def controllers(vehicle):
+    return {
+        (name, bounded): birotor.make_controller(name, vehicle, BOUNDED if bounded else None)
+        for name in ("cbfl", "bs", "fl") for bounded in (False, True)
+    }
+
+
+@pytest.mark.parametrize("name", ["cbfl", "bs", "fl"])
+def test_lyapunov_psi_decreases_along_tracking_runs(controllers, name):
+    """With a constant yaw reference eq. (82) (or ``V' = -|z|^2``) holds for ``psi``."""
+    x0 = np.zeros(12)
+    x0[4], x0[10] = 1.0, 0.3
+    ref = birotor.make_reference("hover", {"x": 0.0, "y": 0.0, "z": 1.0})
+    res = simulate(controllers[(name, False)], ref, SimConfig(duration=3.0), x0=x0)
+    assert res.status_enum() is Status.OK
+    V = res.info["V_psi"]
+    assert V[0] > 1e-2 and V[-1] < 1e-3 * V[0]
+    assert np.all(np.diff(V) <= 1e-12), np.flatnonzero(np.diff(V) > 1e-12)[:5]
+
+
+# --- eq. (90), (91): tracking the paper's paths from rest -------------------------------------
+
+
+def _final_error(res):
+    return float(res.metrics["final_position_error"])
+
+
+@pytest.mark.parametrize("traj", ["circle", "paraboloid"])
+def test_each_controller_tracks_circle_and_paraboloid(controllers, traj):
+    """Each controller on eq. (90)/(91) from rest at the origin (10 m from the start point).
+
+    * CBFL with the paper's gains and no limits tracks: OK, 50 s, final error < 2 cm.
+    * BS and FL without limits stop within a second as SINGULAR (their z loop asks for
+      ``u_z <= 0`` while braking the climb); with the command limits ``max_tilt_cmd = 0.5``,
+      ``min_thrust = 0.2`` they complete 50 s (SATURATED: the limits act) and track.
+    """
+    ref = birotor.make_reference(traj)
+    res = simulate(controllers[("cbfl", False)], ref, LONG)
+    assert res.status_enum() is Status.OK and float(res.end_time) == 50.0
+    assert _final_error(res) < 0.02
+    for name in ("bs", "fl"):
+        strict = simulate(controllers[(name, False)], ref, LONG)
+        assert strict.status_enum() is Status.SINGULAR, name
+        assert strict.status_enum().failed
+        assert float(strict.end_time) < 1.0, name
+        bounded = simulate(controllers[(name, True)], ref, LONG)
+        assert bounded.status_enum() is Status.SATURATED, name
+        assert float(bounded.end_time) == 50.0, name
+        assert _final_error(bounded) < 0.2, name
+        last10 = bounded.t >= 40.0
+        err = np.linalg.norm(bounded.state[last10][:, [0, 2, 4]] - bounded.ref[last10][:, :3],
+                             axis=1)
+        assert err.max() < 0.3, name
+
+
+def test_bounded_options_do_not_change_cbfl_tracking(controllers):
+    """The limits only act during the initial transient: CBFL ends where it ends without them."""
+    ref = birotor.make_reference("circle")
+    a = simulate(controllers[("cbfl", False)], ref, LONG)
+    b = simulate(controllers[("cbfl", True)], ref, LONG)
+    assert b.status_enum() is Status.SATURATED
+    assert _final_error(b) == pytest.approx(_final_error(a), rel=1e-3)
+
