@@ -27,11 +27,11 @@ State order (eq. 36)
 =====  ============  =====  ======  ========
 index  symbol        unit   frame   equation
 =====  ============  =====  ======  ========
-0      x             m      G       (6)
+0      x             m      G       (17)
 1      x_dot         m/s    G       (17)
-2      y             m      G
+2      y             m      G       (17)
 3      y_dot         m/s    G       (17)
-4      z             m      G
+4      z             m      G       (17)
 5      z_dot         m/s    G       (17)
 6      phi (roll)    rad    G->B    (1)
 7      phi_dot       rad/s  B       (9), (29)
