@@ -28,7 +28,8 @@ from birotor.dynamics import (
 from birotor.simulate import SimConfig, Status, rk4_step, simulate
 
 BOUNDED = {"max_tilt_cmd": 0.5, "min_thrust": 0.2}
-LONG = SimConfig(duration=50.0, log_every=10)
+# ``unroll=1`` only makes XLA compile faster (about half the time); results are unchanged
+LONG = SimConfig(duration=50.0, log_every=10, unroll=1)
 
 
 # --- eq. (61) and the sign of the backstepping gains ------------------------------------------
@@ -232,11 +233,16 @@ def test_eq82_lyapunov_decreases_inner_loop(vehicle, laws, n_steps):
         k_end = below[0]
         dV = np.diff(Vi[: k_end + 1])
         assert np.all(dV < 0), f"{axis}: V increased at step {np.flatnonzero(dV >= 0)[:5]}"
-        # the discrete rate over one step against V' of eq. (82) (trapezoidal average)
+        # the discrete rate over one step against V' of eq. (82) at the step's start (the
+        # inputs are held over the step, so the mismatch is O(dt): about 1 % at dt = 1 ms)
         for k in (10, 100):
             rate = (Vi[k + 1] - Vi[k]) / dt
-            assert rate == pytest.approx(0.5 * (Vd[k, i] + Vd[k + 1, i]), rel=1e-3), axis
-            assert rate == pytest.approx(Vd[k, i], rel=0.03), axis
+            assert rate == pytest.approx(Vd[k, i], rel=0.02), axis
+    # ... and it is the zero-order hold: ten times smaller at dt = 0.1 ms
+    V, Vd, _ = _inner_loop_run(vehicle, laws, X0_ATT, CMD_ATT, 200, 1e-4)
+    for k in (0, 100):
+        rate = (V[k + 1] - V[k]) / 1e-4
+        np.testing.assert_allclose(rate, Vd[k], rtol=2e-3)
 
 
 # --- V_psi along closed-loop runs --------------------------------------------------------------
@@ -256,7 +262,7 @@ def test_lyapunov_psi_decreases_along_tracking_runs(controllers, name):
     x0 = np.zeros(12)
     x0[4], x0[10] = 1.0, 0.3
     ref = birotor.make_reference("hover", {"x": 0.0, "y": 0.0, "z": 1.0})
-    res = simulate(controllers[(name, False)], ref, SimConfig(duration=3.0), x0=x0)
+    res = simulate(controllers[(name, False)], ref, SimConfig(duration=3.0, unroll=1), x0=x0)
     assert res.status_enum() is Status.OK
     V = res.info["V_psi"]
     assert V[0] > 1e-2 and V[-1] < 1e-3 * V[0]
