@@ -108,11 +108,12 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
             "reports all three completing and does not say how it handled such demands.")
     bounded = {k: r for k, r in runs.items() if "-bounded-" in k}
     if bounded:
-        lst = ", ".join(f"{k.split('-')[-1]}: {r['status']}, ∫e² = {_fmt(r['metrics']['int_e_sq'])}"
-                        for k, r in bounded.items())
+        lst = "; ".join(f"{k.split('-')[-1]} on the {k.split('-')[0]}: {r['status']}, ∫e² = "
+                        f"{_fmt(r['metrics']['int_e_sq'])}, final error "
+                        f"{r['metrics']['final_position_error']:.3g} m" for k, r in bounded.items())
         par.append(
             "<b>With bounded commands</b> (roll/pitch commands limited to 0.5 rad and a thrust floor "
-            f"u_z ≥ 0.2 m g, which the paper does not have) on eq. (91): {_esc(lst)}. These runs "
+            f"u_z ≥ 0.2 m g, which the paper does not have): {_esc(lst)}. These runs "
             "are saturated by construction during the first seconds; they show the ranking the "
             "controllers reach when their demands are kept realisable.")
     done = {k.split("-")[-1]: r for k, r in runs.items() if k.startswith("paraboloid-strict-")
