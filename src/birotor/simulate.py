@@ -217,9 +217,10 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         s_next = keep(s_new, s)
         cs_next = keep(cs_new, cs)
         # one stacked row per step (a single buffer update instead of one per quantity)
-        row = jnp.stack([t, *s, ref.p[0], ref.p[1], ref.p[2], ref.psi, *u, *act,
-                         *(jnp.asarray(info[kk], dtype=float) for kk in info_keys),
-                         jnp.asarray(alive & ~singular, dtype=float)])
+        vals = [t, *s, ref.p[0], ref.p[1], ref.p[2], ref.psi, *u, *act,
+                *(jnp.asarray(info[kk], dtype=float) for kk in info_keys),
+                jnp.asarray(alive & ~singular, dtype=float)]
+        row = jnp.stack(jax.lax.optimization_barrier(vals))
         return (s_next, cs_next, status, end_k, n_sat, acc), row
 
     def run(plant: Vehicle, x0: State) -> dict[str, Any]:

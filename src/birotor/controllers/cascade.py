@@ -28,8 +28,9 @@ Decisions on what the paper leaves open (``docs/controllers.md``):
 (a) **The algebraic loop.** ``u_x, u_y, u_z`` (eq. 62-64) contain ``u1``, which eq. (85)
     computes from ``u2``, which eq. (55) computes from ``u_x, u_y, u_z``.  With ``loop="exact"``
     (default) the scalar equation ``u1 = Phi(u1)`` is solved by Newton's method (derivative by
-    forward-mode autodiff), warm-started from the previous step's ``u1``; the residual is logged
-    as ``loop_residual``.  ``loop="previous"`` uses the previous step's ``u1`` once instead (it
+    forward-mode autodiff): to full precision at the start, then with ``loop_iterations`` (2)
+    steps per control step warm-started from the previous ``u1``; the residual is logged as
+    ``loop_residual`` (about 1e-13 N).  ``loop="previous"`` uses the previous step's ``u1`` once instead (it
     diverges within two seconds on the paper's paths: ``tests/test_simulate.py``).
 (b) **Derivatives of the commanded angles** in eq. (67): ``cmd_derivatives="neglect"`` (default,
     as eq. 83-88 print them) or ``"filter"``, a critically damped second-order command filter of
@@ -72,7 +73,7 @@ class LoopOptions:
     """
 
     loop: str = "exact"
-    loop_iterations: int = 3
+    loop_iterations: int = 2
     cmd_derivatives: str = "neglect"
     filter_bandwidth: float = 5.0
     max_tilt_cmd: float = dataclasses.field(default=math.inf, metadata={"allow_inf": True})
@@ -214,7 +215,13 @@ class CascadeController(AbstractController):
         filt = (CommandFilter(state.phi, z, state.theta, z, state.phi, state.theta)
                 if self.gains.cmd_derivatives == "filter" else None)
         sigma = rotor_momentum_from_inputs(Inputs(*(z + u for u in hov)), v)
-        return CascadeState((z, z, z), (z, z, z), z + hov.u1, sigma, filt)
+        cs = CascadeState((z, z, z), (z, z, z), z + hov.u1, sigma, filt)
+        if self.gains.loop == "exact":
+            # solve the loop at the start to full precision (from the hover guess), so that the
+            # warm-started Newton steps of every later step start next to the solution
+            u, _, _ = self._step(jnp.zeros_like(state.x), state, ref, cs, 12)
+            cs = cs._replace(u1=u.u1, sigma=rotor_momentum_from_inputs(u, v))
+        return cs
 
     def position_force(self, s: State, ref: RefSample, cs: CascadeState) -> tuple[tuple, tuple]:
         """Outer loop: ``F = m a* + gamma v (+ m g e_z)`` (eq. 57/67, 62-64) and the ``V``'s."""
@@ -232,6 +239,11 @@ class CascadeController(AbstractController):
 
     def step(
         self, t: Array, s: State, ref: RefSample, cs: CascadeState
+    ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
+        return self._step(t, s, ref, cs, self.gains.loop_iterations)
+
+    def _step(
+        self, t: Array, s: State, ref: RefSample, cs: CascadeState, n_newton: int
     ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
         g, v, dt = self.gains, self.vehicle, self.dt
         co = coefficients(v)
@@ -266,7 +278,7 @@ class CascadeController(AbstractController):
 
         u1 = cs.u1
         if g.loop == "exact":
-            for _ in range(g.loop_iterations):  # Newton on u1 - Phi(u1) = 0
+            for _ in range(n_newton):  # Newton on u1 - Phi(u1) = 0
                 phi_u1, dphi, _ = jax.jvp(realise, (u1,), (jnp.ones_like(u1),), has_aux=True)
                 u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
         new_u1, (ac, V_theta) = realise(u1)
