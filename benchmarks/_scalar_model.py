@@ -293,6 +293,26 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
             f_theta = (-a8 * (r * r - p * p) + a7 * p * r + a9 * (p * sz - r * sx)
                        - a10 * fq)
             f_psi = a13 * p * q - a5 * q * r + a3 * q * sz + a12 * q * sx + a2 * fp - a11 * fr
+            if k == 0:
+                # as CascadeController.init: solve the loop to full precision from the hover
+                # guess, then take the rotor momentum of the solved inputs
+                u1 = u1_prev
+                for _ in range(12):
+                    phi_u1, dphi, _u2, _u3, _u4, _sg = realise(
+                        u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
+                        f_phi, f_theta, f_psi)
+                    u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
+                u1c, _d, u2c, u3c, u4c, _sg = realise(
+                    u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
+                    f_phi, f_theta, f_psi)
+                u1_prev = u1c
+                o1, o2, t1, t2 = allocate(u1c, u2c, u3c, u4c)
+                sx = o1 * np.sin(t1) - o2 * np.sin(t2)
+                sz = o1 * np.cos(t1) - o2 * np.cos(t2)
+                f_phi = a5 * p * q - a6 * q * r - a3 * q * sx - a4 * q * sz - a1 * fp + a2 * fr
+                f_theta = (-a8 * (r * r - p * p) + a7 * p * r + a9 * (p * sz - r * sx)
+                           - a10 * fq)
+                f_psi = a13 * p * q - a5 * q * r + a3 * q * sz + a12 * q * sx + a2 * fp - a11 * fr
             u1 = u1_prev
             for _ in range(n_newton):
                 phi_u1, dphi, _u2, _u3, _u4, _sg = realise(

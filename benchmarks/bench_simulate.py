@@ -28,6 +28,7 @@ A "step" is one control step (1 ms of simulated time) of one trajectory.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import inspect
 import math
@@ -326,6 +327,14 @@ def main(argv: list[str] | None = None) -> int:
     tab.add("birotor.simulate() wall, compiled (best of 3)", t_sim, n_steps, rate_jax,
             note=f"minus run = {t_sim - t_run:+.3f} s (to NumPy + metrics, within noise); "
                  f"status {res.status_enum().name}")
+    # the same flight logging every 10th step (the Table 4 integrals still use every step)
+    cfg10 = dataclasses.replace(cfg, log_every=10)
+    fn10, fargs10, _ = single_run(ctrl, ref, cfg10)
+    jax.block_until_ready(fn10(*fargs10))
+    t_run10, _ = best_of(3, lambda: jax.block_until_ready(fn10(*fargs10)))
+    tab.add("run, compiled, log_every=10 (best of 3)", t_run10, n_steps, rate_jax,
+            note=f"{t_run10 / n_steps * 1e6:.2f} us/step; logging every step costs "
+                 f"{(t_run - t_run10) / n_steps * 1e6:.2f} us/step")
     if "batched" not in inspect.signature(_compiled).parameters:
         # for comparison: the same single run without vmap/padding, plain jit(run)
         f1 = jax.jit(bsim._make_run(ctrl, ref, cfg))
