@@ -251,6 +251,28 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
         return x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd
 
     @deco
+    def drift(p, q, r, sx, sz):
+        """Rows 8, 10, 12 of F(X) (dynamics.rotational_drift); they do not depend on u1."""
+        fp = gphi * p * abs(p)
+        fq = gth * q * abs(q)
+        fr = gpsi * r * abs(r)
+        f_phi = a5 * p * q - a6 * q * r - a3 * q * sx - a4 * q * sz - a1 * fp + a2 * fr
+        f_theta = -a8 * (r * r - p * p) + a7 * p * r + a9 * (p * sz - r * sx) - a10 * fq
+        f_psi = a13 * p * q - a5 * q * r + a3 * q * sz + a12 * q * sx + a2 * fp - a11 * fr
+        return f_phi, f_theta, f_psi
+
+    @deco
+    def newton(u1, n, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
+               f_phi, f_theta, f_psi):
+        """n Newton steps on u1 - Phi(u1) = 0 (decision (a)), then the realised inputs."""
+        for _ in range(n):
+            phi_u1, dphi, _u2, _u3, _u4, _sg = realise(
+                u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd, f_phi, f_theta, f_psi)
+            u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
+        return realise(u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
+                       f_phi, f_theta, f_psi)
+
+    @deco
     def flight(x0):
         x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd = x0
         # controller init: hover inputs and their actuators
@@ -282,46 +304,19 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
             sp = np.sin(ps)
             sx = o1 * np.sin(t1) - o2 * np.sin(t2)
             sz = o1 * np.cos(t1) - o2 * np.cos(t2)
-            # rotational drift, rows 8, 10, 12 of F(X) (does not depend on u1)
-            p = phd
-            q = thd
-            r = psd
-            fp = gphi * p * abs(p)
-            fq = gth * q * abs(q)
-            fr = gpsi * r * abs(r)
-            f_phi = a5 * p * q - a6 * q * r - a3 * q * sx - a4 * q * sz - a1 * fp + a2 * fr
-            f_theta = (-a8 * (r * r - p * p) + a7 * p * r + a9 * (p * sz - r * sx)
-                       - a10 * fq)
-            f_psi = a13 * p * q - a5 * q * r + a3 * q * sz + a12 * q * sx + a2 * fp - a11 * fr
+            f_phi, f_theta, f_psi = drift(phd, thd, psd, sx, sz)
+            args = (Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd)
             if k == 0:
-                # as CascadeController.init: solve the loop to full precision from the hover
-                # guess, then take the rotor momentum of the solved inputs
-                u1 = u1_prev
-                for _ in range(12):
-                    phi_u1, dphi, _u2, _u3, _u4, _sg = realise(
-                        u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
-                        f_phi, f_theta, f_psi)
-                    u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
-                u1c, _d, u2c, u3c, u4c, _sg = realise(
-                    u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
-                    f_phi, f_theta, f_psi)
+                # as CascadeController.init: the loop solved to full precision from the hover
+                # guess, then the rotor momentum of the solved inputs
+                u1c, _d, u2c, u3c, u4c, _sg = newton(u1_prev, 12, *args, f_phi, f_theta, f_psi)
                 u1_prev = u1c
                 o1, o2, t1, t2 = allocate(u1c, u2c, u3c, u4c)
                 sx = o1 * np.sin(t1) - o2 * np.sin(t2)
                 sz = o1 * np.cos(t1) - o2 * np.cos(t2)
-                f_phi = a5 * p * q - a6 * q * r - a3 * q * sx - a4 * q * sz - a1 * fp + a2 * fr
-                f_theta = (-a8 * (r * r - p * p) + a7 * p * r + a9 * (p * sz - r * sx)
-                           - a10 * fq)
-                f_psi = a13 * p * q - a5 * q * r + a3 * q * sz + a12 * q * sx + a2 * fp - a11 * fr
-            u1 = u1_prev
-            for _ in range(n_newton):
-                phi_u1, dphi, _u2, _u3, _u4, _sg = realise(
-                    u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
-                    f_phi, f_theta, f_psi)
-                u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
-            u1c, _d, u2c, u3c, u4c, singular = realise(
-                u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
-                f_phi, f_theta, f_psi)
+                f_phi, f_theta, f_psi = drift(phd, thd, psd, sx, sz)
+            u1c, _d, u2c, u3c, u4c, singular = newton(u1_prev, n_newton, *args,
+                                                      f_phi, f_theta, f_psi)
             u1_prev = u1c
             eix = eix + dt * (xr - x)
             eiy = eiy + dt * (yr - y)

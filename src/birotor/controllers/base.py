@@ -46,6 +46,16 @@ class AbstractController(abc.ABC):
         self.dt = float(dt)
         self.check(vehicle)
 
+    def _key(self) -> tuple:
+        return (type(self), self.vehicle, self.gains, self.dt)
+
+    def __eq__(self, other: object) -> bool:
+        """Controllers with the same class, vehicle, gains and period are interchangeable."""
+        return isinstance(other, AbstractController) and self._key() == other._key()
+
+    def __hash__(self) -> int:  # lets the simulator reuse compiled runs for equal controllers
+        return hash(self._key())
+
     def check(self, vehicle: Vehicle) -> None:  # noqa: B027 - optional hook
         """Reject a vehicle the controller cannot handle (raise :class:`ConfigError`)."""
 

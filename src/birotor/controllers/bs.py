@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 from birotor.controllers.base import register
-from birotor.controllers.cascade import CascadeController, Law, LoopOptions
+from birotor.controllers.cascade import CascadeController, Law, LoopOptions, bs_laws
 from birotor.controllers.laws import check_positive
 
 H, K, Q = 3.0, 2.0, 0.5
@@ -38,10 +38,8 @@ class Backstepping(CascadeController):
 
     @property
     def outer_laws(self) -> tuple[Law, Law, Law]:
-        c = self.gains.c
-        return tuple(Law("bs", c[2 * i], c[2 * i + 1]) for i in range(3))  # type: ignore[return-value]
+        return bs_laws(self.gains.c[:6])  # type: ignore[return-value]
 
     @property
     def inner_laws(self) -> tuple[Law, Law, Law]:
-        c = self.gains.c
-        return tuple(Law("bs", c[6 + 2 * i], c[7 + 2 * i]) for i in range(3))  # type: ignore[return-value]
+        return bs_laws(self.gains.c[6:])  # type: ignore[return-value]

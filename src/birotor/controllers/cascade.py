@@ -110,6 +110,16 @@ class Law(NamedTuple):
     ki: float = 0.0
 
 
+def fl_laws(kp: tuple[float, ...], kd: tuple[float, ...], ki: tuple[float, ...]) -> tuple[Law, ...]:
+    """Feedback-linearization laws (eq. 57) for three axes."""
+    return tuple(Law("fl", kp[i], kd[i], ki[i]) for i in range(3))
+
+
+def bs_laws(c: tuple[float, ...]) -> tuple[Law, ...]:
+    """Backstepping laws (eq. 67) for three axes from ``(c_1, c_2, ..., c_6)`` pairs."""
+    return tuple(Law("bs", c[2 * i], c[2 * i + 1]) for i in range(3))
+
+
 def lyapunov_matrix(law: Law) -> np.ndarray:
     """``P`` with ``A^T P + P A = -I`` for the error dynamics of an FL loop, eq. (59)-(61).
 

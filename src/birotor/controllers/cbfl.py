@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 
 from birotor.controllers.base import register
-from birotor.controllers.cascade import CascadeController, Law, LoopOptions
+from birotor.controllers.cascade import CascadeController, Law, LoopOptions, bs_laws, fl_laws
 from birotor.controllers.laws import check_hurwitz, check_positive
 
 F3 = tuple[float, float, float]
@@ -43,10 +43,8 @@ class CBFL(CascadeController):
 
     @property
     def outer_laws(self) -> tuple[Law, Law, Law]:
-        g = self.gains
-        return tuple(Law("fl", g.kp[i], g.kd[i], g.ki[i]) for i in range(3))  # type: ignore[return-value]
+        return fl_laws(self.gains.kp, self.gains.kd, self.gains.ki)  # type: ignore[return-value]
 
     @property
     def inner_laws(self) -> tuple[Law, Law, Law]:
-        c = self.gains.c
-        return tuple(Law("bs", c[2 * i], c[2 * i + 1]) for i in range(3))  # type: ignore[return-value]
+        return bs_laws(self.gains.c[:6])  # type: ignore[return-value]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 
 from birotor.controllers.base import register
-from birotor.controllers.cascade import CascadeController, Law, LoopOptions
+from birotor.controllers.cascade import CascadeController, Law, LoopOptions, fl_laws
 from birotor.controllers.laws import check_hurwitz
 
 F3 = tuple[float, float, float]
@@ -48,10 +48,9 @@ class FeedbackLinearization(CascadeController):
 
     @property
     def outer_laws(self) -> tuple[Law, Law, Law]:
-        g = self.gains
-        return tuple(Law("fl", g.kp[i], g.kd[i], g.ki[i]) for i in range(3))  # type: ignore[return-value]
+        return fl_laws(self.gains.kp, self.gains.kd, self.gains.ki)  # type: ignore[return-value]
 
     @property
     def inner_laws(self) -> tuple[Law, Law, Law]:
         g = self.gains
-        return tuple(Law("fl", g.kp_att[i], g.kd_att[i], g.ki_att[i]) for i in range(3))  # type: ignore[return-value]
+        return fl_laws(g.kp_att, g.kd_att, g.ki_att)  # type: ignore[return-value]
