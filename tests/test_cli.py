@@ -142,3 +142,47 @@ def test_waypoints_cli(tmp_path, capsys):
     assert code == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["final_position_error"] < 0.1
+
+
+def test_unwritable_out_is_a_config_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = _run(["simulate", "--duration", "1", "--out", str(blocker / "sub")], capsys)
+    assert code == 2 and "--out: cannot write" in err and len(err.strip().splitlines()) == 1
+    code, _, err = _run(["simulate", "--duration", "1", "--out", "/proc/birotor"], capsys)
+    assert code == 2 and "--out" in err
+
+
+def test_directory_as_vehicle_and_config_key_errors_name_the_file(tmp_path, capsys):
+    code, _, err = _run(["simulate", "--vehicle", str(tmp_path), "--out", str(tmp_path / "o")],
+                        capsys)
+    assert code == 2 and str(tmp_path) in err and "Traceback" not in err
+    cfg = tmp_path / "c1.toml"
+    cfg.write_text("[controller]\nkpp = [1, 2, 3]\n")
+    code, _, err = _run(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "c1.toml" in err and "unknown key 'kpp' (did you mean 'kp'?)" in err
+    cfg.write_text("[controler]\nkp = [1, 2, 3]\n")
+    code, _, err = _run(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "unknown section 'controler' (did you mean 'controller'?)" in err
+
+
+def test_set_accepts_paths_and_run_json_is_strict_json(tmp_path, capsys):
+    wp = tmp_path / "w p.csv"
+    wp.write_text("t,x,y,z\n0,0,0,0\n2,0,0,1\n")
+    out = tmp_path / "o"
+    code, _, _ = _run(["simulate", "--set", "trajectory.kind=waypoints", "--set",
+                       f"trajectory.file={wp}", "--duration", "2", "--out", str(out)], capsys)
+    assert code == 0
+    for name in ("run.json", "metrics.json"):
+        json.loads((out / name).read_text(), parse_constant=lambda c, n=name: pytest.fail(f"{n}: {c}"))
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["vehicle"]["omega_max"] == "inf"
+    assert run["config"]["controller"]["max_tilt_cmd"] == "inf"
+
+
+def test_start_outside_envelope_and_oversized_log_are_config_errors(tmp_path, capsys):
+    code, _, err = _run(["simulate", "--set", "initial.phi=2.0", "--out", str(tmp_path / "o")],
+                        capsys)
+    assert code == 2 and "initial state outside the envelope: roll/pitch 2" in err
+    code, _, err = _run(["simulate", "--duration", "200000", "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "--log-every" in err and "GiB" in err

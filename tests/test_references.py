@@ -64,8 +64,8 @@ def test_waypoints_pass_through_and_are_smooth(tmp_path):
     for t, x, y, z in ((0, 0, 0, 0), (2, 1, 0, 1), (5, 3, 2, 2), (8, 3, 4, 1)):
         r = wp.sample(jnp.asarray(float(t)))
         assert [float(c) for c in r.p] == pytest.approx([x, y, z], abs=1e-12)
-    # continuity of position, velocity and acceleration at the inner knots
-    for tk in (2.0, 5.0):
+    # continuity of position, velocity and acceleration at every knot, the ends included
+    for tk in (0.0, 2.0, 5.0, 8.0):
         lo, hi = wp.sample(jnp.asarray(tk - 1e-9)), wp.sample(jnp.asarray(tk + 1e-9))
         for f in ("p", "v", "a"):
             assert np.allclose(np.stack(getattr(lo, f)), np.stack(getattr(hi, f)), atol=1e-6)
@@ -75,9 +75,18 @@ def test_waypoints_pass_through_and_are_smooth(tmp_path):
     after = wp.sample(jnp.asarray(20.0))
     assert [float(c) for c in after.p] == pytest.approx([3, 4, 1])
     assert np.allclose(np.stack(after.v), 0.0)
-    # the velocity is the derivative of the position inside a segment
-    d = jax.jacfwd(lambda tt: jnp.stack(wp.sample(tt).p))(jnp.asarray(3.3))
-    np.testing.assert_allclose(np.asarray(d), np.stack(wp.sample(jnp.asarray(3.3)).v), rtol=1e-12)
+    # each derivative is the derivative of the one below it inside a segment
+    for name, lower in (("v", "p"), ("a", "v"), ("j", "a"), ("s", "j")):
+        d = jax.jacfwd(lambda tt, lo=lower: jnp.stack(getattr(wp.sample(tt), lo)))(jnp.asarray(3.3))
+        np.testing.assert_allclose(np.asarray(d), np.stack(getattr(wp.sample(jnp.asarray(3.3)), name)),
+                                   rtol=1e-10, atol=1e-12)
+
+
+def test_waypoints_non_utf8(tmp_path):
+    p = tmp_path / "wp.csv"
+    p.write_bytes(b"t,x,y,z\n0,0,0,0\n\xff\xfe,1,1,1\n")
+    with pytest.raises(ConfigError, match="not a text"):
+        load_waypoints(p)
 
 
 @pytest.mark.parametrize(

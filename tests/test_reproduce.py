@@ -87,3 +87,8 @@ def test_report_renders_in_chromium(table4_out, tmp_path):
     dom = subprocess.run([*cmd[:-3], "--dump-dom", (table4_out / "report.html").as_uri()],
                          check=True, timeout=120, capture_output=True, text=True).stdout
     assert "Table 4" in dom and "<img" in dom
+
+
+def test_only_empty_is_an_error(tmp_path, capsys):
+    assert main(["reproduce", "--only", "", "--out", str(tmp_path)]) == 2
+    assert "no item given" in capsys.readouterr().err

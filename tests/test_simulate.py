@@ -117,3 +117,31 @@ def test_sim_config_validation():
                       ({"substeps": 0}, "'substeps' must be an integer >= 1")):
         with pytest.raises(birotor.ConfigError, match=match):
             birotor.config.build(SimConfig, kw, "sim")
+
+
+def test_batch_argument_checks(cbfl, vehicle):
+    ref = birotor.make_reference("hover")
+    with pytest.raises(birotor.ConfigError, match="n=3 but x0 holds 2"):
+        simulate_batch(cbfl, ref, SHORT, x0=np.zeros((2, 12)), n=3)
+    with pytest.raises(birotor.ConfigError, match="plants must hold 2 vehicles"):
+        simulate_batch(cbfl, ref, SHORT, x0=np.zeros((2, 12)),
+                       plants=stack_vehicles([vehicle] * 3))
+    with pytest.raises(birotor.ConfigError, match="differs from simulation dt"):
+        simulate_batch(cbfl, ref, dataclasses.replace(SHORT, dt=2e-3), n=2)
+
+
+@pytest.mark.slow
+def test_monte_carlo_mass_and_inertia_uncertainty(cbfl, vehicle):
+    """64 runs of eq. (91) with 5 % mass and inertia errors: CBFL keeps tracking in all."""
+    rng = np.random.default_rng(7)
+    scale = rng.normal(1.0, 0.05, size=(64, 3))
+    plants = [dataclasses.replace(vehicle, m=vehicle.m * a, Ix=vehicle.Ix * b, Iy=vehicle.Iy * c)
+              for a, b, c in scale]
+    res = simulate_batch(cbfl, birotor.make_reference("paraboloid"),
+                         SimConfig(duration=50.0, log_every=100), plants=stack_vehicles(plants), n=64)
+    assert np.all(res.status == Status.OK)
+    # without integral action a mass error dm leaves a height error of about g dm/(m kP)
+    expected = vehicle.g * np.abs(scale[:, 0] - 1.0) / 2.0
+    err = res.metrics["final_position_error"]
+    assert np.all(err < 1.5 * expected + 0.05)
+    assert np.corrcoef(err, expected)[0, 1] > 0.9

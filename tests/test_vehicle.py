@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import tomllib
 from importlib import resources
 
 import pytest
@@ -19,11 +20,14 @@ def test_table1_values(vehicle):
 
 
 def test_eq12_eq19_table1_coefficients_agree():
-    # b = cT rho A R^2 (eq. 12), d = cD rho A R^3 (eq. 19) against Table 1's b and d
-    b = 0.0047 * 1.184 * 0.283 * 0.3**2
-    d = 0.228e-3 * 1.184 * 0.283 * 0.3**3
-    assert abs(b - 1.417e-4) / b < 1e-3
-    assert abs(d - 2.062e-6) / d < 1e-3
+    """b = cT rho A R^2 (eq. 12), d = cD rho A R^3 (eq. 19, E8) against Table 1's b and d."""
+    data = tomllib.loads(TABLE1)
+    b = data["cT"] * data["rho"] * data["A"] * data["R"] ** 2
+    d = data["cD"] * data["rho"] * data["A"] * data["R"] ** 3
+    assert abs(b - data["b"]) / b < 1e-3 and data["b"] == 1.417e-4
+    assert abs(d - data["d"]) / d < 1e-3 and data["d"] == 2.062e-6
+    # the printed eq. (19), 'b = cD rho A R^3', would give a thrust coefficient 70x too small
+    assert data["b"] / d > 50
 
 
 def test_b_d_derived_when_omitted(tmp_path):

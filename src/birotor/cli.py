@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     from birotor.config import parse_set
-    from birotor.experiment import load_config_file, merge, resolve, run, write_outputs
+    from birotor.experiment import load_config_file, merge, prepare_out, resolve, run, write_outputs
 
     sections: dict = load_config_file(args.config) if args.config else {}
     cli_sim = {k: v for k, v in (("duration", args.duration), ("dt", args.dt),
@@ -106,8 +106,11 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
         trajectory = "waypoints"
         sections = merge(sections, {"trajectory": {"kind": "waypoints", "file": args.waypoints}})
     sections = merge(sections, parse_set(args.set))
+    source = " + ".join(([args.config] if args.config else []) + (["--set"] if args.set else [])
+                        ) or "options"
     spec = resolve(sections, controller=args.controller, trajectory=trajectory,
-                   vehicle_file=args.vehicle, seed=args.seed, source="config")
+                   vehicle_file=args.vehicle, seed=args.seed, source=source)
+    prepare_out(args.out)
     _enable_compile_cache()
     res, timing = run(spec)
     out = write_outputs(args.out, spec, res, timing, argv)

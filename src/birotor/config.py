@@ -129,8 +129,9 @@ def load_toml(path: str | Path) -> dict[str, Any]:
 def parse_set(items: typing.Sequence[str]) -> dict[str, dict[str, Any]]:
     """Parse ``--set section.key=value`` items (values in TOML syntax) into nested dicts.
 
-    ``--set controller.kp=[2,2,2]`` gives ``{"controller": {"kp": [2, 2, 2]}}``.  A bare word
-    that is not valid TOML is taken as a string (``--set trajectory.kind=circle``).
+    ``--set controller.kp=[2,2,2]`` gives ``{"controller": {"kp": [2, 2, 2]}}``.  A value that
+    is not valid TOML is taken as a string (``--set trajectory.kind=circle``,
+    ``--set trajectory.file=path/wp.csv``), unless it starts like a list, table or quoted string.
     """
     out: dict[str, dict[str, Any]] = {}
     for item in items:
@@ -141,12 +142,14 @@ def parse_set(items: typing.Sequence[str]) -> dict[str, dict[str, Any]]:
         if "." not in key:
             raise ConfigError(f"--set: key {key!r} must be section.key (e.g. vehicle.m)")
         section, name = key.split(".", 1)
+        text = raw.strip()
+        if not text:
+            raise ConfigError(f"--set: no value given for {key}")
         try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+            value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
-            if raw.strip().replace("_", "").replace("-", "").isalnum():
-                value = raw.strip()
-            else:
+            if text[0] in "[{\"'":  # meant as TOML (a list, table or quoted string), but broken
                 raise ConfigError(f"--set: cannot parse value of {key}: {raw!r}") from None
+            value = text  # a bare word or path: taken as a string
         out.setdefault(section, {})[name] = value
     return out

@@ -25,7 +25,7 @@ from birotor.config import ConfigError, build, load_toml, suggest
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import STATE_NAMES
 from birotor.references import make_reference, reference_to_dict
-from birotor.simulate import STATUS_REASONS, Result, SimConfig, Status, simulate
+from birotor.simulate import STATUS_REASONS, Result, SimConfig, simulate
 from birotor.vehicle import Vehicle, load_vehicle, vehicle_from_mapping, vehicle_to_dict
 
 SECTIONS = ("vehicle", "controller", "trajectory", "sim", "initial")
@@ -163,16 +163,51 @@ def status_dict(res: Result) -> dict[str, Any]:
     }
 
 
+def prepare_out(out: str | Path) -> Path:
+    """Create the output folder and check that it is writable (before any simulation runs)."""
+    d = Path(out)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        probe = d / ".birotor-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot write to {d}: {exc.strerror or exc}") from None
+    return d
+
+
+def _clean(o: Any) -> Any:
+    """JSON-safe copy: infinite floats as ``"inf"``/``"-inf"``, NaN as ``null``."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None if math.isnan(o) else ("inf" if o > 0 else "-inf")
+    return o
+
+
+def dump_json(obj: Any) -> str:
+    """Strict JSON (no ``Infinity``/``NaN`` tokens)."""
+    return json.dumps(_clean(obj), indent=2, allow_nan=False, default=str) + "\n"
+
+
 def write_outputs(
     out: str | Path, spec: RunSpec, res: Result, timing: dict[str, float],
     argv: list[str] | None = None,
 ) -> Path:
     """Write ``timeseries.csv``, ``metrics.json`` and ``run.json`` into ``out``."""
-    d = Path(out)
+    d = prepare_out(out)
     try:
-        d.mkdir(parents=True, exist_ok=True)
+        return _write(d, spec, res, timing, argv)
     except OSError as exc:
-        raise ConfigError(f"--out: cannot create {d}: {exc.strerror}") from None
+        raise ConfigError(f"--out: cannot write to {d}: {exc.strerror or exc}") from None
+
+
+def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
+           argv: list[str] | None) -> Path:
     t0 = time.perf_counter()
     table = timeseries_table(spec, res)
     # '%.17g' round-trips every float64 exactly
@@ -180,21 +215,11 @@ def write_outputs(
                header=",".join(timeseries_columns(spec)), comments="")
     status = status_dict(res)
     metrics = {k: float(v) for k, v in res.metrics.items()}
-    (d / "metrics.json").write_text(json.dumps({**metrics, **status}, indent=2) + "\n")
+    (d / "metrics.json").write_text(dump_json({**metrics, **status}))
     timing = {**timing, "write_s": time.perf_counter() - t0}
     run_info = {
         "config": spec.to_dict(), "seed": spec.seed, "versions": versions(), **status,
         "timing": timing, "argv": argv if argv is not None else sys.argv,
     }
-    (d / "run.json").write_text(json.dumps(run_info, indent=2, default=_json_default) + "\n")
+    (d / "run.json").write_text(dump_json(run_info))
     return d
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, float) and math.isinf(o):
-        return "inf"
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, Status):
-        return o.name
-    raise TypeError(f"not JSON serialisable: {o!r}")

@@ -22,7 +22,7 @@ METRIC_KEYS: tuple[str, ...] = (
 def finish_metrics(
     acc: tuple[Any, ...], end_time: Any, final_state: Any, state: Any, ref: Any, valid: Any
 ) -> dict[str, np.ndarray]:
-    """Complete the metrics from the in-loop integrals and the logged rows.
+    """Complete the metrics (the rows of Table 4) from the in-loop integrals and the logged rows.
 
     ``rms_position_error`` is ``sqrt(int_e_sq / T)`` over the valid time ``T``;
     ``final_position_error`` is the distance to the reference at the last valid logged row;

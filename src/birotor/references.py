@@ -4,8 +4,8 @@ A reference is a frozen dataclass with a pure method ``sample(t) -> RefSample`` 
 position and its first four time derivatives, and the yaw reference with two derivatives.
 ``t`` may be a scalar or an array.  The built-in analytic paths are sums of sinusoids per axis,
 ``c + sum_k A_k sin(w_k t + p_k)``, whose n-th derivative is ``A_k w_k^n sin(w_k t + p_k + n pi/2)``:
-exact to every order.  :class:`Waypoints` turns a CSV of timed waypoints into a clamped cubic
-spline (continuous position, velocity and acceleration).
+exact to every order.  :class:`Waypoints` turns a CSV of timed waypoints into a C2 piecewise
+quintic path (continuous position, velocity and acceleration, at rest at both ends).
 """
 
 from __future__ import annotations
@@ -178,37 +178,62 @@ class FigureEight(_Harmonic):
 
 @dataclasses.dataclass(frozen=True)
 class Waypoints:
-    """A clamped cubic spline through timed waypoints (zero velocity at the first and last).
+    """A smooth path through timed waypoints: piecewise quintic, C2, at rest at both ends.
 
-    Position, velocity and acceleration are continuous; jerk is piecewise constant and snap
-    zero.  Before the first and after the last waypoint the reference holds still.  Yaw, when
-    given, is splined the same way.  Build it with :func:`load_waypoints` from a CSV with a
-    header ``t,x,y,z`` and optionally ``psi``.
+    Each segment is the quintic Hermite polynomial matching position, velocity and acceleration
+    at its two knots; the knot velocities and accelerations are those of the clamped cubic
+    spline through the waypoints (zero velocity at the ends), with zero acceleration at the two
+    ends.  Position, velocity and acceleration are therefore continuous everywhere, including
+    where the reference holds still before the first and after the last waypoint; jerk and snap
+    are given analytically inside each segment.  Yaw, when given, is splined the same way.
+    Build it with :func:`load_waypoints` from a CSV with a header ``t,x,y,z`` and optionally ``psi``.
     """
 
     times: tuple[float, ...]
-    coeffs: tuple[tuple[tuple[float, ...], ...], ...]  # (4 axes, N-1 segments, 4 coeffs)
+    coeffs: tuple[tuple[tuple[float, ...], ...], ...]  # (4 axes, N-1 segments, 6 coeffs)
     file: str = ""
     kind: ClassVar[str] = "waypoints"
 
     def sample(self, t: Array) -> RefSample:
         t = jnp.asarray(t, dtype=float)
         knots = jnp.asarray(self.times)
-        C = jnp.asarray(self.coeffs)  # (4, N-1, 4): c0 + c1 h + c2 h^2 + c3 h^3
+        C = jnp.asarray(self.coeffs)  # (4, N-1, 6): sum_i c_i h^i
         tc = jnp.clip(t, knots[0], knots[-1])
         k = jnp.clip(jnp.searchsorted(knots, tc, side="right") - 1, 0, knots.shape[0] - 2)
         h = tc - knots[k]
         inside = (t >= knots[0]) & (t <= knots[-1])
-        c0, c1, c2, c3 = (C[:, k, i] for i in range(4))  # each (4, ...)
-        pos = c0 + h * (c1 + h * (c2 + h * c3))
-        vel = jnp.where(inside, c1 + h * (2 * c2 + 3 * h * c3), 0.0)
-        acc = jnp.where(inside, 2 * c2 + 6 * h * c3, 0.0)
-        jerk = jnp.where(inside, 6 * c3, 0.0)
-        zero = jnp.zeros_like(t)
+        c = [C[:, k, i] for i in range(6)]  # each (4, ...)
+        pos = c[0] + h * (c[1] + h * (c[2] + h * (c[3] + h * (c[4] + h * c[5]))))
+        vel = c[1] + h * (2 * c[2] + h * (3 * c[3] + h * (4 * c[4] + h * 5 * c[5])))
+        acc = 2 * c[2] + h * (6 * c[3] + h * (12 * c[4] + h * 20 * c[5]))
+        jerk = jnp.where(inside, 6 * c[3] + h * (24 * c[4] + h * 60 * c[5]), 0.0)
+        snap = jnp.where(inside, 24 * c[4] + h * 120 * c[5], 0.0)
+        vel, acc = jnp.where(inside, vel, 0.0), jnp.where(inside, acc, 0.0)
         return RefSample(
             (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), (acc[0], acc[1], acc[2]),
-            (jerk[0], jerk[1], jerk[2]), (zero, zero, zero), pos[3], vel[3], acc[3],
+            (jerk[0], jerk[1], jerk[2]), (snap[0], snap[1], snap[2]), pos[3], vel[3], acc[3],
         )
+
+
+def _quintic_segments(t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Coefficients ``(N-1, 6)`` of the C2 quintic Hermite path of :class:`Waypoints`."""
+    cub = _clamped_cubic(t, y)
+    h = np.diff(t)
+    v = np.append(cub[:, 1], 0.0)  # knot velocities (clamped: zero at both ends)
+    a = np.append(2 * cub[:, 2], 0.0)  # knot accelerations of the cubic...
+    a[0] = 0.0  # ...set to zero at the ends, where the path joins the hold
+    out = np.zeros((h.size, 6))
+    for i, T in enumerate(h):
+        p0, p1, v0, v1, a0, a1 = y[i], y[i + 1], v[i], v[i + 1], a[i], a[i + 1]
+        # quintic Hermite: match (p, v, a) at h = 0 and h = T
+        d = p1 - p0 - v0 * T - 0.5 * a0 * T * T
+        e = v1 - v0 - a0 * T
+        f = a1 - a0
+        c3 = (10 * d - 4 * e * T + 0.5 * f * T * T) / T**3
+        c4 = (-15 * d + 7 * e * T - f * T * T) / T**4
+        c5 = (6 * d - 3 * e * T + 0.5 * f * T * T) / T**5
+        out[i] = (p0, v0, 0.5 * a0, c3, c4, c5)
+    return out
 
 
 def _clamped_cubic(t: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -244,6 +269,8 @@ def load_waypoints(path: str | Path) -> Waypoints:
             rows = list(csv.reader(fh))
     except OSError:
         raise ConfigError(f"{p}: cannot read waypoint file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text (UTF-8) CSV file") from None
     if not rows:
         raise ConfigError(f"{p}: empty waypoint file")
     header = [h.strip() for h in rows[0]]
@@ -270,7 +297,7 @@ def load_waypoints(path: str | Path) -> Waypoints:
         bad = int(np.argmax(np.diff(t) <= 0)) + 3
         raise ConfigError(f"{p}:{bad}: times must increase strictly")
     cols = [arr[:, i] for i in range(1, 4)] + [arr[:, 4] if arr.shape[1] == 5 else np.zeros_like(t)]
-    coeffs = np.stack([_clamped_cubic(t, c) for c in cols])
+    coeffs = np.stack([_quintic_segments(t, c) for c in cols])
     return Waypoints(
         times=tuple(t.tolist()),
         coeffs=tuple(tuple(tuple(seg) for seg in ax.tolist()) for ax in coeffs),

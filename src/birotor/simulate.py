@@ -32,10 +32,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor.allocation import actuators_from_inputs, inputs_from_actuators, saturate
+from birotor.allocation import actuators_from_inputs, saturate
 from birotor.config import ConfigError
 from birotor.controllers.base import INFO_KEYS, AbstractController
-from birotor.conventions import N_STATES, Actuators, State, state_from_array
+from birotor.conventions import N_STATES, Actuators, Inputs, State, state_from_array
 from birotor.dynamics import actuator_wrench, rotational_acceleration, translational_acceleration
 from birotor.metrics import METRIC_KEYS
 from birotor.references import RefSample
@@ -144,7 +144,7 @@ class Result:
 
 
 def _rk4(s: State, w: Any, plant: Vehicle, h: float, n: int) -> State:
-    """``n`` RK4 steps of size ``h`` of eq. (29) with the wrench ``w`` held constant."""
+    """``n`` RK4 steps of size ``h`` of eq. (29) (eq. 17 and 27) with the wrench ``w`` held."""
 
     def f(x: State) -> State:
         ax, ay, az = translational_acceleration(x, w.u1, w.u2, plant)
@@ -163,7 +163,7 @@ def _rk4(s: State, w: Any, plant: Vehicle, h: float, n: int) -> State:
 
 
 def rk4_step(s: State, act: Actuators, plant: Vehicle, dt: float, substeps: int = 1) -> State:
-    """Advance the plant over one control period with actuators held (zero-order hold)."""
+    """Advance the plant (eq. 29) over one control period with actuators held (zero-order hold)."""
     return _rk4(s, actuator_wrench(act, plant), plant, dt / substeps, substeps)
 
 
@@ -184,7 +184,8 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
             jnp.abs(s.psi_dot) <= cfg.max_rate)
         return pos_ok & vel_ok & ang_ok & rate_ok
 
-    info_keys = (*INFO_KEYS, *controller.extra_info)
+    logged_info = tuple(k for k in (*INFO_KEYS, *controller.extra_info)
+                        if k not in ("singular", "cmd_limited"))
 
     def step(plant: Vehicle, carry: tuple, xs: tuple[Array, RefSample]) -> tuple[tuple, Array]:
         s, cs, status, end_k, n_sat, acc = carry
@@ -194,8 +195,9 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         u_cmd, cs_new, info = controller.step(t, s, ref, cs)
         act, clipped = saturate(actuators_from_inputs(u_cmd, nominal), plant)
         clipped = clipped | info["cmd_limited"]
-        u = inputs_from_actuators(act, plant)
-        s_new = rk4_step(s, act, plant, dt, n_sub)
+        w = actuator_wrench(act, plant)  # eq. (11)-(25), held over the step
+        u = Inputs(w.u1, w.u2, w.Mz, w.Mx)  # what the plant receives, eq. (22)/(31)
+        s_new = _rk4(s, w, plant, dt / n_sub, n_sub)
         finite = jnp.all(jnp.stack([jnp.isfinite(c) for c in s_new]))
         singular = info["singular"]
         new_status = jnp.where(
@@ -216,10 +218,9 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
         s_next = keep(s_new, s)
         cs_next = keep(cs_new, cs)
-        # one stacked row per step (a single buffer update instead of one per quantity)
-        vals = [t, *s, ref.p[0], ref.p[1], ref.p[2], ref.psi, *u, *act,
-                *(jnp.asarray(info[kk], dtype=float) for kk in info_keys),
-                jnp.asarray(alive & ~singular, dtype=float)]
+        # one stacked row per step (a single buffer update instead of one per quantity); time,
+        # reference and validity are rebuilt after the loop from its inputs and end step
+        vals = [*s, *u, *act, *(jnp.asarray(info[kk], dtype=float) for kk in logged_info)]
         row = jnp.stack(jax.lax.optimization_barrier(vals))
         return (s_next, cs_next, status, end_k, n_sat, acc), row
 
@@ -244,12 +245,15 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
                 return c, first
             carry, rows = jax.lax.scan(block, carry0, blocks)
         s_end, _, status, end_k, n_sat, acc = carry
-        ni = len(info_keys)
+        k_rows = ks[::le]
+        # a row is valid if its state was inside the envelope; a singular step's row is not
+        valid = k_rows < end_k + (status != Status.SINGULAR)
         return {
-            "t": rows[:, 0], "state": rows[:, 1:13], "ref": rows[:, 13:17],
-            "inputs": rows[:, 17:21], "actuators": rows[:, 21:25],
-            "info": {kk: rows[:, 25 + i] for i, kk in enumerate(info_keys)},
-            "valid": rows[:, 25 + ni] > 0.5, "final_state": jnp.stack(s_end, -1), "status": status,
+            "t": k_rows * dt, "state": rows[:, 0:12],
+            "ref": jnp.stack([refs.p[0][::le], refs.p[1][::le], refs.p[2][::le], refs.psi[::le]], -1),
+            "inputs": rows[:, 12:16], "actuators": rows[:, 16:20],
+            "info": {kk: rows[:, 20 + i] for i, kk in enumerate(logged_info)},
+            "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
             "end_time": end_k * dt, "saturated_steps": n_sat, "acc": acc,
         }
 
@@ -296,8 +300,7 @@ def _to_result(out: dict[str, Any], cfg: SimConfig) -> Result:
     return Result(
         t=np.asarray(o["t"]), state=np.asarray(o["state"]), ref=np.asarray(o["ref"]),
         inputs=np.asarray(o["inputs"]), actuators=np.asarray(o["actuators"]),
-        info={k: (np.asarray(v) > 0.5 if k in ("singular", "cmd_limited") else np.asarray(v))
-              for k, v in o["info"].items()},
+        info={k: np.asarray(v) for k, v in o["info"].items()},
         valid=np.asarray(o["valid"]),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),
         end_time=np.asarray(o["end_time"]), saturated_steps=np.asarray(o["saturated_steps"]),
@@ -317,6 +320,35 @@ def _initial_state(x0: Any, shape: tuple[int, ...] = ()) -> State:
     return state_from_array(a)
 
 
+#: Largest log the simulator will allocate (bytes); beyond it, ask for --log-every.
+MAX_LOG_BYTES = 4 * 2**30
+
+
+def _check_run(controller: AbstractController, cfg: SimConfig, xs: State, n_runs: int = 1) -> None:
+    """Refuse settings that cannot run: dt mismatch, an oversized log, a start off the envelope."""
+    if not math.isclose(controller.dt, cfg.dt):
+        raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
+    n_cols = 20 + len(INFO_KEYS) + len(controller.extra_info)
+    size = n_runs * (cfg.n_steps // cfg.log_every) * n_cols * 8
+    if size > MAX_LOG_BYTES:
+        need = math.ceil(size / MAX_LOG_BYTES) * cfg.log_every
+        raise ConfigError(
+            f"the log would take {size / 2**30:.1f} GiB ({cfg.n_steps} steps x {n_runs} run(s)); "
+            f"log fewer rows with --log-every {need} (sim.log_every) or a shorter duration")
+    ref_size = cfg.n_steps * 8 * 8  # the reference, sampled once for every step
+    if ref_size > MAX_LOG_BYTES:
+        raise ConfigError(f"{cfg.n_steps} steps need {ref_size / 2**30:.1f} GiB for the reference "
+                          "alone; simulate in shorter pieces (duration) or with a larger dt")
+    checks = (("position", (xs.x, xs.y, xs.z), cfg.max_position),
+              ("speed", (xs.x_dot, xs.y_dot, xs.z_dot), cfg.max_speed),
+              ("roll/pitch", (xs.phi, xs.theta), cfg.max_tilt),
+              ("angular rate", (xs.phi_dot, xs.theta_dot, xs.psi_dot), cfg.max_rate))
+    for what, comps, lim in checks:
+        worst = max(float(jnp.max(jnp.abs(c))) for c in comps)
+        if worst > lim:
+            raise ConfigError(f"initial state outside the envelope: {what} {worst:g} exceeds {lim:g}")
+
+
 def simulate(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
     plant: Vehicle | None = None, x0: Any = None,
@@ -334,9 +366,9 @@ def simulate(
     """
     cfg = cfg or SimConfig()
     plant = plant or controller.vehicle
-    if not math.isclose(controller.dt, cfg.dt):
-        raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
-    out = _compiled(controller, reference, cfg, False)(plant, _initial_state(x0))
+    xs = _initial_state(x0)
+    _check_run(controller, cfg, xs)
+    out = _compiled(controller, reference, cfg, False)(plant, xs)
     return _to_result(out, cfg)
 
 
@@ -354,9 +386,19 @@ def simulate_batch(
     if x0 is None and n is None:
         raise ConfigError("simulate_batch needs x0 of shape (n, 12) or n")
     xs = _initial_state(x0, (n,) if x0 is None else ())
+    if xs.x.ndim != 1:
+        raise ConfigError(f"simulate_batch needs x0 of shape (n, 12), got {tuple(xs.x.shape) + (12,)}")
     nb = xs.x.shape[0]
+    if n is not None and n != nb:
+        raise ConfigError(f"simulate_batch: n={n} but x0 holds {nb} initial states")
+    _check_run(controller, cfg, xs, nb)
     if plants is None:
         plants = stack_vehicles([controller.vehicle] * nb)
+    n_plants = {np.shape(leaf)[0] if np.ndim(leaf) else None
+                for leaf in jax.tree_util.tree_leaves(plants)}
+    if n_plants != {nb}:
+        raise ConfigError(f"simulate_batch: plants must hold {nb} vehicles (stack_vehicles), "
+                          f"got leading sizes {sorted(map(str, n_plants))}")
     out = _run_batch(controller, reference, cfg, plants, xs)
     return _to_result(out, cfg)
 

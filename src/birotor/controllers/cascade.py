@@ -182,7 +182,7 @@ class CascadeState(NamedTuple):
 
 
 def hover_inputs(v: Vehicle) -> Inputs:
-    """Virtual inputs at hover: ``zc u1 = xc u2`` and ``|(u1, u2)| = m g``."""
+    """Virtual inputs at hover: ``zc u1 = xc u2`` (eq. 22) and ``|(u1, u2)| = m g`` (eq. 17)."""
     th = v.hover_pitch
     u2 = v.m * v.g * jnp.cos(th)
     return Inputs(u2 * v.xc / v.zc, u2, 0.0 * u2, 0.0 * u2)
@@ -301,10 +301,13 @@ class CascadeController(AbstractController):
         u3, u4 = torques_from_torque_inputs(u5, u6, v)  # eq. (46) inverted
         inputs = Inputs(u1, ac.u2, u3, u4)
         # controller-state updates
-        e_int = tuple(cs.e_int[i] + dt * (ref.p[i] - p) for i, p in enumerate((s.x, s.y, s.z)))
-        cmds = (ac.phi, ac.theta, ref.psi)
-        e_int_att = tuple(cs.e_int_att[i] + dt * (cmds[i] - a)
-                          for i, a in enumerate((s.phi, s.theta, s.psi)))
+        # error integrals of eq. (57), advanced only on loops with integral action
+        pos, cmds = (s.x, s.y, s.z), (ac.phi, ac.theta, ref.psi)
+        e_int = tuple(cs.e_int[i] + dt * (ref.p[i] - pos[i]) if law.ki else cs.e_int[i]
+                      for i, law in enumerate(self.outer_laws))
+        e_int_att = tuple(cs.e_int_att[i] + dt * (cmds[i] - a) if law.ki else cs.e_int_att[i]
+                          for i, (a, law) in enumerate(zip((s.phi, s.theta, s.psi),
+                                                           self.inner_laws, strict=True)))
         if g.cmd_derivatives == "filter":
             f = cs.filt
             fp, fpd = filter_update(f.phi, f.phi_d, ac.phi, g.filter_bandwidth, dt)

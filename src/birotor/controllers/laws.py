@@ -28,7 +28,8 @@ def fl_acceleration(
     Substituted into the double integrator it gives eq. (59), whose characteristic polynomial
     is eq. (61): ``s^3 + kD s^2 + kP s + kI``.
     """
-    return a_ref + kd * e_dot + kp * e + ki * e_int
+    acc = a_ref + kd * e_dot + kp * e
+    return acc + ki * e_int if ki else acc  # no integral term traced when kI = 0
 
 
 class Backstep(NamedTuple):

@@ -102,7 +102,7 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
             "than the vehicle can give within a second of the start: from 10 m of initial error "
             "the demanded vertical force u_z turns negative (the vehicle would have to pull itself "
             "down) or the roll and pitch commands run towards 90°, and eq. (53)-(55) have no "
-            "solution. Backstepping's Table 2 gains make the altitude loop (poles -3, -3) as fast "
+            "solution. Backstepping's Table 2 gains make the altitude loop (poles -3 ± 1j) exactly as fast "
             "as the pitch loop (poles -3 ± 1j), so the cascade has no separation of time scales; "
             "CBFL's inner loop (poles -5.5 ± 0.87j) is about twice as fast as BS's. The paper "
             "reports all three completing and does not say how it handled such demands.")

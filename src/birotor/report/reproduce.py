@@ -9,14 +9,21 @@ self-contained ``report.html``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from birotor.config import ConfigError
-from birotor.experiment import RunSpec, resolve, status_dict, versions, write_outputs
+from birotor.experiment import (
+    RunSpec,
+    dump_json,
+    prepare_out,
+    resolve,
+    status_dict,
+    versions,
+    write_outputs,
+)
 from birotor.simulate import Result, simulate
 
 CONTROLLERS = ("cbfl", "bs", "fl")
@@ -56,6 +63,8 @@ def parse_only(values: list[str] | None) -> list[str]:
     if not values:
         return list(ITEMS)
     out: list[str] = []
+    if not any(part.strip() for v in values for part in v.split(",")):
+        raise ConfigError("--only: no item given; see 'birotor reproduce --list'")
     for v in values:
         for part in v.split(","):
             p = part.strip().lower().replace(" ", "")
@@ -181,7 +190,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
     }
     write_report(out / "report.html", summary, rows, fig_files, results)
     summary["elapsed_s"] = time.perf_counter() - t_start
-    (out / "reproduce.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    (out / "reproduce.json").write_text(dump_json(summary))
     bar.advance("report.html")
     bar.close()
     return summary
@@ -194,11 +203,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             print(f"{k:8s} {v}")
         return 0
     items = parse_only(args.only)
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out: cannot create {out}: {exc.strerror}") from None
+    out = prepare_out(args.out)
     from birotor.cli import _enable_compile_cache
 
     _enable_compile_cache()
