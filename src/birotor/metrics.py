@@ -20,24 +20,23 @@ METRIC_KEYS: tuple[str, ...] = (
 
 
 def finish_metrics(
-    acc: tuple[Any, ...], end_time: Any, final_state: Any, state: Any, ref: Any, valid: Any
+    acc: tuple[Any, ...], end_time: Any, final_error: Any, state: Any, ref: Any, valid: Any
 ) -> dict[str, np.ndarray]:
     """Complete the metrics (the rows of Table 4) from the in-loop integrals and the logged rows.
 
     ``rms_position_error`` is ``sqrt(int_e_sq / T)`` over the valid time ``T``;
-    ``final_position_error`` is the distance to the reference at the last valid logged row;
-    ``max_position_error`` the largest distance over the valid logged rows.
+    ``final_position_error`` is the distance to the reference at the end of the run (the last
+    valid state); ``max_position_error`` the largest distance over the valid logged rows.
     """
     out = {k: np.asarray(v, dtype=float) for k, v in zip(METRIC_KEYS[:5], acc, strict=True)}
     out["int_e_sq"] = out["int_ex_sq"] + out["int_ey_sq"] + out["int_ez_sq"]
     T = np.asarray(end_time, dtype=float)
     with np.errstate(invalid="ignore", divide="ignore"):
-        out["rms_position_error"] = np.where(T > 0, np.sqrt(out["int_e_sq"] / np.where(T > 0, T, 1)), np.nan)
+        out["rms_position_error"] = np.where(T > 0, np.sqrt(out["int_e_sq"] / np.where(T > 0, T, 1)),
+                                             np.nan)
     pos = np.asarray(state)[..., [0, 2, 4]]
     err = np.linalg.norm(pos - np.asarray(ref)[..., :3], axis=-1)
     v = np.asarray(valid, dtype=bool)
-    err_v = np.where(v, err, -np.inf)
-    last = np.where(v.any(axis=-1), v.shape[-1] - 1 - np.argmax(v[..., ::-1], axis=-1), 0)
-    out["final_position_error"] = np.take_along_axis(err, last[..., None], axis=-1)[..., 0]
-    out["max_position_error"] = np.max(err_v, axis=-1)
+    out["final_position_error"] = np.asarray(final_error, dtype=float)
+    out["max_position_error"] = np.max(np.where(v, err, -np.inf), axis=-1)
     return out

@@ -245,6 +245,9 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
                 return c, first
             carry, rows = jax.lax.scan(block, carry0, blocks)
         s_end, _, status, end_k, n_sat, acc = carry
+        ref_end = reference.sample(end_k * dt)
+        final_err = jnp.sqrt((s_end.x - ref_end.p[0]) ** 2 + (s_end.y - ref_end.p[1]) ** 2
+                             + (s_end.z - ref_end.p[2]) ** 2)
         k_rows = ks[::le]
         # a row is valid if its state was inside the envelope; a singular step's row is not
         valid = k_rows < end_k + (status != Status.SINGULAR)
@@ -254,7 +257,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
             "inputs": rows[:, 12:16], "actuators": rows[:, 16:20],
             "info": {kk: rows[:, 20 + i] for i, kk in enumerate(logged_info)},
             "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
-            "end_time": end_k * dt, "saturated_steps": n_sat, "acc": acc,
+            "end_time": end_k * dt, "saturated_steps": n_sat, "acc": acc, "final_error": final_err,
         }
 
     return run
@@ -296,7 +299,8 @@ def _to_result(out: dict[str, Any], cfg: SimConfig) -> Result:
 
     o = jax.device_get(out)
     acc = o.pop("acc")
-    metrics = finish_metrics(acc, o["end_time"], o["final_state"], o["state"], o["ref"], o["valid"])
+    metrics = finish_metrics(acc, o["end_time"], o.pop("final_error"), o["state"], o["ref"],
+                             o["valid"])
     return Result(
         t=np.asarray(o["t"]), state=np.asarray(o["state"]), ref=np.asarray(o["ref"]),
         inputs=np.asarray(o["inputs"]), actuators=np.asarray(o["actuators"]),
