@@ -145,3 +145,18 @@ def test_monte_carlo_mass_and_inertia_uncertainty(cbfl, vehicle):
     err = res.metrics["final_position_error"]
     assert np.all(err < 1.5 * expected + 0.05)
     assert np.corrcoef(err, expected)[0, 1] > 0.9
+
+
+@pytest.mark.parametrize("bandwidth, completes", [(5.0, True), (10.0, False)])
+def test_command_filter_option(vehicle, bandwidth, completes):
+    """Decision (b), measured: a 5 rad/s command filter tracks eq. (91); 10 rad/s does not."""
+    ctrl = birotor.make_controller("cbfl", vehicle, {"cmd_derivatives": "filter",
+                                                    "filter_bandwidth": bandwidth})
+    res = simulate(ctrl, birotor.make_reference("paraboloid"),
+                   SimConfig(duration=50.0, log_every=10, unroll=1))
+    if completes:
+        assert res.status_enum() is Status.OK
+        assert float(res.metrics["final_position_error"]) < 0.02
+        assert float(res.metrics["int_e_sq"]) == pytest.approx(189.0, rel=0.01)
+    else:
+        assert res.status_enum().failed and float(res.end_time) < 2.0

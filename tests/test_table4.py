@@ -36,6 +36,7 @@ def test_table4_cbfl_ex_below_linear_bound(cbfl_paraboloid):
 
 
 def test_table4_last_row_is_the_sum():
+    """Guards our transcription of Table 4: its last row is the sum of the three error rows."""
     for c in ("bs", "fl", "cbfl"):
         s = sum(PAPER_TABLE4[k][c] for k in ("int_ex_sq", "int_ey_sq", "int_ez_sq"))
         assert s == pytest.approx(PAPER_TABLE4["int_e_sq"][c], rel=1e-3)

@@ -35,26 +35,18 @@ def _enable_compile_cache() -> None:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-def _positive_float(name: str):
-    def conv(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (v > 0 and v < float("inf")):
-            raise argparse.ArgumentTypeError(f"{name} must be positive and finite, got {text!r}")
-        return v
-    return conv
+def _positive(kind: type, name: str):
+    """argparse type: a finite number > 0 (``float``) or an integer >= 1 (``int``)."""
+    what = "a number" if kind is float else "an integer"
 
-
-def _positive_int(name: str):
-    def conv(text: str) -> int:
+    def conv(text: str):
         try:
-            v = int(text)
+            v = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {text!r}")
+            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {text!r}") from None
+        if not (0 < v < float("inf")):
+            bound = "positive and finite" if kind is float else ">= 1"
+            raise argparse.ArgumentTypeError(f"{name} must be {bound}, got {text!r}")
         return v
     return conv
 
@@ -72,10 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--vehicle", metavar="FILE.toml", help="vehicle file (default: the paper's Table 1)")
     s.add_argument("--config", metavar="FILE.toml", help="run config with [vehicle], [controller], "
                    "[trajectory], [sim], [initial] tables")
-    s.add_argument("--duration", type=_positive_float("--duration"), help="simulated time, s (50)")
-    s.add_argument("--dt", type=_positive_float("--dt"), help="control period, s (0.001)")
-    s.add_argument("--substeps", type=_positive_int("--substeps"), help="RK4 steps per period (1)")
-    s.add_argument("--log-every", type=_positive_int("--log-every"), help="log every n-th step (1)")
+    s.add_argument("--duration", type=_positive(float, "--duration"), help="simulated time, s (50)")
+    s.add_argument("--dt", type=_positive(float, "--dt"), help="control period, s (0.001)")
+    s.add_argument("--substeps", type=_positive(int, "--substeps"), help="RK4 steps per period (1)")
+    s.add_argument("--log-every", type=_positive(int, "--log-every"), help="log every n-th step (1)")
     s.add_argument("--waypoints", metavar="FILE.csv", help="t,x,y,z[,psi] CSV (trajectory waypoints)")
     s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value, e.g. controller.kp=[2,2,2] or vehicle.m=6")

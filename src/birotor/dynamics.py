@@ -116,12 +116,16 @@ def rotational_acceleration(
     return (v.Iz * tx - v.Ixz * tz) / a, ty / v.Iy, (v.Ix * tz - v.Ixz * tx) / a
 
 
-def state_derivative(s: State, act: Actuators, v: Vehicle) -> State:
-    """Right-hand side of the equations of motion eq. (29) from rotor speeds and tilts."""
-    w = actuator_wrench(act, v)
+def derivative_from_wrench(s: State, w: Wrench, v: Vehicle) -> State:
+    """Right-hand side of eq. (29) (eq. 17 and 27) for a given wrench (held over a step)."""
     ax, ay, az = translational_acceleration(s, w.u1, w.u2, v)
     pd, qd, rd = rotational_acceleration(s, w.Mx, w.My, w.Mz, w.sigma_x, w.sigma_z, v)
     return State(s.x_dot, ax, s.y_dot, ay, s.z_dot, az, s.phi_dot, pd, s.theta_dot, qd, s.psi_dot, rd)
+
+
+def state_derivative(s: State, act: Actuators, v: Vehicle) -> State:
+    """Right-hand side of the equations of motion eq. (29) from rotor speeds and tilts."""
+    return derivative_from_wrench(s, actuator_wrench(act, v), v)
 
 
 class Coefficients(NamedTuple):

@@ -139,10 +139,9 @@ def versions() -> dict[str, str]:
 
 def timeseries_columns(spec: RunSpec) -> list[str]:
     """Header of ``timeseries.csv`` for this run's controller."""
-    from birotor.controllers import INFO_KEYS
+    from birotor.controllers.base import logged_info_keys
 
-    info = [k for k in (*INFO_KEYS, *spec.controller.extra_info) if k not in ("singular", "cmd_limited")]
-    return [*BASE_COLUMNS, *info]
+    return [*BASE_COLUMNS, *logged_info_keys(spec.controller)]
 
 
 def timeseries_table(spec: RunSpec, res: Result) -> np.ndarray:

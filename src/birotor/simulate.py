@@ -34,9 +34,9 @@ from jax import Array
 
 from birotor.allocation import actuators_from_inputs, saturate
 from birotor.config import ConfigError
-from birotor.controllers.base import INFO_KEYS, AbstractController
+from birotor.controllers.base import AbstractController, logged_info_keys
 from birotor.conventions import N_STATES, Actuators, Inputs, State, state_from_array
-from birotor.dynamics import actuator_wrench, rotational_acceleration, translational_acceleration
+from birotor.dynamics import Wrench, actuator_wrench, derivative_from_wrench
 from birotor.metrics import METRIC_KEYS
 from birotor.references import RefSample
 from birotor.vehicle import Vehicle
@@ -143,14 +143,11 @@ class Result:
         return Status(int(self.status))
 
 
-def _rk4(s: State, w: Any, plant: Vehicle, h: float, n: int) -> State:
+def _rk4(s: State, w: Wrench, plant: Vehicle, h: float, n: int) -> State:
     """``n`` RK4 steps of size ``h`` of eq. (29) (eq. 17 and 27) with the wrench ``w`` held."""
 
     def f(x: State) -> State:
-        ax, ay, az = translational_acceleration(x, w.u1, w.u2, plant)
-        pd, qd, rd = rotational_acceleration(x, w.Mx, w.My, w.Mz, w.sigma_x, w.sigma_z, plant)
-        return State(x.x_dot, ax, x.y_dot, ay, x.z_dot, az,
-                     x.phi_dot, pd, x.theta_dot, qd, x.psi_dot, rd)
+        return derivative_from_wrench(x, w, plant)
 
     for _ in range(n):
         k1 = f(s)
@@ -184,8 +181,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
             jnp.abs(s.psi_dot) <= cfg.max_rate)
         return pos_ok & vel_ok & ang_ok & rate_ok
 
-    logged_info = tuple(k for k in (*INFO_KEYS, *controller.extra_info)
-                        if k not in ("singular", "cmd_limited"))
+    logged_info = logged_info_keys(controller)
 
     def step(plant: Vehicle, carry: tuple, xs: tuple[Array, RefSample]) -> tuple[tuple, Array]:
         s, cs, status, end_k, n_sat, acc = carry
@@ -332,7 +328,7 @@ def _check_run(controller: AbstractController, cfg: SimConfig, xs: State, n_runs
     """Refuse settings that cannot run: dt mismatch, an oversized log, a start off the envelope."""
     if not math.isclose(controller.dt, cfg.dt):
         raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
-    n_cols = 20 + len(INFO_KEYS) + len(controller.extra_info)
+    n_cols = 20 + len(logged_info_keys(controller))
     size = n_runs * (cfg.n_steps // cfg.log_every) * n_cols * 8
     if size > MAX_LOG_BYTES:
         need = math.ceil(size / MAX_LOG_BYTES) * cfg.log_every

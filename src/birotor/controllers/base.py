@@ -32,6 +32,15 @@ INFO_KEYS: tuple[str, ...] = (
 )
 
 
+#: Boolean ``info`` keys the simulator acts on (status, saturation) but does not log.
+FLAG_KEYS: tuple[str, ...] = ("singular", "cmd_limited")
+
+
+def logged_info_keys(controller: AbstractController) -> tuple[str, ...]:
+    """The ``info`` keys logged per row (``timeseries.csv`` columns after the actuators)."""
+    return tuple(k for k in (*INFO_KEYS, *controller.extra_info) if k not in FLAG_KEYS)
+
+
 class AbstractController(abc.ABC):
     """Base class of all controllers (abstract-or-final: subclasses are final)."""
 

@@ -12,8 +12,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 #: Table 4 as printed: metric -> controller -> value.
 PAPER_TABLE4: dict[str, dict[str, float]] = {
     "int_u1_sq": {"bs": 9255.0, "fl": 8892.0, "cbfl": 9231.0},
@@ -143,8 +141,3 @@ def ex_bound_text(kp: float, kd: float, v0: float) -> tuple[float, str]:
         f"int e_x^2 dt = v0^2/(2 kP kD) = {J:.4f} m^2 s, about "
         f"{J / PAPER_TABLE4['int_ex_sq']['cbfl']:.0f} times the paper's CBFL entry (0.0095)."
     )
-
-
-def agreement_summary(rows: list[dict[str, Any]], controller: str = "cbfl") -> dict[str, float]:
-    """Relative differences of one controller's entries (paper variant)."""
-    return {r["metric"]: float(r.get(f"{controller}_rel", np.nan)) for r in rows}
