@@ -7,7 +7,7 @@ The same source serves two baselines of :mod:`bench_simulate`:
 * ``build_flight(..., jit=numba.njit)``: the same functions compiled by numba, scalars only
   (the state is 12 local floats, tuples for multiple returns, no array in the hot loop).
 
-It mirrors, line for line, what ``birotor.simulate`` does at each control step with the
+It mirrors, line for line, what ``birotor.sim`` does at each control step with the
 ``cbfl`` controller (``loop="exact"``, ``cmd_derivatives="neglect"``) and a harmonic reference
 (at most one sinusoid per axis, constant yaw, e.g. the paraboloid of eq. 91):
 
@@ -20,14 +20,26 @@ It mirrors, line for line, what ``birotor.simulate`` does at each control step w
    wrench held over the step (zero-order hold), then the finiteness / envelope / singularity
    checks that freeze a failed run.
 
-Vehicle parameters and gains are closure constants (numba folds them into the code).
+Vehicle parameters and gains are closure constants (numba folds them into the code).  The
+constants computed once per flight are taken from ``birotor`` itself (the coefficients of
+eq. 47 from :func:`birotor.dynamics.coefficients`, ``Ix Iz - Ixz^2`` from
+:attr:`birotor.Vehicle.det_xz`, the hover inputs from
+:func:`birotor.controllers.cascade.hover_inputs`); what runs at every step is restated here.
+
+``tests/test_scalar_model.py`` checks this restatement against ``birotor`` in the default test
+suite, on the plain-Python path (numba is not needed): the building blocks pointwise
+(:func:`build_model` exposes them) and a short flight step by step (``record=True``).
 """
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+
+from birotor.controllers.cascade import hover_inputs
+from birotor.dynamics import coefficients
 
 
 def _harmonic_axes(reference: Any) -> tuple[tuple[float, float, float, float], ...]:
@@ -41,12 +53,34 @@ def _harmonic_axes(reference: Any) -> tuple[tuple[float, float, float, float], .
     return tuple(out)
 
 
-def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = None):
+def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = None,
+                 record: bool = False):
     """Return ``flight(x0: tuple of 12 floats) -> (integrals(5), final_state(12), status, end_k)``.
 
     ``jit`` is ``None`` (plain Python / NumPy scalars) or a decorator such as ``numba.njit``.
     ``integrals`` are ``int u1^2, int u2^2, int ex^2, int ey^2, int ez^2`` as in
-    ``birotor.metrics``; ``status`` follows ``birotor.Status``.
+    ``birotor.metrics``; ``status`` follows ``birotor.Status``.  With ``record=True`` the flight
+    also returns the states, an array ``(n_steps + 1, 12)``: row ``k`` is the state at the start
+    of step ``k`` (the last row the final state; NaN after a failure).
+    """
+    flight = build_model(vehicle, gains, reference, cfg, jit, record).flight
+    if record:
+        return flight
+
+    def flight4(x0):
+        integrals, final, status, end_k, _rows = flight(x0)
+        return integrals, final, status, end_k
+
+    return flight4
+
+
+def build_model(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = None,
+                record: bool = False) -> SimpleNamespace:
+    """The building blocks of :func:`build_flight` (for the tests) and the flight itself.
+
+    Returns a namespace with ``allocate``, ``realise``, ``newton``, ``drift``, ``deriv``,
+    ``rk4``, ``wrench``, ``axis`` and ``flight`` (which returns the states as a fifth item, an
+    array with one row unless ``record``), and the constants ``coefficients`` and ``hover``.
     """
     if gains.loop != "exact" or gains.cmd_derivatives != "neglect":
         raise ValueError("scalar model implements loop='exact', cmd_derivatives='neglect' only")
@@ -65,15 +99,10 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
     tl_lo = -tl_hi
     bl = b * l
     kal = 2.0 * (bl * bl + d * d)
-    # eq. (47), corrected, as birotor.dynamics.coefficients
-    aa = Ix * Iz - Ixz**2
-    a1, a2, a3, a4 = Iz / aa, Ixz / aa, Ixz * Jr / aa, Iz * Jr / aa
-    a5 = -Ixz * (Ix - Iy + Iz) / aa
-    a6 = (Iz**2 - Iy * Iz + Ixz**2) / aa
-    a7, a8, a9, a10 = (Iz - Ix) / Iy, Ixz / Iy, Jr / Iy, 1.0 / Iy
-    a11, a12 = Ix / aa, Ix * Jr / aa
-    a13 = (Ix**2 - Iy * Ix + Ixz**2) / aa
-    det = Ix * Iz - Ixz * Ixz  # as in rotational_acceleration
+    # eq. (47), corrected: birotor.dynamics.coefficients itself (computed once per flight)
+    co = tuple(float(a) for a in coefficients(vehicle))
+    a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13 = co
+    det = float(vehicle.det_xz)  # Ix Iz - Ixz^2, as in rotational_acceleration
     kpx, kpy, kpz = (float(k) for k in gains.kp)
     kdx, kdy, kdz = (float(k) for k in gains.kd)
     kix, kiy, kiz = (float(k) for k in gains.ki)
@@ -90,11 +119,10 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
     n_steps = int(cfg.n_steps)
     max_pos, max_spd = float(cfg.max_position), float(cfg.max_speed)
     max_tilt, max_rate = float(cfg.max_tilt), float(cfg.max_rate)
-    # hover inputs (birotor.controllers.cbfl.hover_inputs)
-    th_h = -np.arctan2(xc, zc)
-    u2_h = m * g * np.cos(th_h)
-    u1_h = float(u2_h * xc / zc)
-    u2_h = float(u2_h)
+    # hover inputs: birotor.controllers.cascade.hover_inputs itself
+    hov = hover_inputs(vehicle)
+    u1_h, u2_h = float(hov.u1), float(hov.u2)
+    n_rows = n_steps + 1 if record else 1
 
     # ---- building blocks ---------------------------------------------------------------------
     @deco
@@ -122,6 +150,37 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
     def clip(x, lo, hi):
         y = lo if x < lo else x
         return hi if y > hi else y
+
+    @deco
+    def wrench(o1, o2, t1, t2):
+        """The forward map eq. (22)/(31) and rotor momentum (dynamics.actuator_wrench)."""
+        w1s = o1 * o1
+        w2s = o2 * o2
+        c1 = np.cos(t1)
+        s1 = np.sin(t1)
+        c2 = np.cos(t2)
+        s2 = np.sin(t2)
+        wu1 = b * (s1 * w1s + s2 * w2s)
+        wu2 = b * (c1 * w1s + c2 * w2s)
+        Mx = bl * (c1 * w1s - c2 * w2s) - d * (s1 * w1s - s2 * w2s)
+        My = zc * wu1 - xc * wu2
+        Mz = -d * (c1 * w1s - c2 * w2s) - bl * (s1 * w1s - s2 * w2s)
+        return wu1, wu2, Mx, My, Mz, o1 * s1 - o2 * s2, o1 * c1 - o2 * c2
+
+    @deco
+    def put(rows, k, x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd):
+        rows[k, 0] = x
+        rows[k, 1] = xd
+        rows[k, 2] = y
+        rows[k, 3] = yd
+        rows[k, 4] = z
+        rows[k, 5] = zd
+        rows[k, 6] = ph
+        rows[k, 7] = phd
+        rows[k, 8] = th
+        rows[k, 9] = thd
+        rows[k, 10] = ps
+        rows[k, 11] = psd
 
     @deco
     def realise(u1, Fx, Fy, Fz, ct, st, cp, sp, phi, phi_dot, theta, theta_dot, psi, psi_dot,
@@ -288,7 +347,10 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
         I_ez = 0.0
         status = 0
         end_k = 0
+        rows = np.full((n_rows, 12), np.nan)
         for k in range(n_steps):
+            if record:
+                put(rows, k, x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd)
             t = k * dt
             # reference
             xr, xrd, xrdd = axis(cx, Ax, wx, phx, t)
@@ -329,23 +391,8 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
             s_t1 = clip(a_t1, tl_lo, tl_hi)
             s_t2 = clip(a_t2, tl_lo, tl_hi)
             clipped = (s_o1 != a_o1) or (s_o2 != a_o2) or (s_t1 != a_t1) or (s_t2 != a_t2)
-            w1s = s_o1 * s_o1
-            w2s = s_o2 * s_o2
-            c1 = np.cos(s_t1)
-            s1 = np.sin(s_t1)
-            c2 = np.cos(s_t2)
-            s2 = np.sin(s_t2)
-            # inputs_from_actuators (for the integrals)
-            fu1 = b * (s1 * w1s + s2 * w2s)
-            fu2 = b * (c1 * w1s + c2 * w2s)
-            # actuator_wrench (same products as the forward map)
-            wu1 = b * (s1 * w1s + s2 * w2s)
-            wu2 = b * (c1 * w1s + c2 * w2s)
-            Mx = bl * (c1 * w1s - c2 * w2s) - d * (s1 * w1s - s2 * w2s)
-            My = zc * wu1 - xc * wu2
-            Mz = -d * (c1 * w1s - c2 * w2s) - bl * (s1 * w1s - s2 * w2s)
-            wsx = s_o1 * s1 - s_o2 * s2
-            wsz = s_o1 * c1 - s_o2 * c2
+            # actuator_wrench: the wrench held over the step, whose u1, u2 the integrals use
+            wu1, wu2, Mx, My, Mz, wsx, wsz = wrench(s_o1, s_o2, s_t1, s_t2)
             (nx, nxd, ny, nyd, nz, nzd, nph, nphd, nth, nthd, nps, npsd) = rk4(
                 x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd,
                 wu1, wu2, Mx, My, Mz, wsx, wsz)
@@ -371,8 +418,8 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
                 ex = x - xr
                 ey = y - yr
                 ez = z - zr
-                I_u1 = I_u1 + dt * (fu1 * fu1)
-                I_u2 = I_u2 + dt * (fu2 * fu2)
+                I_u1 = I_u1 + dt * (wu1 * wu1)
+                I_u2 = I_u2 + dt * (wu2 * wu2)
                 I_ex = I_ex + dt * (ex * ex)
                 I_ey = I_ey + dt * (ey * ey)
                 I_ez = I_ez + dt * (ez * ez)
@@ -381,7 +428,12 @@ def build_flight(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = 
             end_k = k + 1
             x, xd, y, yd, z, zd = nx, nxd, ny, nyd, nz, nzd
             ph, phd, th, thd, ps, psd = nph, nphd, nth, nthd, nps, npsd
+        if record and end_k == n_steps:
+            put(rows, n_steps, x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd)
         return ((I_u1, I_u2, I_ex, I_ey, I_ez),
-                (x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd), status, end_k)
+                (x, xd, y, yd, z, zd, ph, phd, th, thd, ps, psd), status, end_k, rows)
 
-    return flight
+    return SimpleNamespace(
+        allocate=allocate, realise=realise, newton=newton, drift=drift, deriv=deriv, rk4=rk4,
+        wrench=wrench, axis=axis, flight=flight, coefficients=co, hover=(u1_h, u2_h),
+    )

@@ -8,7 +8,7 @@ Run from the repository root::
 It prints one table, measured in one process (ratios are only meaningful within a run):
 
 1. one 50 s CBFL flight along the paraboloid (eq. 91) at 1 kHz: the first call of the jitted
-   single-run function of ``birotor.simulate._compiled`` (trace + compile + run, with JAX's own
+   single-run function of ``birotor.sim._compiled`` (trace + compile + run, with JAX's own
    trace / lowering / XLA-compile durations), its run time once compiled (best of 3), and the
    wall time of the public ``birotor.simulate`` (run + conversion to NumPy, best of 3);
 2. trajectory-steps per second of ``birotor.simulate_batch`` on batches of such flights with
@@ -48,10 +48,8 @@ import jax.monitoring
 import numpy as np
 
 import birotor
-from birotor.simulate import _compiled, _initial_state, stack_vehicles
-
-# the module (the package attribute ``birotor.simulate`` is the function of the same name)
-bsim = sys.modules["birotor.simulate"]
+import birotor.sim as bsim
+from birotor.sim import _compiled, _initial_state, stack_vehicles
 
 try:
     from _scalar_model import build_flight
@@ -425,10 +423,10 @@ def main(argv: list[str] | None = None) -> int:
         tab.add("CLI skipped (--no-cli)")
     else:
         t0 = time.perf_counter()
-        p = subprocess.run([sys.executable, "-c", "import birotor.simulate"],
+        p = subprocess.run([sys.executable, "-c", "import birotor.sim"],
                            capture_output=True)
         t_imp = time.perf_counter() - t0
-        tab.add("python -c 'import birotor.simulate' (import floor)", t_imp,
+        tab.add("python -c 'import birotor.sim' (import floor)", t_imp,
                 note="" if p.returncode == 0 else f"rc={p.returncode}")
         times, msg = run_cli(CLI_DURATION)
         if times is None:

@@ -1,12 +1,20 @@
-"""Shared fixtures.  Importing birotor.simulate enables float64 in JAX."""
+"""Shared fixtures.
+
+birotor's simulator runs in float64 without touching JAX's global setting; the tests also call
+the model's pure functions directly (dynamics, allocation, controllers), which compute in the
+precision of their inputs, so the suite turns float64 on globally, as a user calling them from
+their own JAX code would (see docs/conventions.md, "Floating point").
+"""
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 import pytest
 
 import birotor
-import birotor.simulate  # noqa: F401  (x64)
+
+jax.config.update("jax_enable_x64", True)
 
 
 @pytest.fixture(scope="session")

@@ -8,6 +8,8 @@ controller is flown on the paper's paths, eq. (90) and (91).
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,18 +18,17 @@ import pytest
 import birotor
 from birotor.allocation import actuators_from_inputs, rotor_momentum_from_inputs
 from birotor.cli import main
-from birotor.controllers.cascade import Law, apply_law, hover_inputs, lyapunov_matrix
+from birotor.config import field_bound, shorten
+from birotor.controllers import AbstractController, BSGains, CBFLGains, FLGains
+from birotor.controllers.base import logged_info_keys
+from birotor.controllers.cascade import hover_inputs
 from birotor.controllers.laws import attitude_commands, backstep, fl_acceleration
-from birotor.conventions import Inputs, State
-from birotor.dynamics import (
-    coefficients,
-    rotation_matrix,
-    rotational_drift,
-    torques_from_torque_inputs,
-)
-from birotor.simulate import SimConfig, Status, rk4_step, simulate
+from birotor.conventions import State, StateIndex
+from birotor.dynamics import rotation_matrix
+from birotor.sim import SimConfig, Status, rk4_step, simulate
 
 BOUNDED = {"max_tilt_cmd": 0.5, "min_thrust": 0.2}
+POSITION = [StateIndex.X, StateIndex.Y, StateIndex.Z]
 # ``unroll=1`` only makes XLA compile faster (about half the time); results are unchanged
 LONG = SimConfig(duration=50.0, log_every=10, unroll=1)
 
@@ -87,10 +88,117 @@ def test_eq61_hurwitz_refused_by_cli(tmp_path, capsys, monkeypatch):
     ],
 )
 def test_backstepping_gains_must_be_positive(vehicle, name, c, index):
+    """The declared bound of ``c`` (``param(gt=0)``): one line naming the key and the entry."""
     with pytest.raises(birotor.ConfigError) as exc:
         birotor.make_controller(name, vehicle, {"c": c})
     msg = str(exc.value)
-    assert "must be positive" in msg and f"c[{index}]" in msg and repr(c[index]) in msg
+    assert "must be positive" in msg and "'c'" in msg and f"got {c[index]!r}" in msg
+    assert "eq. (73), (82)" in msg and "\n" not in msg
+
+
+# --- the declared ranges of the gains and options -------------------------------------------
+
+GAIN_FIELDS = {
+    "cbfl": ("kp", "kd", "ki", "c"),
+    "bs": ("c",),
+    "fl": ("kp", "kd", "ki", "kp_att", "kd_att", "ki_att"),
+}
+
+
+@pytest.mark.parametrize(("name", "key"), [(n, k) for n, ks in GAIN_FIELDS.items() for k in ks])
+@pytest.mark.parametrize("huge", [1e300, 1e7])
+def test_huge_gains_are_refused(vehicle, name, key, huge):
+    """Every gain has a finite cap (1e300 would overflow gain x error products to inf)."""
+    cls = birotor.CONTROLLERS[name].gains_class
+    default = list(getattr(cls(), key))
+    default[0] = huge
+    with pytest.raises(birotor.ConfigError) as exc:
+        birotor.make_controller(name, vehicle, {key: default})
+    msg = str(exc.value)
+    assert f"'{key}'" in msg and shorten(huge) in msg and "1e+06" in msg and "\n" not in msg
+    # the same check when the gains are constructed from Python (Validated)
+    with pytest.raises(birotor.ConfigError, match=f"'{key}'"):
+        cls(**{key: tuple(default)})
+
+
+@pytest.mark.parametrize(
+    ("params", "key"),
+    [
+        ({"loop": "newton"}, "loop"),
+        ({"cmd_derivatives": "exact"}, "cmd_derivatives"),
+        ({"loop_iterations": 0}, "loop_iterations"),
+        ({"loop_iterations": 21}, "loop_iterations"),
+        ({"filter_bandwidth": 0.0}, "filter_bandwidth"),
+        ({"filter_bandwidth": 1e300}, "filter_bandwidth"),
+        ({"max_tilt_cmd": 0.0}, "max_tilt_cmd"),
+        ({"max_tilt_cmd": 2.0}, "max_tilt_cmd"),
+        ({"min_thrust": 1.0}, "min_thrust"),
+        ({"min_thrust": -0.1}, "min_thrust"),
+        ({"ki": [-1.0, 0.0, 0.0]}, "ki"),
+    ],
+)
+def test_option_ranges_are_declared(vehicle, params, key):
+    with pytest.raises(birotor.ConfigError) as exc:
+        birotor.make_controller("cbfl", vehicle, params)
+    msg = str(exc.value)
+    assert msg.startswith("controller: ") and f"'{key}'" in msg and "\n" not in msg
+    assert shorten(params[key] if not isinstance(params[key], list) else params[key][0]) in msg
+    # the same bound, from the field: what is refused here is what config.build refuses
+    assert field_bound(CBFLGains, key) is not None
+
+
+def test_gains_constructed_from_python_are_checked():
+    """The gains classes derive from ``Validated``: direct construction runs the same checks."""
+    with pytest.raises(birotor.ConfigError, match="'c' must be in"):
+        CBFLGains(c=(5.0, 6.0, 5.0, 6.0, 5.0, -6.0))
+    with pytest.raises(birotor.ConfigError, match="not Hurwitz"):
+        FLGains(kd_att=(8.0, -6.0, 8.0))
+    with pytest.raises(birotor.ConfigError, match="'loop'"):
+        BSGains(loop="both")
+    assert CBFLGains(max_tilt_cmd=math.inf).max_tilt_cmd == math.inf  # inf: limit off
+
+
+def test_command_filter_must_be_stable_at_dt(vehicle):
+    """A rule across gains and ``dt``: the discrete filter needs ``bandwidth * dt < 2(sqrt 2 - 1)``."""
+    p = {"cmd_derivatives": "filter", "filter_bandwidth": 800.0}
+    birotor.make_controller("cbfl", vehicle, p, dt=1e-3)  # 0.8 < 0.828
+    with pytest.raises(birotor.ConfigError, match="command filter unstable"):
+        birotor.make_controller("cbfl", vehicle, p, dt=1.1e-3)  # 0.88
+    # the limit is where the filter's step matrix reaches spectral radius 1
+    a = 2.0 * (math.sqrt(2.0) - 1.0)
+    for wdt, stable in ((0.999 * a, True), (1.001 * a, False)):
+        M = np.array([[1 - wdt**2, 1 - 2 * wdt], [-(wdt**2), 1 - 2 * wdt]])  # (x, dt x')
+        assert bool(np.max(np.abs(np.linalg.eigvals(M))) < 1.0) is stable
+
+
+@pytest.mark.parametrize("name", [5, [1], True, {}, None, 1.5])
+def test_controller_name_must_be_a_string(vehicle, name):
+    with pytest.raises(birotor.ConfigError) as exc:
+        birotor.make_controller(name, vehicle, source="--controller")
+    msg = str(exc.value)
+    assert msg.startswith("--controller: ") and "must be a string" in msg
+    assert "cbfl" in msg and "\n" not in msg
+
+
+@pytest.mark.parametrize("dt", [0.0, -1e-3, math.nan, math.inf, "1e-3", True])
+def test_controller_dt_must_be_positive_and_finite(vehicle, dt):
+    with pytest.raises(birotor.ConfigError) as exc:
+        birotor.make_controller("cbfl", vehicle, dt=dt, source="sim")
+    msg = str(exc.value)
+    assert msg.startswith("sim: 'dt'") and "\n" not in msg
+
+
+def test_singular_reason(vehicle):
+    """The cascade names ``u_z`` and its value; the base class has a generic one-line text."""
+    ctrl = birotor.make_controller("bs", vehicle)
+    assert "u_z" in ctrl.extra_info and "u_z" in logged_info_keys(ctrl)
+    info = {"u_z": np.float64(-3.2137), "singular": np.bool_(True)}
+    assert ctrl.singular_reason(info) == (
+        "u_z = -3.21 N <= 0: the outer loop demands a downward thrust, which eq. (51)-(55) "
+        "cannot realise (min_thrust > 0 sets a floor)")
+    generic = AbstractController.singular_reason(ctrl, info)
+    for r in (generic, ctrl.singular_reason({"u_z": np.float64(1.0)})):
+        assert r and "\n" not in r and "bs" in r
 
 
 # --- the laws ---------------------------------------------------------------------------------
@@ -153,28 +261,22 @@ def test_eq84_backstepping_is_pd(rng):
 # --- eq. (78)-(82): the inner loop's Lyapunov functions on the exact model --------------------
 
 
-def _inner_loop_run(v, laws, x0, cmd, n_steps, dt=1e-3):
-    """Regulate the attitude to a constant ``cmd`` with the cascade's inner loop, exactly.
+def _inner_loop_run(ctrl, x0, cmd, n_steps, dt=1e-3):
+    """Regulate the attitude to a constant ``cmd`` with the controller's own inner loop.
 
-    The same computation as :meth:`CascadeController.step` with ``u2 = m g``, zero command
-    derivatives and the rotor momentum of the inputs being applied (a fixed point, so the drift
-    ``F(X)`` is cancelled exactly).  Returns ``V`` and the ``V'`` the proof predicts, per axis
-    and per step, and the largest fixed-point residual of ``sigma``.
+    :meth:`CascadeController.inner_loop` (built from the pieces :meth:`step` uses, see
+    :func:`test_inner_loop_is_the_steps`) with ``u2 = m g``, zero command derivatives and the
+    rotor momentum of the inputs being applied (a fixed point, so the drift ``F(X)`` is
+    cancelled exactly).  Returns ``V`` and the ``V'`` the proof predicts, per axis and per step,
+    and the largest fixed-point residual of ``sigma``.
     """
-    co = coefficients(v)
-    Ps = [lyapunov_matrix(w) if w.kind == "fl" else None for w in laws]
-    u2 = v.m * v.g
-    zero = 0.0
+    v = ctrl.vehicle
+    laws = ctrl.inner_laws
+    zero3 = (0.0, 0.0, 0.0)
 
     def control(s, sigma):
-        dr = rotational_drift(s, sigma[0], sigma[1], co, v)
-        out = [apply_law(laws[i], Ps[i], a, ad, cmd[i], zero, zero, zero)
-               for i, (a, ad) in enumerate(((s.phi, s.phi_dot), (s.theta, s.theta_dot),
-                                            (s.psi, s.psi_dot)))]
-        (acc_phi, V_phi), (acc_theta, V_theta), (acc_psi, V_psi) = out
-        u1 = (v.xc * u2 + (acc_theta - dr.f_theta) / co.a10) / v.zc  # eq. (85)
-        u3, u4 = torques_from_torque_inputs(acc_phi - dr.f_phi, acc_psi - dr.f_psi, v)  # (83, 87)
-        return Inputs(u1, u2 + 0.0 * u1, u3, u4), (V_phi, V_theta, V_psi)
+        u2 = v.m * v.g + 0.0 * s.x
+        return ctrl.inner_loop(s, u2, cmd, zero3, zero3, zero3, sigma)
 
     def vdot(s):
         """V' of eq. (82) (``bs``) or ``-|z|^2`` (``fl``) at ``s``."""
@@ -212,22 +314,51 @@ X0_ATT = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.3, 0.5, -0.2, -0.3, 0.4, 0.2)
 CMD_ATT = (0.0, -0.1, 0.0)
 
 
+def test_inner_loop_is_the_steps(vehicle, rng):
+    """``inner_loop`` with the step's own commands, thrust and memory gives the step's inputs.
+
+    So the Lyapunov test below, which drives ``inner_loop``, tests the inner loop of ``step``.
+    """
+    for name in ("cbfl", "fl"):
+        ctrl = birotor.make_controller(name, vehicle)
+        ref = birotor.make_reference("paraboloid")
+        for _ in range(5):
+            x = rng.normal(size=12) * np.array([1, 1, 1, 1, 1, 1, 0.2, 0.5, 0.2, 0.5, 0.3, 0.5])
+            s = State(*(jnp.asarray(c) for c in x))
+            t = jnp.asarray(rng.uniform(0.0, 50.0))
+            r = ref.sample(t)
+            cs = ctrl.init(s, r)
+            u, _, info = ctrl.step(t, s, r, cs)
+            zero = jnp.zeros(())
+            u_in, V = ctrl.inner_loop(s, u.u2, (info["phi_cmd"], info["theta_cmd"], r.psi),
+                                      (zero,) * 3, (zero,) * 3, cs.e_int_att, cs.sigma)
+            # the same operations in the same order: equal to rounding (values ~100 N)
+            np.testing.assert_allclose(np.stack(u_in), np.stack(u), rtol=1e-13, atol=1e-12)
+            np.testing.assert_allclose(np.stack(V), np.stack([info["V_phi"], info["V_theta"],
+                                                              info["V_psi"]]), rtol=1e-12)
+
+
 @pytest.mark.parametrize(
-    ("laws", "n_steps"),
+    ("name", "n_steps"),
     [
-        ((Law("bs", 5.0, 6.0),) * 3, 3500),  # CBFL's c = (5, 6, 5, 6, 5, 6)
-        ((Law("fl", 17.0, 8.0),) * 3, 5000),  # FL with kP = 17, kD = 8 on every axis
+        ("cbfl", 3500),  # backstepping inner loop, CBFL's c = (5, 6, 5, 6, 5, 6)
+        ("fl", 5000),  # FL inner loop, kP = (17, 10, 17), kD = (8, 6, 8): theta is slowest
     ],
     ids=["bs-eq82", "fl-zPz"],
 )
-def test_eq82_lyapunov_decreases_inner_loop(vehicle, laws, n_steps):
+def test_eq82_lyapunov_decreases_inner_loop(vehicle, name, n_steps):
     """``V_i`` of eq. (78) (or ``z^T P z``) decreases at every step and as eq. (82) predicts."""
+    ctrl = birotor.make_controller(name, vehicle)
     dt = 1e-3
-    V, Vd, dsig = _inner_loop_run(vehicle, laws, X0_ATT, CMD_ATT, n_steps, dt)
-    assert dsig < 1e-9  # the rotor momentum used in the drift is the applied one
+    V, Vd, dsig = _inner_loop_run(ctrl, X0_ATT, CMD_ATT, n_steps, dt)
+    # the fixed point on sigma converges (contraction ~Jr = 4e-4 per iteration, 30 iterations):
+    # the rotor momentum used in the drift is the applied one, so F(X) is cancelled exactly
+    assert dsig < 1e-9
     for i, axis in enumerate(("phi", "theta", "psi")):
         Vi = V[:, i]
-        assert Vi[0] > 1e-2
+        assert Vi[0] > 1e-2  # a real initial error (X0_ATT is 0.2-0.4 rad off the command)
+        # 1e-12: where V reaches rounding level of the angles (~1e-16 rad squared, times 1e4
+        # margin), below it the one-step differences are noise, not the law
         below = np.flatnonzero(Vi < 1e-12)
         assert below.size, f"{axis}: V never fell below 1e-12 (min {Vi.min():.3g})"
         k_end = below[0]
@@ -238,8 +369,8 @@ def test_eq82_lyapunov_decreases_inner_loop(vehicle, laws, n_steps):
         for k in (10, 100):
             rate = (Vi[k + 1] - Vi[k]) / dt
             assert rate == pytest.approx(Vd[k, i], rel=0.02), axis
-    # ... and it is the zero-order hold: ten times smaller at dt = 0.1 ms
-    V, Vd, _ = _inner_loop_run(vehicle, laws, X0_ATT, CMD_ATT, 200, 1e-4)
+    # ... and it is the zero-order hold: ten times smaller at dt = 0.1 ms (0.1 %, bound 0.2 %)
+    V, Vd, _ = _inner_loop_run(ctrl, X0_ATT, CMD_ATT, 200, 1e-4)
     for k in (0, 100):
         rate = (V[k + 1] - V[k]) / 1e-4
         np.testing.assert_allclose(rate, Vd[k], rtol=2e-3)
@@ -299,7 +430,7 @@ def test_each_controller_tracks_circle_and_paraboloid(controllers, traj):
         assert float(bounded.end_time) == 50.0, name
         assert _final_error(bounded) < 0.2, name
         last10 = bounded.t >= 40.0
-        err = np.linalg.norm(bounded.state[last10][:, [0, 2, 4]] - bounded.ref[last10][:, :3],
+        err = np.linalg.norm(bounded.state[last10][:, POSITION] - bounded.ref[last10][:, :3],
                              axis=1)
         assert err.max() < 0.3, name
 

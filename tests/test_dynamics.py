@@ -20,7 +20,7 @@ from birotor.dynamics import (
     state_derivative,
     state_space_derivative,
 )
-from birotor.simulate import rk4_step
+from birotor.sim import rk4_step
 
 
 @functools.partial(jax.jit, static_argnums=(3, 4))

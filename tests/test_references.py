@@ -92,7 +92,7 @@ def test_waypoints_non_utf8(tmp_path):
 @pytest.mark.parametrize(
     "text, match",
     [
-        ("t,x,y\n0,0,0\n1,1,1\n", "header must be"),
+        ("t,x,y\n0,0,0\n1,1,1\n", "must be the header"),
         ("t,x,y,z\n0,0,0,0\n", "at least 2 waypoints"),
         ("t,x,y,z\n0,0,0,0\n0,1,1,1\n", "times must increase"),
         ("t,x,y,z\n0,0,0,0\n1,a,1,1\n", "not a number"),
@@ -110,5 +110,5 @@ def test_unknown_trajectory_and_keys():
         make_reference("circel")
     with pytest.raises(ConfigError, match=r"unknown key 'radious' \(did you mean 'radius'"):
         make_reference("circle", {"radious": 3.0})
-    with pytest.raises(ConfigError, match="'period' must be positive"):
+    with pytest.raises(ConfigError, match="'period' must be in"):
         make_reference("paraboloid", {"period": 0.0})

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import hashlib
+import html
+import json
 import re
 import shutil
 import subprocess
+from html.parser import HTMLParser
+from pathlib import Path
 
 import pytest
 
@@ -53,6 +58,15 @@ def test_table4_files(table4_out):
     assert "CBFL: paper" in md and "9231" in md
     assert csv[0].startswith("metric,bs_strict,bs_bounded,bs_paper,bs_rel")
     assert len(csv) == 7  # header + six integrals
+    import csv as csv_module
+
+    for row in csv_module.DictReader(csv):
+        for c in ("bs", "fl", "cbfl"):
+            done = row[f"{c}_strict_status"] in ("ok", "saturated")
+            assert (row[f"{c}_rel"] != "") == done, (c, row)
+            assert (row[f"{c}_strict_interval_s"] == "0-50") == done, (c, row)
+    assert "∫₀⁵⁰" not in md
+    assert (table4_out / "manifest.json").exists()
     assert (table4_out / "figures" / "fig16.png").stat().st_size > 10_000
     assert (table4_out / "figures" / "fig16.svg").exists()
     for run in ("paraboloid-strict-cbfl", "paraboloid-bounded-fl"):
@@ -92,3 +106,136 @@ def test_report_renders_in_chromium(table4_out, tmp_path):
 def test_only_empty_is_an_error(tmp_path, capsys):
     assert main(["reproduce", "--only", "", "--out", str(tmp_path)]) == 2
     assert "no item given" in capsys.readouterr().err
+
+
+# --- the report escapes every string that reaches it -----------------------------------------
+
+XSS = ("<script>alert(1)</script>", '"><img src=x onerror=alert(1)>')
+
+
+class _Tags(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.tags: list[tuple[str, dict[str, str | None]]] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+
+
+def test_report_escapes_user_strings(tmp_path):
+    """Vehicle names, file names, run labels, statuses: only their escaped forms reach the page."""
+    from birotor.report.html import write_report
+
+    vehicle = f"my bi-rotor {XSS[0]}{XSS[1]}"
+    waypoints = f"path{XSS[1]}{XSS[0]}.csv"
+    run = {"failed": False, "status": "ok", "reason": XSS[1], "end_time": 50.0,
+           "saturated_steps": 0, "metrics": {"int_e_sq": 1.0, "final_position_error": 0.01}}
+    runs = {f"paraboloid-strict-{XSS[0]}": run,
+            f"circle-strict-{XSS[1]}": {**run, "failed": True, "status": XSS[0], "end_time": 0.3},
+            f"paraboloid-bounded-{XSS[1]}": run}
+    configs = {k: {"vehicle": {"name": vehicle, "mass": 1.0},
+                   "trajectory": {"kind": "waypoints", "file": waypoints}} for k in runs}
+    png = tmp_path / "figures" / f"fig16{XSS[1]}.png"  # a figure file name with markup
+    png.parent.mkdir()
+    png.write_bytes(b"\x89PNG\r\n\x1a\n")
+    summary = {"items": [f"fig16{XSS[0]}"], "runs": runs, "configs": configs,
+               "versions": {"birotor": XSS[1], "platform": vehicle}, "elapsed_s": 1.0}
+    page = write_report(tmp_path / "report.html", summary, None, {"fig16": [png]}, {}).read_text()
+
+    for x in XSS:
+        assert x not in page
+        assert html.escape(x) in page  # in the runs table (labels, status, reason)
+    # inside the configurations (JSON in <pre>): the vehicle name and the waypoint file name
+    assert html.escape(json.dumps(vehicle)) in page
+    assert html.escape(json.dumps(waypoints)) in page
+    assert html.escape(f"figures/{png.name}") in page
+    # and nothing the strings carried became markup
+    parser = _Tags()
+    parser.feed(page)
+    assert {t for t, _ in parser.tags} <= {
+        "html", "head", "meta", "title", "style", "body", "h1", "h2", "p", "i", "b", "code",
+        "table", "tr", "th", "td", "figure", "img", "figcaption", "pre", "details", "summary"}
+    for tag, attrs in parser.tags:
+        assert not any(a.startswith("on") for a in attrs), (tag, attrs)
+        if tag == "img":
+            assert attrs["src"].startswith("data:image/png;base64,")
+
+
+# --- the output folder: atomic files, a manifest written last, one generation at a time -------
+
+
+@pytest.fixture
+def short_flights(monkeypatch):
+    """Flights of 0.3 s, and CBFL alone on the circle, so that a reproduction takes seconds."""
+    from birotor.report import reproduce as R
+
+    monkeypatch.setattr(R, "DURATION", 0.3)
+    scenarios = dict(R.SCENARIOS)
+    scenarios["circle"] = (scenarios["circle"][0], ("cbfl",), scenarios["circle"][2])
+    monkeypatch.setattr(R, "SCENARIOS", scenarios)
+    return R
+
+
+def _files(out: Path) -> set[str]:
+    return {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+
+
+def _check_manifest(out: Path, items: list[str]) -> dict:
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "complete" and man["items"] == items
+    listed = {e["path"] for e in man["files"]}
+    for e in man["files"]:
+        data = (out / e["path"]).read_bytes()
+        assert e["size"] == len(data) and e["sha256"] == hashlib.sha256(data).hexdigest()
+    return man | {"listed": listed}
+
+
+def test_rerun_leaves_one_generation(short_flights, tmp_path):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--only", "fig7", "--out", str(out), "--quiet"]) == 0
+    first = _check_manifest(out, ["fig7"])
+    assert first["listed"] == _files(out) - {"manifest.json"}
+    assert {"figures/fig7.png", "figures/fig7.svg", "report.html", "reproduce.json",
+            "runs/cosim-strict-cbfl/run.json"} <= first["listed"]
+
+    (out / "notes.txt").write_text("not ours")  # a file of the user's: kept, not listed
+    (out / "figures" / "fig10.png").write_bytes(b"stale")  # e.g. from an older version
+    assert main(["reproduce", "--only", "fig12", "--out", str(out), "--quiet"]) == 0
+    second = _check_manifest(out, ["fig12"])
+    present = _files(out)
+    assert second["listed"] == present - {"manifest.json", "notes.txt"}
+    assert "notes.txt" in present
+    assert not any("fig7" in f or "fig10" in f or "cosim" in f for f in present)
+    assert "figures/fig12.png" in present and "runs/circle-strict-cbfl/metrics.json" in present
+    assert not [f for f in present if f.endswith(".tmp")]
+
+
+def test_interrupted_run_is_marked_incomplete(short_flights, tmp_path, monkeypatch):
+    from birotor.report import figures
+
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--only", "fig7", "--out", str(out), "--quiet"]) == 0
+    assert _check_manifest(out, ["fig7"])
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(figures, "save", interrupted)  # after the flight, before any figure
+    assert main(["reproduce", "--only", "fig7", "--out", str(out), "--quiet"]) == 130
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["status"] == "incomplete" and man["files"] == []
+    present = _files(out)
+    # the earlier generation's outputs are gone, none half written is left
+    assert not {"report.html", "reproduce.json", "figures/fig7.png"} & present
+    assert not [f for f in present if f.endswith(".tmp")]
+
+
+def test_atomic_path_leaves_nothing_on_error(tmp_path):
+    from birotor.report.reproduce import atomic_path
+
+    target = tmp_path / "a.txt"
+    target.write_text("old")
+    with pytest.raises(KeyboardInterrupt), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise KeyboardInterrupt
+    assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import birotor
-from birotor.simulate import SimConfig, Status, _compiled, simulate, simulate_batch, stack_vehicles
+from birotor.sim import SimConfig, Status, _compiled, simulate, simulate_batch, stack_vehicles
 
 SHORT = SimConfig(duration=3.0)
 
@@ -88,11 +88,41 @@ def test_leaving_the_envelope_stops_the_run_and_keeps_what_was_computed(cbfl):
 
 
 def test_singular_demand_is_reported(vehicle):
-    """Decision (a): using the previous step's u1 instead of solving the loop fails quickly."""
+    """Decision (a): using the previous step's u1 instead of solving the loop fails quickly.
+
+    It fails as a singular demand (u_z <= 0, eq. 55), not by leaving the envelope: the reason
+    names the quantity, its value and the limit, and the run keeps every step before it."""
     ctrl = birotor.make_controller("cbfl", vehicle, {"loop": "previous"})
     res = simulate(ctrl, birotor.make_reference("paraboloid"), SHORT)
-    assert res.status_enum() in (Status.SINGULAR, Status.DIVERGED, Status.NAN)
-    assert res.status_enum().failed and float(res.end_time) < 3.0
+    assert res.status_enum() is Status.SINGULAR
+    end = float(res.end_time)
+    assert 1.0 < end < 3.0
+    assert res.reason().startswith("u_z = -") and "<= 0" in res.reason()
+    assert res.reason().endswith(f"at t = {end:.6g} s")
+    assert res.valid.sum() == round(end / SHORT.dt)
+    assert np.all(np.isfinite(res.state[res.valid]))
+
+
+def test_envelope_reason_names_quantity_value_and_limit(cbfl):
+    cfg = dataclasses.replace(SHORT, max_tilt=0.05)
+    res = simulate(cbfl, birotor.make_reference("paraboloid"), cfg)
+    assert res.status_enum() is Status.DIVERGED
+    assert "roll/pitch |phi| = " in res.reason() and "exceeds sim.max_tilt = 0.05 rad" in res.reason()
+    value = float(res.reason().split("|phi| = ")[1].split()[0])
+    assert value > 0.05 and abs(res.final_state[6]) <= 0.05  # the last state inside is kept
+    assert str(res.status_enum()) == "diverged" and f"{res.status_enum()}" == "diverged"
+
+
+def test_batch_statuses_and_reasons(cbfl):
+    cfg = dataclasses.replace(SHORT, max_position=25.0)
+    x0 = np.zeros((2, 12))
+    x0[1, 0], x0[1, 1] = 24.9, 5.0  # 0.1 m inside the limit, moving out at 5 m/s
+    res = simulate_batch(cbfl, birotor.make_reference("paraboloid"), cfg, x0=x0)
+    assert res.statuses() == [Status.OK, Status.DIVERGED]
+    assert res.reason(0) == "completed" and "position |x| = 25.0" in res.reason(1)
+    assert res.status_of(1) is Status.DIVERGED
+    with pytest.raises(ValueError, match="statuses"):
+        res.status_enum()
 
 
 def test_saturation_is_counted_and_reported(cbfl, vehicle):
@@ -111,10 +141,15 @@ def test_initial_state_validation(cbfl):
 
 
 def test_sim_config_validation():
-    for kw, match in (({"dt": 0.0}, "'dt' must be positive"),
+    for kw, match in (({"dt": 0.0}, r"'dt' must be in \(0, 1\], got 0.0"),
                       ({"duration": 1.0005}, "whole number"),
                       ({"log_every": 7}, "must divide"),
-                      ({"substeps": 0}, "'substeps' must be an integer >= 1")):
+                      ({"substeps": 0}, r"'substeps' must be in \[1, 10000\], got 0"),
+                      ({"duration": 1e-4}, "at least one step"),
+                      ({"duration": 1e7, "dt": 1e-8}, r"le=|must be in|too many"),
+                      ({"duration": 1e5}, r"exceeds sim.max_work = 1e\+08 .* set sim.max_work"),
+                      ({"substeps": 100}, r"exceeds sim.max_unrolled = 256 .* set sim.max_unrolled"),
+                      ({"unroll": 10**6}, r"'unroll' must be in \[1, 64\]")):
         with pytest.raises(birotor.ConfigError, match=match):
             birotor.config.build(SimConfig, kw, "sim")
 
@@ -157,6 +192,12 @@ def test_command_filter_option(vehicle, bandwidth, completes):
     if completes:
         assert res.status_enum() is Status.OK
         assert float(res.metrics["final_position_error"]) < 0.02
-        assert float(res.metrics["int_e_sq"]) == pytest.approx(189.0, rel=0.01)
+        # docs/controllers.md: 189.0 with the filter against 190.2 with the derivatives
+        # neglected (this code's own runs): the filtered derivatives lower the error integral,
+        # by under 2 %.  Compared with the neglected run here, so that either change is caught.
+        neglected = simulate(birotor.make_controller("cbfl", vehicle), birotor.make_reference(
+            "paraboloid"), SimConfig(duration=50.0, log_every=10, unroll=1))
+        f, n = float(res.metrics["int_e_sq"]), float(neglected.metrics["int_e_sq"])
+        assert f < n and f == pytest.approx(n, rel=0.02)
     else:
         assert res.status_enum().failed and float(res.end_time) < 2.0

@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-import birotor.simulate  # noqa: F401  (enables float64 in JAX)
+import birotor.sim  # noqa: F401  (enables float64 in JAX)
 from birotor.allocation import inputs_from_actuators
 from birotor.conventions import STATE_NAMES, Actuators, State
 from birotor.dynamics import (

@@ -2,21 +2,35 @@
 
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
 
 import birotor
-from birotor.report.table4 import PAPER_TABLE4, linear_error_integral
+from birotor.conventions import StateIndex
+from birotor.report.table4 import PAPER_TABLE4, linear_error_integral, table4_rows, write_table4
 
-#: Stated tolerance on Table 4's CBFL entries (relative), for the entries that are reachable.
-TOLERANCE = 0.15
+#: Tolerance on Table 4's CBFL entries (relative), for the entries that are reachable: the
+#: README and docs/errata.md claim CBFL reproduces the u1², u2², e_y² and e_z² integrals "to within
+#: 10 %", so that is what we test.  Measured (printed gains, 50 s at 1 kHz): u1² +1.1 %, u2²
+#: +1.4 %, e_y² +8.3 %, e_z² -9.0 %, e² -0.2 % -- the model differs from the printed equations
+#: (docs/errata.md), so the match is not closer than that.
+TOLERANCE = 0.10
+#: Full-rate metrics of runs that differ only in log_every: the same sums over the same control
+#: steps, so equal to rounding (they are bitwise equal today); a log-rate estimate is not.
+FULL_RATE_RTOL = 1e-9
+
+
+def _cbfl_paraboloid(vehicle, log_every):
+    ctrl = birotor.make_controller("cbfl", vehicle)
+    return birotor.simulate(ctrl, birotor.make_reference("paraboloid"),
+                            birotor.SimConfig(duration=50.0, log_every=log_every))
 
 
 @pytest.fixture(scope="module")
 def cbfl_paraboloid(vehicle):
-    ctrl = birotor.make_controller("cbfl", vehicle)
-    return birotor.simulate(ctrl, birotor.make_reference("paraboloid"),
-                            birotor.SimConfig(duration=50.0, log_every=10))
+    return _cbfl_paraboloid(vehicle, 1)
 
 
 @pytest.mark.parametrize("metric", ["int_u1_sq", "int_u2_sq", "int_ey_sq", "int_ez_sq", "int_e_sq"])
@@ -53,8 +67,55 @@ def test_eq59_linear_error_integral_matches_simulation():
         assert J == pytest.approx(linear_error_integral(kp, kd, e0, v0), rel=2e-3)
 
 
-def test_metrics_use_full_rate_not_log_rate(cbfl_paraboloid):
-    # metrics accumulate at every control step: the logged rows alone give a coarser estimate
-    ex = cbfl_paraboloid.state[:, 0] - cbfl_paraboloid.ref[:, 0]
-    coarse = float(np.sum(ex * ex) * 0.01)
-    assert coarse == pytest.approx(float(cbfl_paraboloid.metrics["int_ex_sq"]), rel=0.05)
+def _log_rate_integrals(res, log_every: int, dt: float = 1e-3) -> dict[str, float]:
+    """The left-rectangle sums over the logged rows only (what a log-rate metric would be)."""
+    h = dt * log_every
+    ex = res.state[:, StateIndex.X] - res.ref[:, 0]
+    return {"int_u1_sq": float(np.sum(res.inputs[:, 0] ** 2) * h),
+            "int_ex_sq": float(np.sum(ex * ex) * h)}
+
+
+def test_metrics_use_full_rate_not_log_rate(vehicle, cbfl_paraboloid):
+    """Metrics accumulate at every control step, whatever ``log_every``."""
+    sparse = _cbfl_paraboloid(vehicle, 50)
+    assert sparse.status_enum() is cbfl_paraboloid.status_enum() is birotor.Status.OK
+    assert sparse.t.shape[0] * 50 == cbfl_paraboloid.t.shape[0]
+    for k in ("int_u1_sq", "int_u2_sq", "int_ex_sq", "int_ey_sq", "int_ez_sq", "int_e_sq"):
+        assert float(sparse.metrics[k]) == pytest.approx(float(cbfl_paraboloid.metrics[k]),
+                                                         rel=FULL_RATE_RTOL), k
+    # with log_every=1 the logged rows are every step: their rectangle sum is the full-rate value
+    dense = _log_rate_integrals(cbfl_paraboloid, 1)
+    coarse = _log_rate_integrals(sparse, 50)
+    for k in dense:
+        full = float(cbfl_paraboloid.metrics[k])
+        assert dense[k] == pytest.approx(full, rel=1e-9), k
+        # ... and a log-rate metric would differ by far more than the tolerance above, so the
+        # comparison of the two runs' metrics can fail (u1² by about 0.7 %, e_x² by 3e-6)
+        assert abs(coarse[k] - full) > 100 * FULL_RATE_RTOL * abs(full), (k, coarse[k], full)
+
+
+def test_table4_files_of_runs_that_stopped(tmp_path):
+    """A stopped run: no relative difference (md and csv), and its cells name the interval flown."""
+    metrics = {k: 2.0 * v["cbfl"] for k, v in PAPER_TABLE4.items()}
+    runs = {"cbfl": {"metrics": metrics, "status": "ok", "end_time": 50.0},
+            "bs": {"metrics": metrics, "status": "singular", "end_time": 0.334},
+            "fl": {"metrics": metrics, "status": "saturated", "end_time": 50.0}}
+    rows = table4_rows({"strict": runs, "bounded": {"bs": runs["fl"]}})
+    paths = write_table4(rows, tmp_path, ("strict", "bounded"))
+    assert sorted(p.name for p in paths) == ["table4.csv", "table4.md"]
+    with (tmp_path / "table4.csv").open(newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [r["metric"] for r in table] == list(PAPER_TABLE4)
+    for r in table:
+        assert r["bs_rel"] == "" and r["bs_strict_status"] == "singular"
+        assert r["bs_strict_interval_s"] == "0-0.334" and r["bs_bounded_interval_s"] == "0-50"
+        assert float(r["cbfl_rel"]) == pytest.approx(1.0) and r["fl_rel"] != ""  # saturated: done
+        assert r["cbfl_strict_interval_s"] == "0-50" and r["cbfl_bounded_interval_s"] == ""
+    md = (tmp_path / "table4.md").read_text()
+    assert "∫₀⁵⁰" not in md and "over 0–0.33 s only: singular" in md
+    body = [line for line in md.splitlines() if line.startswith("| ∫")]
+    assert len(body) == 6
+    for line in body:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        # bs: ours, ours (bounded), paper, diff (stopped: none); cbfl's diff is given
+        assert cells[4] == "—" and cells[-1] == "+100.0 %"

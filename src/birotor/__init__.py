@@ -17,7 +17,7 @@ from birotor.references import (
     load_waypoints,
     make_reference,
 )
-from birotor.simulate import Result, SimConfig, Status, simulate, simulate_batch, stack_vehicles
+from birotor.sim import Result, SimConfig, Status, simulate, simulate_batch, stack_vehicles
 from birotor.vehicle import Vehicle, load_vehicle, paper_vehicle
 
 try:

@@ -14,6 +14,7 @@ import numpy as np
 from jax import Array
 
 from birotor.conventions import Actuators, Inputs
+from birotor.dynamics import actuator_wrench
 from birotor.vehicle import Vehicle
 
 
@@ -38,17 +39,13 @@ def allocation_matrix_inverse(v: Vehicle) -> np.ndarray:
 
 
 def inputs_from_actuators(act: Actuators, v: Vehicle) -> Inputs:
-    """Forward map, eq. (31): ``u = A (c1 w1^2, c2 w2^2, s1 w1^2, s2 w2^2)``."""
-    w1s, w2s = act.omega1 * act.omega1, act.omega2 * act.omega2
-    X1, X2 = jnp.cos(act.tilt1) * w1s, jnp.cos(act.tilt2) * w2s
-    X3, X4 = jnp.sin(act.tilt1) * w1s, jnp.sin(act.tilt2) * w2s
-    bl = v.b * v.l
-    return Inputs(
-        u1=v.b * (X3 + X4),
-        u2=v.b * (X1 + X2),
-        u3=-v.d * (X1 - X2) - bl * (X3 - X4),
-        u4=bl * (X1 - X2) - v.d * (X3 - X4),
-    )
+    """Forward map, eq. (31): ``u = A (c1 w1^2, c2 w2^2, s1 w1^2, s2 w2^2)``.
+
+    Eq. (31) is eq. (22) written as a matrix: the one definition is
+    :func:`birotor.dynamics.actuator_wrench` (``u3 = Mz``, ``u4 = Mx``); ``tests/test_allocation.py``
+    checks it against :func:`allocation_matrix`.
+    """
+    return actuator_wrench(act, v).inputs
 
 
 def _inverse(u: Inputs, v: Vehicle) -> tuple[Array, Array, Array, Array]:

@@ -56,6 +56,11 @@ class Wrench(NamedTuple):
     sigma_x: Array
     sigma_z: Array
 
+    @property
+    def inputs(self) -> Inputs:
+        """The virtual inputs ``(u1, u2, u3, u4) = (u1, u2, Mz, Mx)`` of eq. (22)/(31)."""
+        return Inputs(self.u1, self.u2, self.Mz, self.Mx)
+
 
 def actuator_wrench(act: Actuators, v: Vehicle) -> Wrench:
     """Thrust, torques and rotor-momentum sums from rotor speeds and tilts.
@@ -64,6 +69,10 @@ def actuator_wrench(act: Actuators, v: Vehicle) -> Wrench:
     propeller torque eq. (20) (taken in the body frame), the thrust moment eq. (21) about the
     centre of mass with rotors at ``(xc, +-l, zc)``, summed in eq. (22), and the rotor
     momentum sums ``sigma_x``, ``sigma_z`` of eq. (24), (25).
+
+    This is the one definition of the forward map actuators -> inputs: eq. (22) is eq. (31)
+    (``u = A X`` with ``X = (c1 w1^2, c2 w2^2, s1 w1^2, s2 w2^2)``), and
+    :func:`birotor.allocation.inputs_from_actuators` is ``actuator_wrench(act, v).inputs``.
     """
     w1s = act.omega1 * act.omega1
     w2s = act.omega2 * act.omega2
@@ -112,7 +121,7 @@ def rotational_acceleration(
     tx = Mx - (q * (Lz + hz) - r * Ly) - v.gamma_phi * p * jnp.abs(p)
     ty = My - (r * (Lx + hx) - p * (Lz + hz)) - v.gamma_theta * q * jnp.abs(q)
     tz = Mz - (p * Ly - q * (Lx + hx)) - v.gamma_psi * r * jnp.abs(r)
-    a = v.Ix * v.Iz - v.Ixz * v.Ixz
+    a = v.det_xz
     return (v.Iz * tx - v.Ixz * tz) / a, ty / v.Iy, (v.Ix * tz - v.Ixz * tx) / a
 
 
@@ -152,7 +161,7 @@ def coefficients(v: Vehicle) -> Coefficients:
     The paper prints ``a1, a2, a3, a4, a11, a12, a13`` with an extra minus sign, ``a5`` as
     ``Ixz (Ix - Iy - Iz)/a`` and ``a6`` with a minus sign (errata E5).
     """
-    a = v.Ix * v.Iz - v.Ixz**2
+    a = v.det_xz
     return Coefficients(
         a1=v.Iz / a,
         a2=v.Ixz / a,

@@ -21,11 +21,21 @@ from typing import Any
 
 import numpy as np
 
-from birotor.config import ConfigError, build, load_toml, suggest
+from birotor.config import (
+    ConfigError,
+    build,
+    check_float,
+    check_path,
+    file_label,
+    load_json,
+    load_toml,
+    shorten,
+    suggest,
+)
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import STATE_NAMES
-from birotor.references import make_reference, reference_to_dict
-from birotor.simulate import STATUS_REASONS, Result, SimConfig, simulate
+from birotor.references import check_reference_span, make_reference, reference_to_dict
+from birotor.sim import Result, SimConfig, check_initial_state, simulate
 from birotor.vehicle import Vehicle, load_vehicle, vehicle_from_mapping, vehicle_to_dict
 
 SECTIONS = ("vehicle", "controller", "trajectory", "sim", "initial")
@@ -64,58 +74,115 @@ class RunSpec:
 
 
 def merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
-    """Merge nested section dicts (``override`` wins)."""
-    out = {k: dict(v) for k, v in base.items()}
+    """Merge nested section dicts (``override`` wins); top-level scalars (``seed``) are replaced."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
     for sec, vals in override.items():
-        out.setdefault(sec, {}).update(vals)
+        if isinstance(vals, dict) and isinstance(out.get(sec, {}), dict):
+            out.setdefault(sec, {}).update(vals)
+        else:
+            out[sec] = vals
     return out
 
 
+#: Keys of a section that name a file (resolved relative to the config file that holds them).
+_FILE_KEYS = (("vehicle", "file"), ("trajectory", "file"))
+
+
 def load_config_file(path: str | Path) -> dict[str, Any]:
-    """Read a run config TOML: only the sections of :data:`SECTIONS` are allowed."""
-    data = load_toml(path)
+    """Read a run config: a TOML file, or a JSON file such as a run's own ``run.json``.
+
+    Only the tables of :data:`SECTIONS` and the top-level integer ``seed`` are allowed.  A
+    ``run.json`` is recognised by its ``config`` block, which is taken as the config (so any run
+    can be repeated from its own record).  Relative file paths inside the file (``vehicle.file``,
+    ``trajectory.file``) are relative to the folder of the config file.
+    """
+    p = check_path(path, "--config")
+    if p.suffix.lower() == ".json":
+        data = load_json(p)
+        if isinstance(data, dict) and "config" in data and "versions" in data:
+            data = data["config"]  # a run.json: its resolved config
+        where = file_label(p)
+    else:
+        data = load_toml(p)
+        where = file_label(p)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: must hold tables {', '.join(SECTIONS)}, got {shorten(data)}")
     for k, v in data.items():
+        if k == "seed":
+            continue
         if k not in SECTIONS:
-            raise ConfigError(f"{path}: unknown section '{k}'{suggest(k, SECTIONS)}")
+            raise ConfigError(f"{where}: unknown section {shorten(k)}{suggest(k, SECTIONS)}; "
+                              f"valid: {', '.join(SECTIONS)}, seed")
         if not isinstance(v, dict):
-            raise ConfigError(f"{path}: '{k}' must be a table, got {v!r}")
+            raise ConfigError(f"{where}: '{k}' must be a table, got {shorten(v)}")
+    for sec, key in _FILE_KEYS:
+        f = data.get(sec, {}).get(key)
+        if isinstance(f, str) and f and "\x00" not in f and not Path(f).is_absolute():
+            data[sec][key] = str(p.parent / f)
     return data
 
 
+def _name(section: dict[str, Any], key: str, default: str, where: str) -> str:
+    value = section.pop(key, default)
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}: '{key}' must be a string, got {shorten(value)}")
+    return value
+
+
 def resolve(
-    sections: dict[str, Any], controller: str = "cbfl", trajectory: str = "paraboloid",
-    vehicle_file: str | None = None, seed: int = 0, source: str = "config",
+    sections: dict[str, Any], controller: str | None = None, trajectory: str | None = None,
+    vehicle_file: str | None = None, seed: int | None = None, source: str = "config",
 ) -> RunSpec:
-    """Resolve a run from its sections; every key is checked strictly."""
-    for k in sections:
+    """Resolve a run from its sections; every key is checked strictly, before anything runs.
+
+    ``controller``, ``trajectory``, ``vehicle_file`` and ``seed``, when given, beat the
+    sections' ``controller.name``, ``trajectory.kind``, ``vehicle.file`` and ``seed``; without
+    either, the defaults are CBFL on the paraboloid of eq. (91), the Table 1 vehicle, seed 0.
+    """
+    if not isinstance(sections, dict):
+        raise ConfigError(f"{source}: a run config must be a table, got {shorten(sections)}")
+    for k, v in sections.items():
+        if k == "seed":
+            continue
         if k not in SECTIONS:
-            raise ConfigError(f"{source}: unknown section '{k}'{suggest(k, SECTIONS)}")
-    base = load_vehicle(vehicle_file)
-    vsec = sections.get("vehicle", {})
+            raise ConfigError(f"{source}: unknown section {shorten(k)}{suggest(k, SECTIONS)}")
+        if not isinstance(v, dict):
+            raise ConfigError(f"{source}: '{k}' must be a table, got {shorten(v)}")
+    seed_v = sections.get("seed", 0) if seed is None else seed
+    if isinstance(seed_v, bool) or not isinstance(seed_v, int) or not 0 <= seed_v < 2**64:
+        raise ConfigError(f"{source}: 'seed' must be an integer in [0, 2^64), got {shorten(seed_v)}")
+    vsec = dict(sections.get("vehicle", {}))
+    vfile = vsec.pop("file", None)
+    if vehicle_file is not None:
+        vfile, vsec = vehicle_file, {}
+    if vfile is not None:
+        check_path(vfile, f"{source} [vehicle] file")
+    base = load_vehicle(vfile)
     if vsec:
-        merged = {**vehicle_to_dict(base), **vsec}
-        merged = {k: (math.inf if v == "inf" else v) for k, v in merged.items()}
-        vehicle = vehicle_from_mapping(merged, f"{source} [vehicle]")
+        vehicle = vehicle_from_mapping({**vehicle_to_dict(base), **vsec}, f"{source} [vehicle]")
     else:
         vehicle = base
     sim = build(SimConfig, sections.get("sim", {}), f"{source} [sim]")
     tsec = dict(sections.get("trajectory", {}))
-    kind = tsec.pop("kind", trajectory)
-    if not isinstance(kind, str):
-        raise ConfigError(f"{source} [trajectory]: 'kind' must be a string, got {kind!r}")
+    kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",
+                                                         f"{source} [trajectory]")
+    tsec.pop("kind", None)
     ref = make_reference(kind, tsec, f"{source} [trajectory]")
+    check_reference_span(ref, sim, f"{source} [trajectory]")
     csec = dict(sections.get("controller", {}))
-    name = csec.pop("name", controller)
+    name = controller if controller is not None else _name(csec, "name", "cbfl",
+                                                           f"{source} [controller]")
+    csec.pop("name", None)
     ctrl = make_controller(name, vehicle, csec, sim.dt, f"{source} [controller]")
     init = sections.get("initial", {})
     x0 = [0.0] * len(STATE_NAMES)
     for k, val in init.items():
         if k not in STATE_NAMES:
-            raise ConfigError(f"{source} [initial]: unknown state '{k}'{suggest(k, STATE_NAMES)}")
-        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
-            raise ConfigError(f"{source} [initial]: '{k}' must be a finite number, got {val!r}")
-        x0[STATE_NAMES.index(k)] = float(val)
-    return RunSpec(vehicle, vehicle_file, name, ctrl, ref, sim, tuple(x0), seed)
+            raise ConfigError(f"{source} [initial]: unknown state {shorten(k)}{suggest(k, STATE_NAMES)}")
+        x0[STATE_NAMES.index(k)] = check_float(k, val, f"{source} [initial]")
+    check_initial_state(np.array(x0), sim, f"{source} [initial]")
+    return RunSpec(vehicle, None if vfile is None else str(Path(vfile).resolve()), name, ctrl, ref,
+                   sim, tuple(x0), seed_v)
 
 
 def run(spec: RunSpec) -> tuple[Result, dict[str, float]]:
@@ -155,10 +222,12 @@ def timeseries_table(spec: RunSpec, res: Result) -> np.ndarray:
 
 
 def status_dict(res: Result) -> dict[str, Any]:
+    """How a single run ended: status, its reason (quantity, value, limit), time, last state."""
     st = res.status_enum()
     return {
-        "status": st.name.lower(), "reason": STATUS_REASONS[st], "failed": st.failed,
+        "status": str(st), "reason": res.reason(), "failed": st.failed,
         "end_time": float(res.end_time), "saturated_steps": int(res.saturated_steps),
+        "final_state": dict(zip(STATE_NAMES, (float(v) for v in res.final_state), strict=True)),
     }
 
 

@@ -13,6 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from birotor.conventions import StateIndex
+
+#: Columns of the position ``(x, y, z)`` in a state row (eq. 36).
+POSITION: tuple[int, ...] = (StateIndex.X, StateIndex.Y, StateIndex.Z)
+
 METRIC_KEYS: tuple[str, ...] = (
     "int_u1_sq", "int_u2_sq", "int_ex_sq", "int_ey_sq", "int_ez_sq",
     "int_e_sq", "rms_position_error", "final_position_error", "max_position_error",
@@ -34,7 +39,7 @@ def finish_metrics(
     with np.errstate(invalid="ignore", divide="ignore"):
         out["rms_position_error"] = np.where(T > 0, np.sqrt(out["int_e_sq"] / np.where(T > 0, T, 1)),
                                              np.nan)
-    pos = np.asarray(state)[..., [0, 2, 4]]
+    pos = np.asarray(state)[..., list(POSITION)]
     err = np.linalg.norm(pos - np.asarray(ref)[..., :3], axis=-1)
     v = np.asarray(valid, dtype=bool)
     out["final_position_error"] = np.asarray(final_error, dtype=float)

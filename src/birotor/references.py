@@ -13,6 +13,7 @@ from __future__ import annotations
 import abc
 import csv
 import dataclasses
+import io
 import math
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple
@@ -21,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor.config import ConfigError, build
+from birotor.config import ConfigError, Validated, build, check_path, file_label, param, read_text, shorten
 
 Vec3 = tuple[Array, Array, Array]
 
@@ -77,29 +78,26 @@ class _Harmonic(abc.ABC):
         )
 
 
-def _positive(obj: Any, source: str, *names: str) -> None:
-    for n in names:
-        v = getattr(obj, n)
-        if not v > 0:
-            raise ConfigError(f"{source}: '{n}' must be positive, got {v!r}")
+#: Reasons for the bounds of the analytic paths (also in docs/conventions.md).
+_SIZE = "1e6 m is beyond any flight; larger values only overflow the derivatives"
+_PERIOD = ("a period is positive; below 0.01 s the snap A w^4 of a 1e6 m path overflows, "
+           "above 1e9 s the path stands still")
+_YAW = "a yaw reference is an angle in rad; beyond 1e3 rad it is no angle anyone means"
 
 
 @dataclasses.dataclass(frozen=True)
-class Circle(_Harmonic):
+class Circle(Validated, _Harmonic):
     """Circle of eq. (89)/(90): ``x = r sin(w t), y = r cos(w t), z = h`` with ``w = 2 pi/T``.
 
     Defaults are eq. (90): ``r = 10 m``, ``h = 10 m``, ``T = 16 pi s`` (``w = 1/8 rad/s``).
     Eq. (89) (the co-simulation case) is ``height = 3``.
     """
 
-    radius: float = 10.0
-    height: float = 10.0
-    period: float = 16.0 * math.pi
-    yaw: float = 0.0
+    radius: float = param(10.0, gt=0, le=1e6, why=_SIZE)
+    height: float = param(10.0, ge=-1e6, le=1e6, why=_SIZE)
+    period: float = param(16.0 * math.pi, ge=0.01, le=1e9, why=_PERIOD)
+    yaw: float = param(0.0, ge=-1e3, le=1e3, why=_YAW)
     kind: ClassVar[str] = "circle"
-
-    def validate(self, source: str) -> None:
-        _positive(self, source, "radius", "period")
 
     def axes(self) -> tuple[_Axis, _Axis, _Axis]:
         w = 2.0 * math.pi / self.period
@@ -111,22 +109,19 @@ class Circle(_Harmonic):
 
 
 @dataclasses.dataclass(frozen=True)
-class Paraboloid(_Harmonic):
+class Paraboloid(Validated, _Harmonic):
     """Paraboloid-hyperbolic (saddle) path of eq. (91).
 
     ``x = r sin(w t), y = r cos(w t), z = h + A sin(2 w t)`` with ``w = 2 pi / T``; defaults are
     eq. (91): ``r = 10``, ``h = 10``, ``A = 10``, ``T = 16 pi`` (``w = 1/8``, ``2w = 1/4``).
     """
 
-    radius: float = 10.0
-    height: float = 10.0
-    amplitude: float = 10.0
-    period: float = 16.0 * math.pi
-    yaw: float = 0.0
+    radius: float = param(10.0, gt=0, le=1e6, why=_SIZE)
+    height: float = param(10.0, ge=-1e6, le=1e6, why=_SIZE)
+    amplitude: float = param(10.0, ge=-1e6, le=1e6, why=_SIZE)
+    period: float = param(16.0 * math.pi, ge=0.01, le=1e9, why=_PERIOD)
+    yaw: float = param(0.0, ge=-1e3, le=1e3, why=_YAW)
     kind: ClassVar[str] = "paraboloid"
-
-    def validate(self, source: str) -> None:
-        _positive(self, source, "radius", "period")
 
     def axes(self) -> tuple[_Axis, _Axis, _Axis]:
         w = 2.0 * math.pi / self.period
@@ -138,34 +133,28 @@ class Paraboloid(_Harmonic):
 
 
 @dataclasses.dataclass(frozen=True)
-class Hover(_Harmonic):
+class Hover(Validated, _Harmonic):
     """Hold a fixed point ``(x, y, z)`` with yaw ``yaw``."""
 
-    x: float = 0.0
-    y: float = 0.0
-    z: float = 1.0
-    yaw: float = 0.0
+    x: float = param(0.0, ge=-1e6, le=1e6, why=_SIZE)
+    y: float = param(0.0, ge=-1e6, le=1e6, why=_SIZE)
+    z: float = param(1.0, ge=-1e6, le=1e6, why=_SIZE)
+    yaw: float = param(0.0, ge=-1e3, le=1e3, why=_YAW)
     kind: ClassVar[str] = "hover"
-
-    def validate(self, source: str) -> None:
-        return None
 
     def axes(self) -> tuple[_Axis, _Axis, _Axis]:
         return ((self.x, ()), (self.y, ()), (self.z, ()))
 
 
 @dataclasses.dataclass(frozen=True)
-class FigureEight(_Harmonic):
+class FigureEight(Validated, _Harmonic):
     """Lemniscate of Gerono: ``x = s sin(w t), y = (s/2) sin(2 w t), z = h``, ``w = 2 pi/T``."""
 
-    size: float = 5.0
-    height: float = 5.0
-    period: float = 30.0
-    yaw: float = 0.0
+    size: float = param(5.0, gt=0, le=1e6, why=_SIZE)
+    height: float = param(5.0, ge=-1e6, le=1e6, why=_SIZE)
+    period: float = param(30.0, ge=0.01, le=1e9, why=_PERIOD)
+    yaw: float = param(0.0, ge=-1e3, le=1e3, why=_YAW)
     kind: ClassVar[str] = "figure8"
-
-    def validate(self, source: str) -> None:
-        _positive(self, source, "size", "period")
 
     def axes(self) -> tuple[_Axis, _Axis, _Axis]:
         w = 2.0 * math.pi / self.period
@@ -261,48 +250,111 @@ def _clamped_cubic(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.stack([c0, c1, c2, c3], axis=1)
 
 
+#: Limits of a waypoint file (each with its reason in docs/conventions.md).
+MAX_WAYPOINT_BYTES = 16 << 20  # 16 MiB of text
+MAX_WAYPOINTS = 20_000  # the path is compiled into the simulation as constants
+MIN_WAYPOINT_GAP = 1e-6  # s: far below any control period
+MAX_WAYPOINT_TIME = 1e9  # s
+MAX_WAYPOINT_COORD = 1e6  # m (and rad for psi)
+
+
 def load_waypoints(path: str | Path) -> Waypoints:
-    """Read ``t,x,y,z[,psi]`` waypoints from a CSV file into a :class:`Waypoints` reference."""
-    p = Path(path)
+    """Read ``t,x,y,z[,psi]`` waypoints from a CSV file into a :class:`Waypoints` reference.
+
+    The file is UTF-8 text (a byte-order mark is accepted) with the header ``t,x,y,z`` or
+    ``t,x,y,z,psi``; one waypoint a line, times in s strictly increasing, positions in m, yaw in
+    rad; blank lines are skipped.  Every problem is a :class:`ConfigError` naming file and line.
+    """
+    p = check_path(path, "--waypoints")
+    where = file_label(p)
+    text = read_text(p, where, MAX_WAYPOINT_BYTES)
     try:
-        with p.open(newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError:
-        raise ConfigError(f"{p}: cannot read waypoint file") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text (UTF-8) CSV file") from None
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise ConfigError(f"{where}: not a valid CSV file: {shorten(str(exc))}") from None
+    rows = [r for r in rows if r and any(c.strip() for c in r)]
     if not rows:
-        raise ConfigError(f"{p}: empty waypoint file")
+        raise ConfigError(f"{where}: empty waypoint file (expected a header t,x,y,z[,psi])")
     header = [h.strip() for h in rows[0]]
     if header[:4] != ["t", "x", "y", "z"] or header[4:] not in ([], ["psi"]):
-        raise ConfigError(f"{p}: header must be 't,x,y,z' or 't,x,y,z,psi', got {','.join(header)!r}")
+        raise ConfigError(f"{where}: the first line must be the header 't,x,y,z' or 't,x,y,z,psi', "
+                          f"got {shorten(','.join(rows[0]))}")
+    if len(rows) - 1 > MAX_WAYPOINTS:
+        raise ConfigError(f"{where}: {len(rows) - 1} waypoints, at most {MAX_WAYPOINTS} (the path "
+                          "is compiled into the simulation; thin it out)")
     data = []
     for lineno, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
         if len(row) != len(header):
-            raise ConfigError(f"{p}:{lineno}: expected {len(header)} values, got {len(row)}")
+            raise ConfigError(f"{where}: row {lineno}: expected {len(header)} values, got {len(row)}: "
+                              f"{shorten(','.join(row))}")
         try:
             vals = [float(c) for c in row]
         except ValueError:
-            raise ConfigError(f"{p}:{lineno}: not a number in {row!r}") from None
+            raise ConfigError(f"{where}: row {lineno}: not a number in {shorten(','.join(row))}") from None
         if not all(math.isfinite(v) for v in vals):
-            raise ConfigError(f"{p}:{lineno}: non-finite value in {row!r}")
+            raise ConfigError(f"{where}: row {lineno}: non-finite value in {shorten(','.join(row))}")
         data.append(vals)
-    arr = np.array(data)
-    if arr.shape[0] < 2:
-        raise ConfigError(f"{p}: need at least 2 waypoints, got {arr.shape[0]}")
-    t = arr[:, 0]
-    if np.any(np.diff(t) <= 0):
-        bad = int(np.argmax(np.diff(t) <= 0)) + 3
-        raise ConfigError(f"{p}:{bad}: times must increase strictly")
-    cols = [arr[:, i] for i in range(1, 4)] + [arr[:, 4] if arr.shape[1] == 5 else np.zeros_like(t)]
+    arr = np.array(data, dtype=float).reshape(-1, len(header))
+    return waypoints_from_arrays(arr[:, 0], arr[:, 1:4], arr[:, 4] if arr.shape[1] == 5 else None,
+                                 file=str(p), source=where)
+
+
+def waypoints_from_arrays(times: Any, positions: Any, yaw: Any = None, file: str = "",
+                          source: str = "waypoints") -> Waypoints:
+    """Build a :class:`Waypoints` path from arrays, checked: ``times (N,)``, ``positions (N, 3)``.
+
+    At least 2 waypoints; times strictly increasing, at least :data:`MIN_WAYPOINT_GAP` apart and
+    within +-:data:`MAX_WAYPOINT_TIME`; coordinates within +-:data:`MAX_WAYPOINT_COORD`.
+    """
+    try:
+        t = np.asarray(times, dtype=float).reshape(-1)
+        pos = np.asarray(positions, dtype=float)
+        psi = np.zeros_like(t) if yaw is None else np.asarray(yaw, dtype=float).reshape(-1)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(f"{source}: waypoints must be arrays of numbers") from None
+    if pos.shape != (t.size, 3) or psi.shape != t.shape:
+        raise ConfigError(f"{source}: need times (N,), positions (N, 3) and yaw (N,), got "
+                          f"{t.shape}, {pos.shape}, {psi.shape}")
+    if t.size < 2:
+        raise ConfigError(f"{source}: need at least 2 waypoints, got {t.size}")
+    if t.size > MAX_WAYPOINTS:
+        raise ConfigError(f"{source}: {t.size} waypoints, at most {MAX_WAYPOINTS}")
+    allv = np.concatenate([t, pos.ravel(), psi])
+    if not np.all(np.isfinite(allv)):
+        raise ConfigError(f"{source}: waypoints must be finite")
+    if np.max(np.abs(t)) > MAX_WAYPOINT_TIME:
+        raise ConfigError(f"{source}: waypoint times must be within +-{MAX_WAYPOINT_TIME:g} s, "
+                          f"got {np.max(np.abs(t)):g}")
+    big = max(np.max(np.abs(pos)), np.max(np.abs(psi)))
+    if big > MAX_WAYPOINT_COORD:
+        raise ConfigError(f"{source}: waypoint coordinates must be within +-{MAX_WAYPOINT_COORD:g} "
+                          f"m (rad for psi), got {big:g}")
+    gaps = np.diff(t)
+    if np.any(gaps < MIN_WAYPOINT_GAP):
+        k = int(np.argmax(gaps < MIN_WAYPOINT_GAP))
+        what = "must increase strictly" if gaps[k] <= 0 else f"must be at least {MIN_WAYPOINT_GAP:g} s apart"
+        raise ConfigError(f"{source}: waypoint {k + 2} (t = {t[k + 1]!r}) after t = {t[k]!r}: "
+                          f"times {what}")
+    cols = [pos[:, 0], pos[:, 1], pos[:, 2], psi]
     coeffs = np.stack([_quintic_segments(t, c) for c in cols])
+    if not np.all(np.isfinite(coeffs)):
+        raise ConfigError(f"{source}: the path through these waypoints overflows (waypoints too "
+                          "close in time for their distance)")
     return Waypoints(
         times=tuple(t.tolist()),
         coeffs=tuple(tuple(tuple(seg) for seg in ax.tolist()) for ax in coeffs),
-        file=str(p),
+        file=file,
     )
+
+
+def check_reference_span(ref: Any, sim: Any, source: str) -> None:
+    """Reject a waypoint path that lies wholly before ``t = 0`` or after the end of the run."""
+    if isinstance(ref, Waypoints):
+        t0, t1 = ref.times[0], ref.times[-1]
+        if t1 <= 0.0 or t0 >= sim.duration:
+            raise ConfigError(
+                f"{source}: the waypoints span t = {t0:g} .. {t1:g} s, outside the run "
+                f"(0 .. {sim.duration:g} s): the path would never move")
 
 
 REFERENCES: dict[str, type] = {c.kind: c for c in (Circle, Paraboloid, Hover, FigureEight)}
@@ -315,20 +367,31 @@ def make_reference(kind: str, params: dict[str, Any] | None = None, source: str 
     ``kind`` is one of ``circle, paraboloid, hover, figure8, waypoints``; for ``waypoints`` the
     parameter ``file`` names the CSV.
     """
+    if not isinstance(kind, str):
+        raise ConfigError(f"{source}: 'kind' must be a string, one of {', '.join(TRAJECTORY_NAMES)}; "
+                          f"got {shorten(kind)}")
     params = dict(params or {})
     if kind == "waypoints":
         file = params.pop("file", None)
+        n_expected = params.pop("n_waypoints", None)  # recorded in run.json: checked when given
         if params:
             key = next(iter(params))
-            raise ConfigError(f"{source}: unknown key '{key}' for waypoints (only 'file')")
+            raise ConfigError(f"{source}: unknown key {shorten(key)} for waypoints "
+                              "(only 'file' and 'n_waypoints')")
         if not isinstance(file, str):
-            raise ConfigError(f"{source}: waypoints need 'file' = path of a t,x,y,z CSV")
-        return load_waypoints(file)
+            raise ConfigError(f"{source}: waypoints need 'file' = path of a t,x,y,z CSV, "
+                              f"got {shorten(file)}")
+        check_path(file, f"{source} file")
+        ref = load_waypoints(file)
+        if n_expected is not None and n_expected != len(ref.times):
+            raise ConfigError(f"{source}: 'n_waypoints' is {shorten(n_expected)} but {shorten(file)} "
+                              f"holds {len(ref.times)} waypoints")
+        return ref
     if kind not in REFERENCES:
         from birotor.config import suggest
 
         raise ConfigError(
-            f"{source}: unknown trajectory {kind!r}{suggest(kind, TRAJECTORY_NAMES)}; "
+            f"{source}: unknown trajectory {shorten(kind)}{suggest(kind, TRAJECTORY_NAMES)}; "
             f"choose from {', '.join(TRAJECTORY_NAMES)}"
         )
     return build(REFERENCES[kind], params, source)

@@ -16,13 +16,22 @@ from typing import Any
 import jax
 import numpy as np
 
-from birotor.config import ConfigError, build, load_toml
+from birotor.config import Bound, ConfigError, Validated, build, check_float, check_path, load_toml, param
 
-_INF = {"allow_inf": True}
+#: Highest rotor speed accepted (rad/s; about 1e6 rpm, beyond any rotor).
+MAX_ROTOR_SPEED = 1e5
+_SPEED = "rotor speeds are non-negative; 1e5 rad/s (about 1e6 rpm) is beyond any rotor"
+
+#: Reasons for the bounds of :class:`Vehicle` (also in docs/conventions.md).
+_HUGE_MASS = "a mass is positive, and 1e5 kg is beyond any tilt-rotor (a V-22 weighs 2.7e4 kg)"
+_HUGE_LEN = "100 m is beyond any centre-of-mass offset"
+_HUGE_I = "principal inertias are positive, and 1e7 kg m^2 is beyond any rotorcraft"
+_FRICTION = "friction dissipates energy (non-negative); 1e6 is beyond any airframe"
+_COEF = "rotor coefficients are positive, and 1e4 is beyond any rotor"
 
 
 @dataclasses.dataclass(frozen=True)
-class Vehicle:
+class Vehicle(Validated):
     """Physical parameters of a bi-rotor (SI units).
 
     Attributes
@@ -38,34 +47,40 @@ class Vehicle:
         values; default 0.
     gamma_phi, gamma_theta, gamma_psi : rotational friction of eq. (26) (N m s^2/rad^2), applied
         as ``gamma * w * |w|`` (see errata).  Default 0.
-    cT, cD, rho, A, R : optional aerodynamic data; when given, ``b = cT rho A R^2`` (eq. 12) and
-        ``d = cD rho A R^3`` (eq. 19) and ``b``/``d`` may be omitted.
     omega_min, omega_max : rotor-speed limits (rad/s).  Default 0 and unlimited.
     tilt_max : tilt-angle limit, ``|tilt_i| <= tilt_max`` (rad).  Default unlimited.
     name : a label.
+
+    Every field has a declared range (see ``docs/conventions.md``, "Physical validity"), and
+    :meth:`validate` adds the rules that tie fields together: the inertia matrix is positive
+    definite and its principal moments satisfy the triangle inequality, and the vehicle can
+    hover within its rotor-speed and tilt limits.  The aerodynamic data ``cT, cD, rho, A, R``
+    of eq. (12) and (19) are accepted by :func:`vehicle_from_mapping`, which derives ``b`` and
+    ``d`` from them.
     """
 
-    m: float
-    Ix: float
-    Iy: float
-    Iz: float
-    Ixz: float
-    xc: float
-    l: float
-    zc: float
-    Jr: float
-    b: float
-    d: float
-    g: float = 9.806
-    gamma_x: float = 0.0
-    gamma_y: float = 0.0
-    gamma_z: float = 0.0
-    gamma_phi: float = 0.0
-    gamma_theta: float = 0.0
-    gamma_psi: float = 0.0
-    omega_min: float = 0.0
-    omega_max: float = dataclasses.field(default=math.inf, metadata=_INF)
-    tilt_max: float = dataclasses.field(default=math.inf, metadata=_INF)
+    m: float = param(gt=0, le=1e5, why=_HUGE_MASS)
+    Ix: float = param(gt=0, le=1e7, why=_HUGE_I)
+    Iy: float = param(gt=0, le=1e7, why=_HUGE_I)
+    Iz: float = param(gt=0, le=1e7, why=_HUGE_I)
+    Ixz: float = param(ge=-1e7, le=1e7, why="1e7 kg m^2 is beyond any rotorcraft")
+    xc: float = param(ge=-100, le=100, why=_HUGE_LEN)
+    l: float = param(gt=0, le=100, why="the rotor arm is a positive length below 100 m")
+    zc: float = param(ge=-100, le=100, why=_HUGE_LEN)
+    Jr: float = param(ge=0, le=1e5, why="a rotor inertia is non-negative and far below 1e5 kg m^2")
+    b: float = param(gt=0, le=1e4, why=_COEF)
+    d: float = param(gt=0, le=1e4, why=_COEF)
+    g: float = param(9.806, gt=0, le=100, why="gravity points down; 100 m/s^2 is 4 times Jupiter's")
+    gamma_x: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
+    gamma_y: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
+    gamma_z: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
+    gamma_phi: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
+    gamma_theta: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
+    gamma_psi: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
+    omega_min: float = param(0.0, ge=0, le=MAX_ROTOR_SPEED, why=_SPEED)
+    omega_max: float = param(math.inf, gt=0, le=MAX_ROTOR_SPEED, allow_inf=True, why=_SPEED)
+    tilt_max: float = param(math.inf, gt=0, le=math.pi, allow_inf=True,
+                            why="a tilt beyond pi turns the rotor over")
     name: str = "vehicle"
 
     # -- derived quantities (never stored) -------------------------------------------------
@@ -80,6 +95,13 @@ class Vehicle:
         return self.Ix * self.Iz - self.Ixz**2
 
     @property
+    def principal_moments(self) -> tuple[float, float, float]:
+        """Eigenvalues of :attr:`inertia`, ascending (the x-z block in closed form, and ``Iy``)."""
+        mean = 0.5 * (self.Ix + self.Iz)
+        rad = math.hypot(0.5 * (self.Ix - self.Iz), self.Ixz)
+        return tuple(sorted((mean - rad, self.Iy, mean + rad)))  # type: ignore[return-value]
+
+    @property
     def hover_pitch(self) -> Any:
         """Pitch at hover forced by the centre-of-mass offset: ``theta = -atan(xc / zc)``.
 
@@ -88,29 +110,49 @@ class Vehicle:
         """
         return -np.arctan2(self.xc, self.zc)
 
+    @property
+    def hover_rotor_speed(self) -> Any:
+        """Rotor speed at hover, ``sqrt(m g / (2 b))`` (both rotors carry half the weight, eq. 11)."""
+        return np.sqrt(self.m * self.g / (2.0 * self.b))
+
+    @property
+    def hover_tilt(self) -> Any:
+        """Tilt of both rotors at hover, ``atan(xc / zc)``: the thrust then passes through the CoM."""
+        return np.arctan2(abs(self.xc), abs(self.zc))
+
     def validate(self, source: str) -> None:
-        """Reject unphysical values with a :class:`ConfigError` naming the key."""
-        for key in ("m", "g", "l", "Ix", "Iy", "Iz", "b", "d"):
-            v = getattr(self, key)
-            if not v > 0:
-                raise ConfigError(f"{source}: '{key}' must be positive, got {v!r}")
-        for key in ("Jr", "omega_min", "gamma_x", "gamma_y", "gamma_z",
-                    "gamma_phi", "gamma_theta", "gamma_psi"):
-            v = getattr(self, key)
-            if v < 0:
-                raise ConfigError(f"{source}: '{key}' must be non-negative, got {v!r}")
+        """Rules that tie fields together (each field's own range is declared with it)."""
         if not self.omega_max > self.omega_min:
             raise ConfigError(
                 f"{source}: 'omega_max' ({self.omega_max!r}) must exceed 'omega_min' "
                 f"({self.omega_min!r})"
             )
-        if not self.tilt_max > 0:
-            raise ConfigError(f"{source}: 'tilt_max' must be positive, got {self.tilt_max!r}")
-        if not self.det_xz > 0:
+        lo, mid, hi = self.principal_moments
+        if not lo > 0:
             raise ConfigError(
                 f"{source}: inertia matrix is not positive definite: Ix*Iz - Ixz^2 = "
                 f"{self.det_xz:.6g} <= 0 (Ix={self.Ix!r}, Iz={self.Iz!r}, Ixz={self.Ixz!r})"
             )
+        if hi > (lo + mid) * (1.0 + 1e-9):  # equality: a plane body
+            raise ConfigError(
+                f"{source}: inertia violates the triangle inequality: principal moments "
+                f"{lo:.6g}, {mid:.6g}, {hi:.6g} (largest > sum of the others; no rigid body has it: "
+                f"Ix={self.Ix!r}, Iy={self.Iy!r}, Iz={self.Iz!r}, Ixz={self.Ixz!r})"
+            )
+        w_h = float(self.hover_rotor_speed)
+        if not w_h <= MAX_ROTOR_SPEED:
+            raise ConfigError(f"{source}: hover needs rotor speeds sqrt(m g / 2b) = {w_h:.6g} rad/s, "
+                              f"above {MAX_ROTOR_SPEED:g} rad/s: 'b' ({self.b!r}) is too small for "
+                              f"'m' ({self.m!r})")
+        if not self.omega_min <= w_h <= self.omega_max:
+            raise ConfigError(
+                f"{source}: the rotors cannot hover the vehicle: hover speed sqrt(m g / 2b) = "
+                f"{w_h:.6g} rad/s is outside [omega_min, omega_max] = [{self.omega_min:g}, "
+                f"{self.omega_max:g}]")
+        tilt_h = float(self.hover_tilt)
+        if not tilt_h <= self.tilt_max:
+            raise ConfigError(f"{source}: the rotors cannot hover the vehicle: hover tilt "
+                              f"atan(|xc|/|zc|) = {tilt_h:.6g} rad exceeds 'tilt_max' ({self.tilt_max!r})")
 
 
 jax.tree_util.register_dataclass(
@@ -121,6 +163,13 @@ jax.tree_util.register_dataclass(
 
 _AERO = ("cT", "cD", "rho", "A", "R")
 _AERO_TOL = 0.01  # relative agreement required between b, d and eq. (12), (19)
+_AERO_BOUNDS = {
+    "cT": Bound(gt=0, le=10, why="a thrust coefficient is positive and of order 0.01"),
+    "cD": Bound(gt=0, le=10, why="a drag coefficient is positive and of order 0.001"),
+    "rho": Bound(gt=0, le=100, why="air density is positive (1.2 kg/m^3 at sea level)"),
+    "A": Bound(gt=0, le=1e4, why="a rotor disc area is positive"),
+    "R": Bound(gt=0, le=100, why="a rotor radius is positive"),
+}
 
 
 def vehicle_from_mapping(mapping: dict[str, Any], source: str) -> Vehicle:
@@ -138,17 +187,12 @@ def vehicle_from_mapping(mapping: dict[str, Any], source: str) -> Vehicle:
                 f"{source}: aerodynamic data incomplete, missing {', '.join(missing)} "
                 "(give all of cT, cD, rho, A, R or none)"
             )
-        from birotor.config import _check_float
-
-        cT, cD, rho, A, R = (_check_float(k, aero[k], source) for k in _AERO)
-        for k, v in zip(_AERO, (cT, cD, rho, A, R), strict=True):
-            if not v > 0:
-                raise ConfigError(f"{source}: '{k}' must be positive, got {v!r}")
+        cT, cD, rho, A, R = (check_float(k, aero[k], source, _AERO_BOUNDS[k]) for k in _AERO)
         b = cT * rho * A * R**2  # eq. (12)
         d = cD * rho * A * R**3  # eq. (19) (printed with 'b' on the left: errata)
         for key, derived in (("b", b), ("d", d)):
             if key in data:
-                given = _check_float(key, data[key], source)
+                given = check_float(key, data[key], source)
                 if abs(given - derived) > _AERO_TOL * abs(derived):
                     eq = "12" if key == "b" else "19"
                     raise ConfigError(
@@ -166,8 +210,11 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
         ref = resources.files("birotor") / "data" / "paper_table1.toml"
         with resources.as_file(ref) as p:
             return vehicle_from_mapping(load_toml(p), "paper_table1.toml")
-    p = Path(path)
-    return vehicle_from_mapping(load_toml(p), str(p))
+    p = check_path(path, "--vehicle")
+    data = load_toml(p)
+    if "file" in data:
+        raise ConfigError(f"{p}: 'file' is not a vehicle key (a vehicle file holds the values)")
+    return vehicle_from_mapping(data, str(p))
 
 
 def vehicle_to_dict(v: Vehicle) -> dict[str, Any]:

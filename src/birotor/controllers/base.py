@@ -10,18 +10,21 @@ methods are pure functions, so the simulator can ``jit``, ``scan`` and ``vmap`` 
   scalars to log (commanded angles, Lyapunov functions, ...).  ``info`` always holds the keys of
   :data:`INFO_KEYS` (``singular`` is true where the demand cannot be realised, ``cmd_limited``
   where a command limit of the controller was active: the run then counts as saturated).
+
+A controller also owns the text that explains a singular step:
+``singular_reason(info) -> str`` turns the logged ``info`` of the failing step into one line.
 """
 
 from __future__ import annotations
 
 import abc
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 from jax import Array
 
-from birotor.config import ConfigError, build, suggest
+from birotor.config import Bound, ConfigError, build, check_float, shorten, suggest
 from birotor.conventions import Inputs, State
 from birotor.references import RefSample
 from birotor.vehicle import Vehicle
@@ -49,10 +52,10 @@ class AbstractController(abc.ABC):
     #: extra ``info`` keys this controller logs beyond :data:`INFO_KEYS`
     extra_info: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, vehicle: Vehicle, gains: Any, dt: float) -> None:
+    def __init__(self, vehicle: Vehicle, gains: Any, dt: float, source: str | None = None) -> None:
         self.vehicle = vehicle
         self.gains = gains
-        self.dt = float(dt)
+        self.dt = check_float("dt", dt, source or type(self).__name__, _DT_BOUND)
         self.check(vehicle)
 
     def _key(self) -> tuple:
@@ -68,6 +71,15 @@ class AbstractController(abc.ABC):
     def check(self, vehicle: Vehicle) -> None:  # noqa: B027 - optional hook
         """Reject a vehicle the controller cannot handle (raise :class:`ConfigError`)."""
 
+    def singular_reason(self, info: Mapping[str, Any]) -> str:
+        """One line explaining why the step whose logged ``info`` this is was singular.
+
+        ``info`` holds the controller's logged values at the failing step (NumPy scalars, keys
+        :func:`logged_info_keys`).  Controllers that know their singularity override this to
+        name the quantity, its value and the limit; this default is generic.
+        """
+        return f"the {self.name} controller cannot realise its demand (singular step)"
+
     @abc.abstractmethod
     def init(self, state: State, ref: RefSample) -> Any:
         """Initial controller state (a pytree) for a run starting at ``state``."""
@@ -80,6 +92,9 @@ class AbstractController(abc.ABC):
 
 
 CONTROLLERS: dict[str, type[AbstractController]] = {}
+
+#: The control period: positive and finite (s).
+_DT_BOUND = Bound(gt=0.0, why="the control period is a positive, finite time in seconds")
 
 
 def register(name: str) -> Callable[[type[AbstractController]], type[AbstractController]]:
@@ -97,15 +112,24 @@ def make_controller(
     name: str, vehicle: Vehicle, params: dict[str, Any] | None = None, dt: float = 1e-3,
     source: str = "controller",
 ) -> AbstractController:
-    """Build a registered controller by name with gains from ``params`` (strictly checked)."""
+    """Build a registered controller by name with gains from ``params`` (strictly checked).
+
+    ``name`` must be a registered name (a string), ``dt`` a positive finite period in seconds;
+    anything else raises :class:`ConfigError` naming ``source``.
+    """
+    choices = ", ".join(sorted(CONTROLLERS))
+    if not isinstance(name, str):  # 5, True, [1], {}: not a name (and maybe not hashable)
+        raise ConfigError(f"{source}: controller name must be a string, got {shorten(name)}; "
+                          f"choose from {choices}")
     if name not in CONTROLLERS:
         raise ConfigError(
-            f"unknown controller {name!r}{suggest(name, CONTROLLERS)}; "
-            f"choose from {', '.join(sorted(CONTROLLERS))}"
+            f"{source}: unknown controller {shorten(name)}{suggest(name, CONTROLLERS)}; "
+            f"choose from {choices}"
         )
+    dt = check_float("dt", dt, source, _DT_BOUND)
     cls = CONTROLLERS[name]
-    gains = build(cls.gains_class, params or {}, source)
-    return cls(vehicle, gains, dt)
+    gains = build(cls.gains_class, {} if params is None else params, source)
+    return cls(vehicle, gains, dt, source)
 
 
 def gains_to_dict(gains: Any) -> dict[str, Any]:

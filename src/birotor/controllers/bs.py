@@ -12,8 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 from birotor.controllers.base import register
-from birotor.controllers.cascade import CascadeController, Law, LoopOptions, bs_laws
-from birotor.controllers.laws import check_positive
+from birotor.controllers.cascade import BS_WHY, CascadeController, Law, LoopOptions, bs_laws, gain_param
 
 H, K, Q = 3.0, 2.0, 0.5
 
@@ -23,11 +22,7 @@ class BSGains(LoopOptions):
     """``c = (c1, ..., c12)``: pairs for ``x, y, z, phi, theta, psi`` (eq. 67, 72, 74)."""
 
     c: tuple[float, float, float, float, float, float, float, float, float, float, float, float] = (
-        Q, K, Q, K, H, H, 4.0, 4.0, H, H, 4.0, 4.0)
-
-    def validate(self, source: str) -> None:
-        check_positive(source, self.c, "c")
-        self.check_options(source)
+        gain_param((Q, K, Q, K, H, H, 4.0, 4.0, H, H, 4.0, 4.0), gt=0, why=BS_WHY))
 
 
 @register("bs")

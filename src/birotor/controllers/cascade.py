@@ -46,6 +46,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import math
+from collections.abc import Mapping
 from typing import Any, ClassVar, NamedTuple
 
 import jax
@@ -54,47 +55,72 @@ import numpy as np
 from jax import Array
 
 from birotor.allocation import rotor_momentum_from_inputs
-from birotor.config import ConfigError
+from birotor.config import ConfigError, Validated, param
 from birotor.controllers.base import AbstractController
-from birotor.controllers.laws import attitude_commands, backstep, fl_acceleration
+from birotor.controllers.laws import (
+    GAIN_MAX,
+    GAIN_MAX_WHY,
+    attitude_commands,
+    backstep,
+    fl_acceleration,
+)
 from birotor.conventions import Inputs, State
-from birotor.dynamics import coefficients, rotational_drift, torques_from_torque_inputs
+from birotor.dynamics import (
+    Coefficients,
+    Drift,
+    coefficients,
+    rotational_drift,
+    torques_from_torque_inputs,
+)
 from birotor.references import RefSample
 from birotor.vehicle import Vehicle
 
+#: Largest ``filter_bandwidth`` x ``dt`` for which the discrete command filter is stable: the
+#: semi-implicit Euler step of :func:`filter_update` has spectral radius < 1 iff
+#: ``wf dt < 2 (sqrt(2) - 1)`` (Jury's test on its 2x2 matrix).
+FILTER_STABLE_WDT = 2.0 * (math.sqrt(2.0) - 1.0)
+
+
+def gain_param(default: Any, *, gt: float | None = None, ge: float | None = None, why: str) -> Any:
+    """A gain field: its lower bound (``gt`` or ``ge``) and the common cap :data:`GAIN_MAX`."""
+    return param(default, gt=gt, ge=ge, le=GAIN_MAX, why=f"{why}; {GAIN_MAX_WHY}")
+
+
+#: Reason of the bound on backstepping gains (section 4.4).
+BS_WHY = "backstepping gains must be positive for V' < 0 in eq. (73), (82)"
+#: Reason of the bound on ``kp, kd``: their sign is checked by eq. (61) across ``kp, kd, ki``.
+PD_WHY = "their sign is checked by eq. (61) together with kd, ki"
+#: Reason of the bound on integral gains.
+KI_WHY = "integral gains are non-negative, the constant term of eq. (61)"
+
 
 @dataclasses.dataclass(frozen=True)
-class LoopOptions:
+class LoopOptions(Validated):
     """Options shared by all cascade controllers: decisions (a), (b) and command limits.
 
     ``max_tilt_cmd`` (rad) clips the roll and pitch commands and ``min_thrust`` (a fraction of
     ``m g``) is a floor on ``u_z``; both are off by default (the paper has neither).  Without
     the floor a demand ``u_z <= 0`` stops the run as ``singular``.
+
+    Every field carries its allowed range (:func:`birotor.config.param`), checked when the
+    options are built from a file or ``--set`` and when constructed from Python (the gains
+    classes derive from :class:`birotor.config.Validated`).
     """
 
-    loop: str = "exact"
-    loop_iterations: int = 2
-    cmd_derivatives: str = "neglect"
-    filter_bandwidth: float = 5.0
-    max_tilt_cmd: float = dataclasses.field(default=math.inf, metadata={"allow_inf": True})
-    min_thrust: float = 0.0
-
-    def check_options(self, source: str) -> None:
-        if self.loop not in ("exact", "previous"):
-            raise ConfigError(f"{source}: 'loop' must be 'exact' or 'previous', got {self.loop!r}")
-        if not 1 <= self.loop_iterations <= 20:
-            raise ConfigError(
-                f"{source}: 'loop_iterations' must be in 1..20, got {self.loop_iterations!r}")
-        if self.cmd_derivatives not in ("neglect", "filter"):
-            raise ConfigError(f"{source}: 'cmd_derivatives' must be 'neglect' or 'filter', "
-                              f"got {self.cmd_derivatives!r}")
-        if not 0 < self.max_tilt_cmd:
-            raise ConfigError(f"{source}: 'max_tilt_cmd' must be positive, got {self.max_tilt_cmd!r}")
-        if not 0.0 <= self.min_thrust < 1.0:
-            raise ConfigError(f"{source}: 'min_thrust' must be in [0, 1), got {self.min_thrust!r}")
-        if not self.filter_bandwidth > 0:
-            raise ConfigError(
-                f"{source}: 'filter_bandwidth' must be positive, got {self.filter_bandwidth!r}")
+    loop: str = param("exact", choices=("exact", "previous"),
+                      why="decision (a): how the u1 / u2 algebraic loop is resolved")
+    loop_iterations: int = param(2, ge=1, le=20, why="Newton steps per control step on the "
+                                 "algebraic loop; it converges quadratically, 20 is plenty")
+    cmd_derivatives: str = param("neglect", choices=("neglect", "filter"),
+                                 why="decision (b): derivatives of the commanded angles")
+    filter_bandwidth: float = param(5.0, gt=0, le=1e4, why=(
+        "rad/s; the discrete filter needs filter_bandwidth x dt < 0.83, so 1e4 rad/s already "
+        "needs dt < 83 us"))
+    max_tilt_cmd: float = param(math.inf, gt=0, le=0.5 * math.pi, allow_inf=True, why=(
+        "rad; a roll or pitch command beyond 90 degrees points the thrust down; inf (the "
+        "default) turns the limit off"))
+    min_thrust: float = param(0.0, ge=0, lt=1, why=(
+        "a fraction of m g; a floor of m g or more would forbid the vehicle to descend"))
 
 
 class Law(NamedTuple):
@@ -198,9 +224,16 @@ def filter_update(
 
 
 class CascadeController(AbstractController):
-    """Base of the paper's controllers; subclasses define the six loop laws."""
+    """Base of the paper's controllers; subclasses define the six loop laws.
 
-    extra_info: ClassVar[tuple[str, ...]] = ("V_x", "V_y", "V_z", "loop_residual")
+    The inner loop is also available on its own, for given attitude commands and thrust
+    (:meth:`inner_loop`); :meth:`step` is built from the same pieces (:meth:`attitude_law`,
+    :meth:`pitch_input`, :meth:`roll_yaw_torques`).
+    """
+
+    #: ``u_z`` is the vertical force demanded by the outer loop (eq. 64) before any floor: a
+    #: singular step is one where it is ``<= 0`` (:meth:`singular_reason`).
+    extra_info: ClassVar[tuple[str, ...]] = ("V_x", "V_y", "V_z", "loop_residual", "u_z")
 
     @property
     @abc.abstractmethod
@@ -215,8 +248,22 @@ class CascadeController(AbstractController):
     def check(self, vehicle: Vehicle) -> None:
         if vehicle.zc == 0:
             raise ConfigError(f"{self.name}: vehicle 'zc' must be non-zero (eq. 85 divides by zc)")
+        g = self.gains
+        if g.cmd_derivatives == "filter" and not g.filter_bandwidth * self.dt < FILTER_STABLE_WDT:
+            raise ConfigError(
+                f"{self.name}: 'filter_bandwidth' = {g.filter_bandwidth!r} rad/s with dt = "
+                f"{self.dt!r} s makes the command filter unstable: filter_bandwidth x dt must be "
+                f"below {FILTER_STABLE_WDT:.4f}")
         self._P_outer = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.outer_laws)
         self._P_inner = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.inner_laws)
+
+    def singular_reason(self, info: Mapping[str, Any]) -> str:
+        """``u_z <= 0``: eq. (51)-(55) need an upward vertical force to compute the commands."""
+        uz = info.get("u_z")
+        if uz is not None and float(uz) <= 0.0:
+            return (f"u_z = {float(uz):.3g} N <= 0: the outer loop demands a downward thrust, "
+                    "which eq. (51)-(55) cannot realise (min_thrust > 0 sets a floor)")
+        return super().singular_reason(info)
 
     def init(self, state: State, ref: RefSample) -> CascadeState:
         v = self.vehicle
@@ -247,6 +294,47 @@ class CascadeController(AbstractController):
         F[2] = F[2] + v.m * v.g
         return tuple(F), tuple(V)
 
+    # -- the inner loop (eq. 83-88), in pieces ----------------------------------------------
+    def attitude_law(self, axis: int, s: State, cmd: Array, cmd_d: Array, cmd_dd: Array,
+                     e_int: Array) -> tuple[Array, Array]:
+        """Desired angular acceleration of attitude ``axis`` (0 roll, 1 pitch, 2 yaw) and its ``V``.
+
+        The law of the axis (eq. 67/84/86/88 or eq. 57) tracking ``cmd`` with derivatives
+        ``cmd_d``, ``cmd_dd``; ``e_int`` is the error integral (used by FL laws with ``ki``).
+        """
+        angle, rate = ((s.phi, s.phi_dot), (s.theta, s.theta_dot), (s.psi, s.psi_dot))[axis]
+        return apply_law(self.inner_laws[axis], self._P_inner[axis], angle, rate, cmd, cmd_d,
+                         cmd_dd, e_int)
+
+    def pitch_input(self, u2: Array, acc_theta: Array, dr: Drift, co: Coefficients) -> Array:
+        """``u1`` that gives pitch the acceleration ``acc_theta`` with thrust ``u2``, eq. (85)."""
+        v = self.vehicle
+        return (v.xc * u2 + (acc_theta - dr.f_theta) / co.a10) / v.zc
+
+    def roll_yaw_torques(self, acc_phi: Array, acc_psi: Array, dr: Drift) -> tuple[Array, Array]:
+        """``(u3, u4)`` for the roll and yaw accelerations: eq. (83), (87), then eq. (46) inverted."""
+        return torques_from_torque_inputs(acc_phi - dr.f_phi, acc_psi - dr.f_psi, self.vehicle)
+
+    def inner_loop(
+        self, s: State, u2: Array, cmd: tuple[Array, Array, Array],
+        cmd_d: tuple[Array, Array, Array], cmd_dd: tuple[Array, Array, Array],
+        e_int_att: tuple[Array, Array, Array], sigma: tuple[Array, Array],
+    ) -> tuple[Inputs, tuple[Array, Array, Array]]:
+        """The inner loop alone: inputs that track attitude commands with thrust ``u2``.
+
+        ``cmd = (phi_c, theta_c, psi_r)`` and its derivatives; ``sigma`` the rotor momentum used
+        in the drift (decision d).  Returns the inputs and ``(V_phi, V_theta, V_psi)``.  This is
+        what :meth:`step` does once the outer loop has fixed the commands and ``u2``.
+        """
+        v = self.vehicle
+        co = coefficients(v)
+        dr = rotational_drift(s, sigma[0], sigma[1], co, v)
+        (acc_phi, V_phi), (acc_theta, V_theta), (acc_psi, V_psi) = (
+            self.attitude_law(i, s, cmd[i], cmd_d[i], cmd_dd[i], e_int_att[i]) for i in range(3))
+        u1 = self.pitch_input(u2, acc_theta, dr, co)
+        u3, u4 = self.roll_yaw_torques(acc_phi, acc_psi, dr)
+        return Inputs(u1, u2, u3, u4), (V_phi, V_theta, V_psi)
+
     def step(
         self, t: Array, s: State, ref: RefSample, cs: CascadeState
     ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
@@ -269,11 +357,8 @@ class CascadeController(AbstractController):
         else:
             zero = jnp.zeros_like(s.x)
             cmd_d = cmd_dd = (zero, zero)
-        law_phi, law_theta, law_psi = self.inner_laws
-        P_phi, P_theta, P_psi = self._P_inner
-        # roll and yaw do not depend on u1 except through phi_c: computed inside the loop too
-        acc_psi, V_psi = apply_law(law_psi, P_psi, s.psi, s.psi_dot, ref.psi, ref.psi_d,
-                                   ref.psi_dd, cs.e_int_att[2])
+        # yaw does not depend on u1; roll depends on it only through phi_c (computed after)
+        acc_psi, V_psi = self.attitude_law(2, s, ref.psi, ref.psi_d, ref.psi_dd, cs.e_int_att[2])
 
         def realise(u1: Array) -> tuple[Array, Any]:
             # eq. (62)-(64) with the actual attitude, eq. (51)-(55), then eq. (85)-(86)
@@ -281,24 +366,20 @@ class CascadeController(AbstractController):
             uy = Fy - ct * sp * u1
             uz = Fz + st * u1
             ac = attitude_commands(ux, uy, uz, s.psi, g.max_tilt_cmd, g.min_thrust * v.m * v.g)
-            acc_theta, V_theta = apply_law(law_theta, P_theta, s.theta, s.theta_dot, ac.theta,
-                                           cmd_d[1], cmd_dd[1], cs.e_int_att[1])
-            u1_new = (v.xc * ac.u2 + (acc_theta - dr.f_theta) / co.a10) / v.zc  # eq. (85)
-            return u1_new, (ac, V_theta)
+            acc_theta, V_theta = self.attitude_law(1, s, ac.theta, cmd_d[1], cmd_dd[1],
+                                                   cs.e_int_att[1])
+            return self.pitch_input(ac.u2, acc_theta, dr, co), (ac, V_theta, uz)
 
         u1 = cs.u1
         if g.loop == "exact":
             for _ in range(n_newton):  # Newton on u1 - Phi(u1) = 0
                 phi_u1, dphi, _ = jax.jvp(realise, (u1,), (jnp.ones_like(u1),), has_aux=True)
                 u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
-        new_u1, (ac, V_theta) = realise(u1)
+        new_u1, (ac, V_theta, uz) = realise(u1)
         residual = jnp.abs(new_u1 - u1)
         u1 = new_u1
-        acc_phi, V_phi = apply_law(law_phi, P_phi, s.phi, s.phi_dot, ac.phi, cmd_d[0], cmd_dd[0],
-                                   cs.e_int_att[0])
-        u5 = acc_phi - dr.f_phi  # eq. (83)
-        u6 = acc_psi - dr.f_psi  # eq. (87)
-        u3, u4 = torques_from_torque_inputs(u5, u6, v)  # eq. (46) inverted
+        acc_phi, V_phi = self.attitude_law(0, s, ac.phi, cmd_d[0], cmd_dd[0], cs.e_int_att[0])
+        u3, u4 = self.roll_yaw_torques(acc_phi, acc_psi, dr)
         inputs = Inputs(u1, ac.u2, u3, u4)
         # controller-state updates
         # error integrals of eq. (57), advanced only on loops with integral action
@@ -318,7 +399,7 @@ class CascadeController(AbstractController):
         info = {
             "phi_cmd": ac.phi, "theta_cmd": ac.theta, "V_phi": V_phi, "V_theta": V_theta,
             "V_psi": V_psi, "singular": ac.singular, "cmd_limited": ac.limited, "loop_residual": residual,
-            "V_x": V_pos[0], "V_y": V_pos[1], "V_z": V_pos[2],
+            "V_x": V_pos[0], "V_y": V_pos[1], "V_z": V_pos[2], "u_z": uz,
         }
         new = CascadeState(e_int, e_int_att, u1, rotor_momentum_from_inputs(inputs, v), filt)
         return inputs, new, info  # type: ignore[arg-type]

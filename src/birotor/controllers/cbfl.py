@@ -10,8 +10,18 @@ from __future__ import annotations
 import dataclasses
 
 from birotor.controllers.base import register
-from birotor.controllers.cascade import CascadeController, Law, LoopOptions, bs_laws, fl_laws
-from birotor.controllers.laws import check_hurwitz, check_positive
+from birotor.controllers.cascade import (
+    BS_WHY,
+    KI_WHY,
+    PD_WHY,
+    CascadeController,
+    Law,
+    LoopOptions,
+    bs_laws,
+    fl_laws,
+    gain_param,
+)
+from birotor.controllers.laws import GAIN_MAX, check_hurwitz
 
 F3 = tuple[float, float, float]
 
@@ -24,15 +34,15 @@ class CBFLGains(LoopOptions):
     (86), (88).  Table 3 prints six integral gains for three axes (errata E9).
     """
 
-    kp: F3 = (2.0, 2.0, 2.0)
-    kd: F3 = (2.0, 2.0, 3.0)
-    ki: F3 = (0.0, 0.0, 0.0)
-    c: tuple[float, float, float, float, float, float] = (5.0, 6.0, 5.0, 6.0, 5.0, 6.0)
+    kp: F3 = gain_param((2.0, 2.0, 2.0), ge=-GAIN_MAX, why=PD_WHY)
+    kd: F3 = gain_param((2.0, 2.0, 3.0), ge=-GAIN_MAX, why=PD_WHY)
+    ki: F3 = gain_param((0.0, 0.0, 0.0), ge=0, why=KI_WHY)
+    c: tuple[float, float, float, float, float, float] = gain_param(
+        (5.0, 6.0, 5.0, 6.0, 5.0, 6.0), gt=0, why=BS_WHY)
 
     def validate(self, source: str) -> None:
+        """Eq. (61) per axis: a rule across ``kp``, ``kd``, ``ki`` (ranges are on the fields)."""
         check_hurwitz(source, self.kp, self.kd, self.ki)
-        check_positive(source, self.c, "c")
-        self.check_options(source)
 
 
 @register("cbfl")

@@ -17,8 +17,16 @@ from __future__ import annotations
 import dataclasses
 
 from birotor.controllers.base import register
-from birotor.controllers.cascade import CascadeController, Law, LoopOptions, fl_laws
-from birotor.controllers.laws import check_hurwitz
+from birotor.controllers.cascade import (
+    KI_WHY,
+    PD_WHY,
+    CascadeController,
+    Law,
+    LoopOptions,
+    fl_laws,
+    gain_param,
+)
+from birotor.controllers.laws import GAIN_MAX, check_hurwitz
 
 F3 = tuple[float, float, float]
 
@@ -27,17 +35,17 @@ F3 = tuple[float, float, float]
 class FLGains(LoopOptions):
     """PD(+I) gains of eq. (57) for position (``kp, kd, ki``) and attitude (``*_att``)."""
 
-    kp: F3 = (2.0, 2.0, 2.0)
-    kd: F3 = (2.0, 2.0, 3.0)
-    ki: F3 = (0.0, 0.0, 0.0)
-    kp_att: F3 = (17.0, 10.0, 17.0)
-    kd_att: F3 = (8.0, 6.0, 8.0)
-    ki_att: F3 = (0.0, 0.0, 0.0)
+    kp: F3 = gain_param((2.0, 2.0, 2.0), ge=-GAIN_MAX, why=PD_WHY)
+    kd: F3 = gain_param((2.0, 2.0, 3.0), ge=-GAIN_MAX, why=PD_WHY)
+    ki: F3 = gain_param((0.0, 0.0, 0.0), ge=0, why=KI_WHY)
+    kp_att: F3 = gain_param((17.0, 10.0, 17.0), ge=-GAIN_MAX, why=PD_WHY)
+    kd_att: F3 = gain_param((8.0, 6.0, 8.0), ge=-GAIN_MAX, why=PD_WHY)
+    ki_att: F3 = gain_param((0.0, 0.0, 0.0), ge=0, why=KI_WHY)
 
     def validate(self, source: str) -> None:
+        """Eq. (61) per axis: a rule across ``kp``, ``kd``, ``ki`` (ranges are on the fields)."""
         check_hurwitz(source, self.kp, self.kd, self.ki)
         check_hurwitz(source, self.kp_att, self.kd_att, self.ki_att, axes=("phi", "theta", "psi"))
-        self.check_options(source)
 
 
 @register("fl")

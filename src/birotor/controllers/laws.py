@@ -4,7 +4,9 @@
 * :func:`backstep` - the two-step backstepping law of eq. (67)-(82) for one double integrator;
 * :func:`attitude_commands` - commanded roll, pitch and thrust from virtual inputs,
   eq. (48)-(55) with the corrected sign of eq. (52)/(54);
-* :func:`check_hurwitz`, :func:`check_positive` - the stability conditions of section 4.3.
+* :func:`check_hurwitz` - the stability condition eq. (61) of section 4.3 (a rule across
+  ``kp, kd, ki``; the range of each gain is declared on the gains dataclasses, see
+  :class:`~birotor.controllers.cascade.LoopOptions` and :data:`GAIN_MAX`).
 """
 
 from __future__ import annotations
@@ -18,6 +20,11 @@ import numpy as np
 from jax import Array
 
 from birotor.config import ConfigError
+
+#: Largest value accepted for any gain (``kp``, ``kd``, ``ki``, ``c``; units 1/s^n).
+GAIN_MAX = 1e6
+#: The reason for :data:`GAIN_MAX`, given in error messages.
+GAIN_MAX_WHY = "the cap 1e6 keeps gain x error products finite; useful gains are far below it"
 
 
 def fl_acceleration(
@@ -113,24 +120,16 @@ def check_hurwitz(
     name: str, kp: Sequence[float], kd: Sequence[float], ki: Sequence[float],
     axes: Sequence[str] = ("x", "y", "z"),
 ) -> None:
-    """Refuse PID gains whose eq. (61) polynomial is not Hurwitz, reporting its roots."""
+    """Refuse PID gains whose eq. (61) polynomial is not Hurwitz, reporting its roots.
+
+    This is the rule across ``kp, kd, ki`` of one axis; the range of each gain (``ki >= 0``,
+    at most :data:`GAIN_MAX`) is declared on the gains dataclass fields.
+    """
     for i, ax in enumerate(axes):
-        if ki[i] < 0:
-            raise ConfigError(f"{name}: ki[{i}] ({ax}) must be non-negative, got {ki[i]!r}")
         roots = hurwitz_roots(kp[i], kd[i], ki[i])
         if not np.all(roots.real < 0):
             txt = ", ".join(f"{r.real:.4g}{r.imag:+.4g}j" for r in roots)
             raise ConfigError(
                 f"{name}: gains of axis {ax} (kp={kp[i]!r}, kd={kd[i]!r}, ki={ki[i]!r}) violate "
                 f"eq. (61): s^3 + kD s^2 + kP s + kI is not Hurwitz (roots {txt})"
-            )
-
-
-def check_positive(name: str, values: Sequence[float], label: str) -> None:
-    """Refuse backstepping gains that are not positive (section 4.4, eq. 73, 82)."""
-    for i, v in enumerate(values):
-        if not v > 0:
-            raise ConfigError(
-                f"{name}: backstepping gain {label}[{i}] must be positive (eq. 73, 82 need "
-                f"c > 0 for V' < 0), got {v!r}"
             )

@@ -1,10 +1,17 @@
 """The paper's figures 7 and 10-19, drawn from our runs (matplotlib, PNG and SVG).
 
-Each figure function takes ``runs``: controller name -> :class:`~birotor.simulate.Result` of one
-scenario, and returns the matplotlib figure.  Angles are plotted in degrees (labels only); the
-position error is ``e = x - x_r`` as in the paper's Fig. 12.  A run that stopped early is drawn
-up to where it stopped, with a cross at its end and its status in the legend; where the
-reproduction has it, the same controller with bounded commands is drawn beside it (dotted).
+Each figure function takes ``runs``: controller name -> :class:`~birotor.sim.Result` of one
+scenario, and returns the matplotlib figure.  Angles are plotted in degrees (labels only, the
+documented exception to "radians everywhere"); the position error is ``e = x - x_r`` as in the
+paper's Fig. 12.  A run that stopped early is drawn up to where it stopped, with a cross at its
+end and its status in the legend; where the reproduction has it, the same controller with
+bounded commands is drawn beside it (dotted).
+
+Layout: the legends sit below the axes (never over the first seconds' transient); the input
+figures (Fig. 13, 18) have a second column with the y axes zoomed to the CBFL range, since
+backstepping's spike before it stops (about 0.33 s) sets the scale of the full view; the 3-D
+paths have equal axis scaling, a start marker per path, and the reference dashed on top.
+PNGs are written at :data:`DPI` (at least 1100 px wide).
 """
 
 from __future__ import annotations
@@ -19,13 +26,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from birotor.simulate import Result  # noqa: E402
+from birotor.conventions import ACTUATOR_NAMES, StateIndex  # noqa: E402
+from birotor.report.items import FIGURE_NOTES  # noqa: E402
+from birotor.report.reproduce import atomic_path  # noqa: E402
+from birotor.sim import Result  # noqa: E402
 
 STYLE = {"cbfl": ("C0", "-"), "bs": ("C3", "--"), "fl": ("C2", "-."),
          "bs (bounded)": ("C1", ":"), "fl (bounded)": ("C4", ":")}
 NAMES = {"cbfl": "CBFL", "bs": "Backstepping", "fl": "Feedback linearization",
          "bs (bounded)": "Backstepping, bounded commands",
          "fl (bounded)": "Feedback linearization, bounded commands"}
+
+#: Resolution of the PNGs (the narrowest figure is 7.5 in wide: 1125 px).
+DPI = 150
+#: Columns of ``Result.state`` drawn by the figures (eq. 36 order, see birotor.conventions).
+POSITION = [StateIndex.X, StateIndex.Y, StateIndex.Z]
+EULER = [StateIndex.PHI, StateIndex.THETA, StateIndex.PSI]
+#: Columns of ``Result.ref`` (x_r, y_r, z_r, psi_r) and of ``Result.actuators``.
+REF_POSITION = [0, 1, 2]
+TILTS = [ACTUATOR_NAMES.index("tilt1"), ACTUATOR_NAMES.index("tilt2")]
+#: The run whose range the zoomed input panels show.
+ZOOM_ON = "cbfl"
 
 
 def _label(name: str, res: Result) -> str:
@@ -40,76 +61,139 @@ def _series(res: Result) -> tuple[np.ndarray, ...]:
     return res.t[m], res.state[m], res.ref[m], res.inputs[m], res.actuators[m]
 
 
+def _legend_below(fig: Any, ax: Any) -> None:
+    """One legend for the figure, outside the axes, below them (clear of every curve)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
+
+
+def _zoom_limits(runs: dict[str, Result], values: Callable[[Result], np.ndarray],
+                 n: int) -> list[tuple[float, float]] | None:
+    """Per panel, the y range of the :data:`ZOOM_ON` run with a 10 % margin (None without it)."""
+    if ZOOM_ON not in runs:
+        return None
+    vals = values(runs[ZOOM_ON])
+    if vals.shape[0] == 0:
+        return None
+    lims = []
+    for i in range(n):
+        v = vals[:, i][np.isfinite(vals[:, i])]
+        lo, hi = (float(v.min()), float(v.max())) if v.size else (-1.0, 1.0)
+        pad = 0.1 * (hi - lo) or 0.1 * max(abs(hi), 1e-3)
+        lims.append((lo - pad, hi + pad))
+    return lims
+
+
 def _panels(runs: dict[str, Result], title: str, ylabels: list[str],
-            values: Callable[[Result], np.ndarray], ref: Callable[[Result], np.ndarray] | None = None):
+            values: Callable[[Result], np.ndarray], zoom: bool = False):
+    """One panel per component of ``values`` against time; ``zoom`` adds a column zoomed on CBFL."""
     n = len(ylabels)
-    fig, axes = plt.subplots(n, 1, figsize=(7.5, 1.9 * n + 0.8), sharex=True)
-    axes = np.atleast_1d(axes)
+    lims = _zoom_limits(runs, values, n) if zoom else None
+    ncols = 1 if lims is None else 2
+    fig, axes = plt.subplots(n, ncols, figsize=(7.5 * ncols, 1.9 * n + 1.4), sharex=True,
+                             squeeze=False, layout="constrained")
     for name, res in runs.items():
         t = _series(res)[0]
         vals = values(res)
         color, ls = STYLE.get(name, ("k", "-"))
-        for i, ax in enumerate(axes):
-            ax.plot(t, vals[:, i], color=color, ls=ls, lw=1.3, label=_label(name, res) if i == 0 else None)
-            if res.status_enum().failed and t.size:
-                ax.plot(t[-1], vals[-1, i], "x", color=color, ms=7)
-    if ref is not None:
-        first = next(iter(runs.values()))
-        t = _series(first)[0]
-        for i, ax in enumerate(axes):
-            ax.plot(t, ref(first)[:, i], color="k", lw=0.8, ls=":", label="reference" if i == 0 else None)
-    for ax, yl in zip(axes, ylabels, strict=True):
-        ax.set_ylabel(yl)
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("time t [s]")
-    axes[0].legend(fontsize=8, loc="best")
+        for i in range(n):
+            for j in range(ncols):
+                ax = axes[i, j]
+                ax.plot(t, vals[:, i], color=color, ls=ls, lw=1.3,
+                        label=_label(name, res) if i == 0 and j == 0 else None)
+                if res.status_enum().failed and t.size:
+                    ax.plot(t[-1], vals[-1, i], "x", color=color, ms=7)
+    for i, yl in enumerate(ylabels):
+        for j in range(ncols):
+            axes[i, j].set_ylabel(yl)
+            axes[i, j].grid(True, alpha=0.3)
+        if lims is not None:
+            axes[i, 1].set_ylim(*lims[i])
+    for j in range(ncols):
+        axes[-1, j].set_xlabel("time t [s]")
+    if lims is not None:
+        axes[0, 0].set_title("full range", fontsize=9)
+        axes[0, 1].set_title(f"zoomed: y axes fitted to the {NAMES[ZOOM_ON]} curves "
+                             "(others clipped)", fontsize=9)
+        title = f"{title}\n{FIGURE_NOTES['inputs']}"
+    _legend_below(fig, axes[0, 0])
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
     return fig
+
+
+def _equal_box(ax: Any, pts: np.ndarray) -> None:
+    """Equal scaling on the three axes: limits from the data, box aspect from the spans."""
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if pts.size == 0:
+        return
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre, span = (lo + hi) / 2, hi - lo
+    # a flat path (a circle at one height) keeps a visible, still equally scaled, thickness
+    span = np.maximum(span * 1.05, max(float(span.max()), 1.0) * 0.08)
+    lo, hi = centre - span / 2, centre + span / 2
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(float(s) for s in span))
 
 
 def fig_path3d(runs: dict[str, Result], title: str):
     """3-D path against the reference (Fig. 7, 10, 15)."""
-    fig = plt.figure(figsize=(7, 6))
+    fig = plt.figure(figsize=(7.5, 7.5), layout="constrained")
     ax = fig.add_subplot(projection="3d")
+    ax.computed_zorder = False  # draw in zorder: the reference stays visible over the paths
     first = next(iter(runs.values()))
-    _, _, ref, _, _ = _series(first)
-    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k:", lw=1.0, label="reference")
-    for name, res in runs.items():
-        _, st, _, _, _ = _series(res)
+    ref = _series(first)[2][:, REF_POSITION]
+    pts = [ref]
+    for k, (name, res) in enumerate(runs.items()):
+        pos = _series(res)[1][:, POSITION]
+        if pos.shape[0] == 0:
+            continue
+        pts.append(pos)
         color, ls = STYLE.get(name, ("k", "-"))
-        ax.plot(st[:, 0], st[:, 2], st[:, 4], color=color, ls=ls, lw=1.3, label=_label(name, res))
+        ax.plot(pos[:, 0], pos[:, 1], pos[:, 2], color=color, ls=ls, lw=1.6, zorder=2 + k,
+                label=_label(name, res))
+        ax.scatter(*pos[0], color=color, marker="o", s=30, zorder=20, depthshade=False)
+        if res.status_enum().failed:
+            ax.scatter(*pos[-1], color=color, marker="x", s=40, zorder=20, depthshade=False)
+    ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color="k", ls=(0, (4, 3)), lw=1.1, zorder=10,
+            label="reference (dashed)")
+    if ref.shape[0]:
+        ax.scatter(*ref[0], facecolor="white", edgecolor="k", marker="s", s=36, zorder=21,
+                   depthshade=False, label="start of the reference")
+    ax.scatter([], [], [], facecolor="grey", marker="o", label="start of each run (its colour)")
+    _equal_box(ax, np.concatenate(pts, axis=0))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.legend(fontsize=8)
-    ax.set_title(title, fontsize=11)
-    fig.tight_layout()
+    _legend_below(fig, ax)
+    ax.set_title(f"{title}\n(equal axis scales)", fontsize=11)
     return fig
 
 
 def fig_euler(runs: dict[str, Result], title: str):
     """Euler angles (Fig. 11, 17), in degrees."""
     return _panels(runs, title, ["roll φ [deg]", "pitch θ [deg]", "yaw ψ [deg]"],
-                   lambda r: np.degrees(_series(r)[1][:, [6, 8, 10]]))
+                   lambda r: np.degrees(_series(r)[1][:, EULER]))
 
 
 def fig_errors(runs: dict[str, Result], title: str):
     """Position errors ``e = x - x_r`` (Fig. 12, 16)."""
     return _panels(runs, title, ["e_x [m]", "e_y [m]", "e_z [m]"],
-                   lambda r: _series(r)[1][:, [0, 2, 4]] - _series(r)[2][:, :3])
+                   lambda r: _series(r)[1][:, POSITION] - _series(r)[2][:, REF_POSITION])
 
 
 def fig_inputs(runs: dict[str, Result], title: str):
-    """Virtual inputs u1..u4 (Fig. 13, 18)."""
+    """Virtual inputs u1..u4 (Fig. 13, 18), full range and zoomed to the CBFL range."""
     return _panels(runs, title, ["u1 [N]", "u2 [N]", "u3 [N m]", "u4 [N m]"],
-                   lambda r: _series(r)[3])
+                   lambda r: _series(r)[3], zoom=True)
 
 
 def fig_tilts(runs: dict[str, Result], title: str):
     """Tilt angles of the two rotors (Fig. 14, 19), in degrees."""
     return _panels(runs, title, ["tilt 1 [deg]", "tilt 2 [deg]"],
-                   lambda r: np.degrees(_series(r)[4][:, 2:]))
+                   lambda r: np.degrees(_series(r)[4][:, TILTS]))
 
 
 KINDS: dict[str, Callable[..., Any]] = {
@@ -119,12 +203,16 @@ KINDS: dict[str, Callable[..., Any]] = {
 
 
 def save(fig: Any, out: Path, stem: str) -> list[Path]:
-    """Save as PNG and SVG; returns the paths."""
+    """Save as PNG and SVG, each atomically (a temporary name, then ``os.replace``)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
-    for ext in ("png", "svg"):
-        p = out / f"{stem}.{ext}"
-        fig.savefig(p, dpi=110, metadata={"Date": None} if ext == "svg" else None)
-        paths.append(p)
-    plt.close(fig)
+    try:
+        for ext in ("png", "svg"):
+            p = out / f"{stem}.{ext}"
+            with atomic_path(p) as tmp:
+                fig.savefig(tmp, format=ext, dpi=DPI,
+                            metadata={"Date": None} if ext == "svg" else None)
+            paths.append(p)
+    finally:
+        plt.close(fig)
     return paths

@@ -8,11 +8,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+from birotor.report.items import FIGURE_NOTES, FIGURES, ITEMS
 from birotor.report.table4 import (
     CONTROLLER_ORDER,
     CONTROLLER_TITLES,
     PAPER_TABLE4,
     _fmt,
+    completed,
     ex_bound_text,
     status_note,
 )
@@ -31,7 +33,16 @@ font-size:.8em}details{margin:.4em 0}code{background:#f3f3f3;padding:0 .2em}
 
 
 def _esc(x: Any) -> str:
-    return html.escape(str(x))
+    """``x`` as text safe inside an element or a quoted attribute (quotes escaped too)."""
+    return html.escape(str(x), quote=True)
+
+
+def _num(x: Any, fmt: str) -> str:
+    """A number formatted with ``fmt``, or the escaped text of whatever else ``x`` is."""
+    try:
+        return format(float(x), fmt)
+    except (TypeError, ValueError):
+        return _esc(x)
 
 
 def _table4_html(rows: list[dict[str, Any]]) -> str:
@@ -45,12 +56,11 @@ def _table4_html(rows: list[dict[str, Any]]) -> str:
             for v in ("strict", "bounded"):
                 val = r.get(f"{c}_{v}")
                 note = status_note(r, c, v)
-                cls = ' class="fail"' if note.startswith(" (") and "sat." not in note else ""
+                cls = "" if completed(r, c, v) else ' class="fail"'
                 cells.append(f"<td{cls}>{'—' if val is None else _esc(_fmt(val) + note)}</td>")
             cells.append(f"<td>{_esc(_fmt(r[f'{c}_paper']))}</td>")
             rel = r.get(f"{c}_rel")
-            failed = r.get(f"{c}_strict_status") not in (None, "ok", "saturated")
-            cells.append(f"<td>{'—' if rel is None or failed else f'{100 * rel:+.1f} %'}</td>")
+            cells.append(f"<td>{'—' if rel is None else _esc(f'{100 * rel:+.1f} %')}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     return f"<table>{head}{''.join(body)}</table>"
 
@@ -62,8 +72,8 @@ def _runs_html(summary: dict[str, Any]) -> str:
         m = r["metrics"]
         rows.append(
             f"<tr><td>{_esc(k)}</td><td class={cls}>{_esc(r['status'])}</td>"
-            f"<td>{r['end_time']:.3f}</td><td>{r['saturated_steps']}</td>"
-            f"<td>{_fmt(m['int_e_sq'])}</td><td>{m['final_position_error']:.4g}</td>"
+            f"<td>{_num(r['end_time'], '.3f')}</td><td>{_esc(r['saturated_steps'])}</td>"
+            f"<td>{_esc(_fmt(m['int_e_sq']))}</td><td>{_num(m['final_position_error'], '.4g')}</td>"
             f"<td>{_esc(r['reason'])}</td></tr>")
     return ("<table><tr><th>run (scenario-variant-controller)</th><th>status</th><th>end time [s]"
             "</th><th>saturated steps</th><th>∫e² dt</th><th>final error [m]</th><th>reason</th>"
@@ -86,8 +96,8 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
         J, sentence = ex_bound_text(kp, kd, -1.25)
         par.append(
             "<b>CBFL against Table 4.</b> With the printed gains, our CBFL integrals of u1², u2², "
-            f"e_y² and e_z² differ from the paper's by {txt}. Our ∫e_x² dt is "
-            f"{_fmt(ours_ex)} against the paper's {PAPER_TABLE4['int_ex_sq']['cbfl']}: "
+            f"e_y² and e_z² differ from the paper's by {_esc(txt)}. Our ∫e_x² dt is "
+            f"{_esc(_fmt(ours_ex))} against the paper's {PAPER_TABLE4['int_ex_sq']['cbfl']}: "
             f"{_esc(sentence)} Our value sits above that linear figure ({J:.3f}) because the "
             "vehicle starts level and must first pitch to its hover attitude, and the forward "
             "thrust u1 that pitches it also pushes it along x. The paper's entry is not reachable "
@@ -121,10 +131,11 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
     if len(done) > 1:
         best = min(done, key=lambda c: done[c]["metrics"]["int_e_sq"])
         par.append(f"<b>Which controller is best?</b> Among the completed eq. (91) runs with the paper's "
-                   f"gains, {CONTROLLER_TITLES[best]} has the smallest ∫e² dt.")
+                   f"gains, {_esc(CONTROLLER_TITLES.get(best, best))} has the smallest ∫e² dt.")
     elif len(done) == 1:
+        only = next(iter(done))
         par.append("<b>Which controller is best?</b> With the paper's gains only "
-                   f"{CONTROLLER_TITLES[next(iter(done))]} completes eq. (91) in our model, so the "
+                   f"{_esc(CONTROLLER_TITLES.get(only, only))} completes eq. (91) in our model, so the "
                    "paper's claim that CBFL beats the other two cannot be checked on equal terms; "
                    "the bounded variant above compares them where all three complete.")
     par.append(
@@ -143,13 +154,12 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
 def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]] | None,
                  fig_files: dict[str, list[Path]], results: dict[Any, Any]) -> Path:
     """Write the report page; figures are embedded as base64 PNG (no external URL)."""
-    from birotor.report.reproduce import FIGURES, ITEMS
-
     parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8><title>birotor: "
              f"reproduction of 'Lyapunov-Based Tracking Control of a Bi-Rotor'</title>"
              f"<style>{CSS}</style></head><body>",
              "<h1>Reproduction of <i>Lyapunov-Based Tracking Control of a Bi-Rotor</i></h1>",
-             f"<p>Generated by <code>birotor reproduce</code> in {summary['elapsed_s']:.0f} s. Items: "
+             f"<p>Generated by <code>birotor reproduce</code> in {_num(summary['elapsed_s'], '.0f')} s. "
+             "Items: "
              f"{_esc(', '.join(summary['items']))}. All runs start at rest at the origin and fly 50 s at "
              "1 kHz with the paper's gains (Table 2, 3) on the Table 1 vehicle.</p>"]
     parts.append("<h2>Discussion</h2>" + "".join(f"<p>{p}</p>" for p in discussion(summary, rows)))
@@ -164,14 +174,18 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
         for it, files in fig_files.items():
             png = next(p for p in files if p.suffix == ".png")
             data = base64.b64encode(png.read_bytes()).decode("ascii")
-            parts.append(f"<figure id={it}><img alt='{_esc(ITEMS[it])}' src='data:image/png;base64,"
-                         f"{data}'><figcaption>{_esc(FIGURES[it][2])} (files: figures/{it}.png, "
-                         f"figures/{it}.svg)</figcaption></figure>")
+            title = FIGURES[it][2] if it in FIGURES else it
+            note = FIGURE_NOTES.get(FIGURES[it][1], "") if it in FIGURES else ""
+            names = ", ".join(f"{p.parent.name}/{p.name}" for p in files)
+            parts.append(f'<figure id="{_esc(it)}"><img alt="{_esc(ITEMS.get(it, it))}" '
+                         f'src="data:image/png;base64,{data}"><figcaption>{_esc(title)}. '
+                         f"{_esc(note)} (files: {_esc(names)})</figcaption></figure>")
     parts.append("<h2>Resolved configurations and versions</h2>")
     parts.append(f"<pre>{_esc(json.dumps(summary['versions'], indent=2))}</pre>")
     for k, cfg in summary["configs"].items():
         parts.append(f"<details><summary>{_esc(k)}</summary><pre>"
                      f"{_esc(json.dumps(cfg, indent=2, default=str))}</pre></details>")
     parts.append("</body></html>\n")
-    path.write_text("".join(parts), encoding="utf-8")
-    return path
+    from birotor.report.reproduce import atomic_write_text
+
+    return atomic_write_text(path, "".join(parts))

@@ -4,13 +4,33 @@ Runs the scenarios of section 5 (from rest at the origin, 50 s at 1 kHz, the pap
 writes the figures (Fig. 7, 10-19) as PNG and SVG, Table 4 as ``table4.md``/``table4.csv`` with
 our values beside the paper's, every run's own output folder (``runs/``), and one
 self-contained ``report.html``.
+
+The output folder holds one *generation* of results at a time, described by ``manifest.json``:
+
+* At the start, ``manifest.json`` is (atomically) rewritten with ``"status": "incomplete"``,
+  then the files of the previous generation are **removed** (we remove, we do not move aside):
+  every file listed by the previous manifest, and every name a reproduction can write
+  (``report.html``, ``reproduce.json``, ``table4.*``, ``figures/<item>.*``, the
+  ``runs/<scenario>-<variant>-<controller>/`` folders and leftover temporary files).  Other
+  files in the folder are left alone (and are not in the manifest).
+* Each file is written under a temporary name in its own folder and moved onto its name with
+  ``os.replace``, so no file is ever seen half written (the ``runs/`` folders are written by
+  :func:`birotor.experiment.write_outputs`; they belong to the generation all the same).
+* Last, ``manifest.json`` is rewritten with ``"status": "complete"``, the items, and every file
+  of the generation with its size and sha256.  A folder whose manifest does not say
+  ``complete`` (an interrupted run) is not a valid reproduction.
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
+import hashlib
+import os
+import shutil
 import sys
 import time
+import uuid
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -18,44 +38,114 @@ from birotor.config import ConfigError
 from birotor.experiment import (
     RunSpec,
     dump_json,
-    prepare_out,
     resolve,
     status_dict,
     versions,
     write_outputs,
 )
-from birotor.simulate import Result, simulate
+from birotor.report.items import BOUNDED, CONTROLLERS, FIGURES, ITEMS, SCENARIOS
+from birotor.sim import Result, simulate
 
-CONTROLLERS = ("cbfl", "bs", "fl")
-#: The command limits of the "bounded" variant (not in the paper; see docs/controllers.md).
-BOUNDED = {"max_tilt_cmd": 0.5, "min_thrust": 0.2}
+#: Length of every flight [s] (the paper's 50 s; tests shorten it).
+DURATION = 50.0
+MANIFEST = "manifest.json"
+#: Files of the top folder a reproduction writes (besides ``figures/`` and ``runs/``).
+TOP_FILES = ("report.html", "reproduce.json", "table4.md", "table4.csv")
+FIGURE_EXTS = ("png", "svg")
 
-#: scenario -> (trajectory sections, controllers, description)
-SCENARIOS: dict[str, tuple[dict[str, Any], tuple[str, ...], str]] = {
-    "cosim": ({"kind": "circle", "height": 3.0}, ("cbfl",), "circle of eq. (89), 10 m radius at 3 m"),
-    "circle": ({"kind": "circle"}, CONTROLLERS, "circle of eq. (90), 10 m radius at 10 m"),
-    "paraboloid": ({"kind": "paraboloid"}, CONTROLLERS, "paraboloid-hyperbolic path of eq. (91)"),
-}
 
-#: item -> (scenario, figure kind, title)
-FIGURES: dict[str, tuple[str, str, str]] = {
-    "fig7": ("cosim", "path3d", "Fig. 7 - Circular trajectory tracking, eq. (89), CBFL"),
-    "fig10": ("circle", "path3d", "Fig. 10 - Circular trajectory tracking, eq. (90)"),
-    "fig11": ("circle", "euler", "Fig. 11 - Euler angles, circle of eq. (90)"),
-    "fig12": ("circle", "errors", "Fig. 12 - Position errors e = x - x_r, circle of eq. (90)"),
-    "fig13": ("circle", "inputs", "Fig. 13 - Control inputs, circle of eq. (90)"),
-    "fig14": ("circle", "tilts", "Fig. 14 - Tilt angles, circle of eq. (90)"),
-    "fig15": ("paraboloid", "path3d", "Fig. 15 - Paraboloid-hyperbolic trajectory, eq. (91)"),
-    "fig16": ("paraboloid", "errors", "Fig. 16 - Position errors e = x - x_r, eq. (91)"),
-    "fig17": ("paraboloid", "euler", "Fig. 17 - Euler angles, eq. (91)"),
-    "fig18": ("paraboloid", "inputs", "Fig. 18 - Control inputs, eq. (91)"),
-    "fig19": ("paraboloid", "tilts", "Fig. 19 - Tilt angles, eq. (91)"),
-}
-ITEMS: dict[str, str] = {
-    **{k: v[2] for k, v in FIGURES.items()},
-    "table4": "Table 4 - integrals over the eq. (91) flight, ours beside the paper's "
-              "(also with bounded commands)",
-}
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A temporary name beside ``path`` to write to; moved onto ``path`` if the block succeeds.
+
+    The temporary file is removed if the block raises (``KeyboardInterrupt`` included).
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def atomic_write_text(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
+
+
+def run_names() -> list[str]:
+    """Every ``runs/`` subfolder name a reproduction can write."""
+    return [f"{sc}-{var}-{c}" for sc, (_, ctrls, _) in SCENARIOS.items()
+            for var in ("strict", "bounded") for c in ctrls]
+
+
+def _inside(out: Path, rel: str) -> Path | None:
+    """``out / rel`` if ``rel`` is a relative path that stays inside ``out``."""
+    p = Path(rel)
+    if p.is_absolute() or ".." in p.parts or not p.parts:
+        return None
+    return out / p
+
+
+def read_manifest(out: Path) -> dict[str, Any] | None:
+    """The folder's manifest, or None when it has none (or an unreadable one)."""
+    import json
+
+    try:
+        m = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return m if isinstance(m, dict) else None
+
+
+def _write_manifest(out: Path, status: str, items: list[str], files: list[str]) -> None:
+    entries = []
+    for rel in sorted(files):
+        data = (out / rel).read_bytes()
+        entries.append({"path": rel, "size": len(data), "sha256": hashlib.sha256(data).hexdigest()})
+    atomic_write_text(out / MANIFEST, dump_json({
+        "status": status, "items": items, "files": entries,
+        "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "versions": versions(),
+    }))
+
+
+def begin_generation(out: Path, items: list[str]) -> None:
+    """Mark ``out`` incomplete, then remove the previous generation's files (module docstring)."""
+    old = read_manifest(out) or {}
+    _write_manifest(out, "incomplete", items, [])
+    doomed: list[Path] = [out / f for f in TOP_FILES]
+    for e in old.get("files", []) if isinstance(old.get("files"), list) else []:
+        p = _inside(out, e.get("path", "")) if isinstance(e, dict) else None
+        if p is not None and p.name != MANIFEST:
+            doomed.append(p)
+    doomed += [out / "figures" / f"{it}.{ext}" for it in FIGURES for ext in FIGURE_EXTS]
+    for d in (out, out / "figures"):
+        if d.is_dir():
+            doomed += [p for p in d.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp")]
+    for p in doomed:
+        if p.is_file() or p.is_symlink():
+            p.unlink()
+    for name in run_names():
+        if (out / "runs" / name).is_dir():
+            shutil.rmtree(out / "runs" / name)
+    # folders left empty by an older generation (a listed file in a subfolder, runs/, figures/)
+    for d in sorted({p.parent for p in doomed} | {out / "runs"}, key=lambda q: -len(q.parts)):
+        if d != out and d.is_dir() and not any(d.iterdir()):
+            d.rmdir()
+
+
+def finish_generation(out: Path, items: list[str], files: list[Path]) -> None:
+    """Write the complete manifest, listing ``files`` (and everything under the runs written)."""
+    rel: set[str] = set()
+    for f in files:
+        if f.is_dir():
+            rel |= {p.relative_to(out).as_posix() for p in f.rglob("*") if p.is_file()}
+        else:
+            rel.add(f.relative_to(out).as_posix())
+    _write_manifest(out, "complete", items, sorted(rel))
 
 
 def parse_only(values: list[str] | None) -> list[str]:
@@ -131,7 +221,8 @@ class Progress:
 
 def run_spec(scenario: str, variant: str, controller: str) -> RunSpec:
     traj = SCENARIOS[scenario][0]
-    sections: dict[str, Any] = {"trajectory": dict(traj), "sim": {"duration": 50.0, "log_every": 10}}
+    sections: dict[str, Any] = {"trajectory": dict(traj),
+                                "sim": {"duration": DURATION, "log_every": 10}}
     if variant == "bounded":
         sections["controller"] = dict(BOUNDED)
     return resolve(sections, controller=controller, source=f"reproduce {scenario}/{variant}")
@@ -144,6 +235,8 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
     from birotor.report.table4 import table4_rows, write_table4
 
     t_start = time.perf_counter()
+    begin_generation(out, items)
+    written: list[Path] = []
     todo = needed_runs(items)
     n_fig = sum(1 for it in items if it in FIGURES)
     bar = Progress(len(todo) + n_fig + 1, progress)
@@ -153,8 +246,8 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
         spec = run_spec(sc, var, c)
         t0 = time.perf_counter()
         res = simulate(spec.controller, spec.trajectory, spec.sim, spec.vehicle)
-        write_outputs(out / "runs" / f"{sc}-{var}-{c}", spec, res,
-                      {"simulate_s": time.perf_counter() - t0}, argv=["reproduce"])
+        written.append(write_outputs(out / "runs" / f"{sc}-{var}-{c}", spec, res,
+                                     {"simulate_s": time.perf_counter() - t0}, argv=["reproduce"]))
         results[(sc, var, c)] = (spec, res)
         bar.advance(f"{c} on {sc} ({var}): {res.status_enum().name.lower()}")
 
@@ -168,6 +261,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
             if runs[c].status_enum().failed and (sc, "bounded", c) in results:
                 runs[f"{c} (bounded)"] = results[(sc, "bounded", c)][1]
         fig_files[it] = F.save(F.KINDS[kind](runs, title), out / "figures", it)
+        written += fig_files[it]
         bar.advance(f"{it}")
 
     summary_runs = {
@@ -181,39 +275,21 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
             if sc == "paraboloid":
                 tab.setdefault(var, {})[c] = {**status_dict(res), "metrics": res.metrics}
         rows = table4_rows(tab)
-        write_table4(rows, out, ("strict", "bounded"))
+        written += write_table4(rows, out, ("strict", "bounded"))
     summary = {
         "items": items, "runs": summary_runs, "versions": versions(),
         "configs": {f"{sc}-{var}-{c}": spec.to_dict() for (sc, var, c), (spec, _) in results.items()},
-        "figures": {k: [str(p.relative_to(out)) for p in v] for k, v in fig_files.items()},
+        "figures": {k: [p.relative_to(out).as_posix() for p in v] for k, v in fig_files.items()},
         "elapsed_s": time.perf_counter() - t_start,
     }
-    write_report(out / "report.html", summary, rows, fig_files, results)
+    written.append(write_report(out / "report.html", summary, rows, fig_files, results))
     summary["elapsed_s"] = time.perf_counter() - t_start
-    (out / "reproduce.json").write_text(dump_json(summary))
+    written.append(atomic_write_text(out / "reproduce.json", dump_json(summary)))
+    finish_generation(out, items, written)  # last: the folder is complete from here on
     bar.advance("report.html")
     bar.close()
     return summary
 
 
-def cmd_reproduce(args: argparse.Namespace) -> int:
-    """Entry point of ``birotor reproduce``."""
-    if args.list:
-        for k, v in ITEMS.items():
-            print(f"{k:8s} {v}")
-        return 0
-    items = parse_only(args.only)
-    out = prepare_out(args.out)
-    from birotor.cli import _enable_compile_cache
-
-    _enable_compile_cache()
-    summary = reproduce(out, items, progress=not args.quiet)
-    if not args.quiet:
-        failed = [k for k, r in summary["runs"].items() if r["failed"]]
-        print(f"reproduced {', '.join(items)} in {summary['elapsed_s']:.0f} s -> {out / 'report.html'}")
-        if failed:
-            print(f"runs that stopped early (reported, not errors): {', '.join(failed)}")
-    return 0
-
-
-__all__ = ["BOUNDED", "FIGURES", "ITEMS", "SCENARIOS", "cmd_reproduce", "reproduce"]
+__all__ = ["BOUNDED", "CONTROLLERS", "FIGURES", "ITEMS", "MANIFEST", "SCENARIOS", "atomic_path",
+           "parse_only", "read_manifest", "reproduce"]

@@ -1,5 +1,10 @@
 """Table 4 of the paper: integrals over the paraboloid-hyperbolic flight, ours beside the paper's.
 
+The paper's integrals are over the whole flight, 0-50 s.  A run of ours that stopped early is
+integrated over the interval it flew, ``0 - end_time``: its cells say so (``table4.md``: "over
+0–0.33 s"; ``table4.csv``: the ``<controller>_<variant>_interval_s`` columns), and no relative
+difference to the paper is given for it (``<controller>_rel`` is empty in the CSV).
+
 Also the analytic value of ``int e_x^2 dt`` that the outer loop's linear error dynamics
 (eq. 59) allow from rest, which shows that the paper's CBFL ``e_x`` entry cannot be reached
 with its own x gains (``docs/errata.md``).
@@ -21,10 +26,13 @@ PAPER_TABLE4: dict[str, dict[str, float]] = {
     "int_ez_sq": {"bs": 84.09, "fl": 182.0, "cbfl": 95.31},
     "int_e_sq": {"bs": 196.063, "fl": 379.756, "cbfl": 190.5395},
 }
+#: Row labels; the interval (0-50 s, or shorter for a run that stopped) is given per cell.
 LABELS = {
-    "int_u1_sq": "∫₀⁵⁰ u1² dt", "int_u2_sq": "∫₀⁵⁰ u2² dt", "int_ex_sq": "∫₀⁵⁰ e_x² dt",
-    "int_ey_sq": "∫₀⁵⁰ e_y² dt", "int_ez_sq": "∫₀⁵⁰ e_z² dt", "int_e_sq": "∫₀⁵⁰ e² dt",
+    "int_u1_sq": "∫ u1² dt", "int_u2_sq": "∫ u2² dt", "int_ex_sq": "∫ e_x² dt",
+    "int_ey_sq": "∫ e_y² dt", "int_ez_sq": "∫ e_z² dt", "int_e_sq": "∫ e² dt",
 }
+#: Statuses of a run that flew the whole 50 s (a saturated run completed, with limits active).
+COMPLETED = ("ok", "saturated")
 CONTROLLER_ORDER = ("bs", "fl", "cbfl")
 CONTROLLER_TITLES = {"bs": "Backstepping", "fl": "Feedback linearization", "cbfl": "CBFL"}
 
@@ -46,7 +54,8 @@ def rel_diff(ours: float, paper: float) -> float:
 def table4_rows(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """Rows of Table 4: ``results[variant][controller]`` is a dict with ``metrics`` and ``status``.
 
-    Variants are ``"strict"`` (printed gains, no limits) and optionally ``"bounded"``.
+    Variants are ``"strict"`` (printed gains, no limits) and optionally ``"bounded"``.  The
+    relative difference ``<c>_rel`` is set only where the strict run completed.
     """
     rows = []
     for key, label in LABELS.items():
@@ -62,7 +71,7 @@ def table4_rows(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
                 row[f"{c}_{variant}"] = ours
                 row[f"{c}_{variant}_status"] = r["status"]
                 row[f"{c}_{variant}_end"] = float(r["end_time"])
-                if variant == "strict":
+                if variant == "strict" and r["status"] in COMPLETED:
                     row[f"{c}_rel"] = rel_diff(ours, paper)
         rows.append(row)
     return rows
@@ -80,26 +89,50 @@ def _fmt(x: float) -> str:
     return f"{x:.4f}"
 
 
+def completed(row: dict[str, Any], c: str, variant: str) -> bool:
+    """Whether the ``variant`` run of ``c`` flew the whole flight (True where there is none)."""
+    return row.get(f"{c}_{variant}_status", "ok") in COMPLETED
+
+
+def interval_s(row: dict[str, Any], c: str, variant: str) -> str:
+    """The interval a cell's integral covers, ``"0-50"`` or ``"0-0.334"`` (seconds; CSV form)."""
+    end = row.get(f"{c}_{variant}_end")
+    return "" if end is None else f"0-{end:g}"
+
+
 def status_note(row: dict[str, Any], c: str, variant: str) -> str:
+    """What a cell adds to its value: " (sat.)", or the interval and status of a stopped run."""
     st = row.get(f"{c}_{variant}_status", "ok")
-    if st in ("ok", "saturated"):
+    if st in COMPLETED:
         return "" if st == "ok" else " (sat.)"
-    return f" ({st} at {row[f'{c}_{variant}_end']:.2f} s)"
+    return f" (over 0–{row[f'{c}_{variant}_end']:.2f} s only: {st})"
 
 
-def write_table4(rows: list[dict[str, Any]], out: Path, variants: tuple[str, ...]) -> None:
-    """Write ``table4.md`` and ``table4.csv`` into ``out``."""
+def write_table4(rows: list[dict[str, Any]], out: Path, variants: tuple[str, ...]) -> list[Path]:
+    """Write ``table4.md`` and ``table4.csv`` into ``out`` (each atomically); returns their paths.
+
+    CSV columns: per controller, each variant's value, the paper's, the relative difference of
+    the strict run (empty unless it completed); then each run's status and the interval its
+    integrals cover (``<c>_<variant>_interval_s``, e.g. ``0-50`` or ``0-0.334``).
+    """
+    from birotor.report.reproduce import atomic_path, atomic_write_text
+
     out.mkdir(parents=True, exist_ok=True)
     cols = ["metric"]
     for c in CONTROLLER_ORDER:
         cols += [f"{c}_{v}" for v in variants] + [f"{c}_paper", f"{c}_rel"]
-    with (out / "table4.csv").open("w", newline="") as fh:
+    extra = [f"{c}_{v}_status" for c in CONTROLLER_ORDER for v in variants]
+    extra += [f"{c}_{v}_interval_s" for c in CONTROLLER_ORDER for v in variants]
+    csv_path, md_path = out / "table4.csv", out / "table4.md"
+    with atomic_path(csv_path) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(cols + [f"{c}_{v}_status" for c in CONTROLLER_ORDER for v in variants])
+        w.writerow(cols + extra)
         for r in rows:
-            w.writerow([r.get(k, "") if not isinstance(r.get(k), float) else repr(r[k]) for k in cols]
-                       + [r.get(f"{c}_{v}_status", "") for c in CONTROLLER_ORDER for v in variants])
-    (out / "table4.md").write_text(table4_markdown(rows, variants))
+            w.writerow([repr(r[k]) if isinstance(r.get(k), float) else r.get(k, "") for k in cols]
+                       + [r.get(f"{c}_{v}_status", "") for c in CONTROLLER_ORDER for v in variants]
+                       + [interval_s(r, c, v) for c in CONTROLLER_ORDER for v in variants])
+    atomic_write_text(md_path, table4_markdown(rows, variants))
+    return [md_path, csv_path]
 
 
 def table4_markdown(rows: list[dict[str, Any]], variants: tuple[str, ...]) -> str:
@@ -118,13 +151,14 @@ def table4_markdown(rows: list[dict[str, Any]], variants: tuple[str, ...]) -> st
                 cells.append("—" if val is None else _fmt(val) + status_note(r, c, v))
             cells.append(_fmt(r[f"{c}_paper"]))
             rel = r.get(f"{c}_rel")
-            failed = r.get(f"{c}_strict_status") not in (None, "ok", "saturated")
-            cells.append("—" if rel is None or failed else f"{100 * rel:+.1f} %")
+            cells.append("—" if rel is None else f"{100 * rel:+.1f} %")
         lines.append("| " + " | ".join(cells) + " |")
     notes = [
         "",
         "*ours*: this package, the paper's gains (Table 2/3), exact model, from rest at the origin, "
-        "50 s at 1 kHz. *diff*: (ours - paper)/paper, shown only for runs that completed.",
+        "50 s at 1 kHz. Integrals are over 0–50 s, as the paper's, except for a run that stopped "
+        "early: its cells give the shorter interval it flew (\"over 0–0.33 s only\") and its status. "
+        "*diff*: (ours - paper)/paper, shown only for runs that completed.",
     ]
     if "bounded" in variants:
         notes.append("*bounded*: the same gains with roll/pitch commands limited to 0.5 rad and a "

@@ -33,15 +33,25 @@ import numpy as np
 from jax import Array
 
 from birotor.allocation import actuators_from_inputs, saturate
-from birotor.config import ConfigError
+from birotor.config import ConfigError, Validated, param, shorten
 from birotor.controllers.base import AbstractController, logged_info_keys
-from birotor.conventions import N_STATES, Actuators, Inputs, State, state_from_array
+from birotor.conventions import (
+    N_STATES,
+    STATE_NAMES,
+    Actuators,
+    Inputs,
+    State,
+    StateIndex,
+    state_from_array,
+)
 from birotor.dynamics import Wrench, actuator_wrench, derivative_from_wrench
 from birotor.metrics import METRIC_KEYS
 from birotor.references import RefSample
 from birotor.vehicle import Vehicle
 
-jax.config.update("jax_enable_x64", True)
+#: The simulator computes in float64.  It does not switch JAX's global setting: each public
+#: entry point runs under this context (see docs/conventions.md, "Floating point").
+float64 = functools.partial(jax.enable_x64, True)
 
 
 class Status(enum.IntEnum):
@@ -57,18 +67,63 @@ class Status(enum.IntEnum):
     def failed(self) -> bool:
         return self >= Status.NAN
 
+    def __str__(self) -> str:
+        return self.name.lower()
 
+    def __format__(self, spec: str) -> str:
+        return format(str(self), spec)
+
+
+#: What each status means in general; a run's own reason (``Result.reason``) is more precise.
 STATUS_REASONS = {
     Status.OK: "completed",
     Status.SATURATED: "completed with actuator saturation",
     Status.NAN: "state became non-finite",
     Status.DIVERGED: "state left the envelope",
-    Status.SINGULAR: "controller demand not realisable (u_z <= 0)",
+    Status.SINGULAR: "controller demand not realisable",
 }
+
+#: The envelope of a run: (what, state indices, SimConfig limit, unit).  Used by the traced
+#: check in the loop, by the check of the initial state, and to explain a diverged run.
+ENVELOPE: tuple[tuple[str, tuple[int, ...], str, str], ...] = (
+    ("position", (StateIndex.X, StateIndex.Y, StateIndex.Z), "max_position", "m"),
+    ("speed", (StateIndex.X_DOT, StateIndex.Y_DOT, StateIndex.Z_DOT), "max_speed", "m/s"),
+    ("roll/pitch", (StateIndex.PHI, StateIndex.THETA), "max_tilt", "rad"),
+    ("angular rate", (StateIndex.PHI_DOT, StateIndex.THETA_DOT, StateIndex.PSI_DOT), "max_rate",
+     "rad/s"),
+)
+
+
+def envelope_ok(s: State, cfg: SimConfig) -> Array:
+    """True where the state is inside the envelope of ``cfg`` (traced; any batch shape)."""
+    ok = None
+    for _, idx, limit, _ in ENVELOPE:
+        lim = getattr(cfg, limit)
+        for i in idx:
+            c = jnp.abs(s[i]) <= lim
+            ok = c if ok is None else ok & c
+    return ok
+
+
+def envelope_violation(x: np.ndarray, cfg: SimConfig) -> str | None:
+    """The first envelope limit a state (12 values) breaks, in words, or ``None``."""
+    for what, idx, limit, unit in ENVELOPE:
+        lim = getattr(cfg, limit)
+        for i in idx:
+            v = float(x[i])
+            if not abs(v) <= lim:
+                return (f"{what} |{STATE_NAMES[i]}| = {abs(v):.6g} {unit} exceeds "
+                        f"sim.{limit} = {lim:g} {unit}")
+    return None
+
+
+#: Default resource guards (each can be raised deliberately, see :class:`SimConfig`).
+MAX_WORK = 10**8
+MAX_UNROLLED = 256
 
 
 @dataclasses.dataclass(frozen=True)
-class SimConfig:
+class SimConfig(Validated):
     """Simulation settings.
 
     Attributes
@@ -78,32 +133,37 @@ class SimConfig:
     max_position, max_speed : envelope on ``|x|, |y|, |z|`` (m) and on each velocity (m/s).
     max_tilt : envelope on ``|phi|`` and ``|theta|`` (rad).  max_rate : on each Euler rate (rad/s).
     unroll : control steps unrolled per scan iteration (a speed knob, results unchanged).
+    max_work : resource guard: at most this many RK4 steps (``steps x substeps``) per run
+        (default 1e8, about 10 minutes of one core); raise it to go past deliberately.
+    max_unrolled : resource guard: at most this many RK4 steps in the compiled loop body
+        (``substeps x unroll``; compile time grows with it); raise it to go past deliberately.
     """
 
-    duration: float = 50.0
-    dt: float = 1e-3
-    substeps: int = 1
-    log_every: int = 1
-    max_position: float = 1e4
-    max_speed: float = 1e3
-    max_tilt: float = 0.5 * math.pi
-    max_rate: float = 1e3
-    unroll: int = 4
+    duration: float = param(50.0, gt=0, le=1e7, why="a run lasts a positive time, at most 1e7 s")
+    dt: float = param(1e-3, gt=0, le=1.0, why="a control period is positive; above 1 s RK4 "
+                      "cannot follow a rotorcraft's attitude")
+    substeps: int = param(1, ge=1, le=10_000, why="at least one RK4 step per control period")
+    log_every: int = param(1, ge=1, why="keep every n-th step, n >= 1")
+    max_position: float = param(1e4, gt=0, le=1e9, why="an envelope is a positive bound")
+    max_speed: float = param(1e3, gt=0, le=1e9, why="an envelope is a positive bound")
+    max_tilt: float = param(0.5 * math.pi, gt=0, le=0.5 * math.pi,
+                            why="the Euler angles of eq. (36) are singular at |theta| = pi/2")
+    max_rate: float = param(1e3, gt=0, le=1e9, why="an envelope is a positive bound")
+    unroll: int = param(4, ge=1, le=64, why="more than 64 gives no speed and compiles for minutes")
+    max_work: int = param(MAX_WORK, ge=1, le=10**13, why="resource guard")
+    max_unrolled: int = param(MAX_UNROLLED, ge=1, le=10**5, why="resource guard")
 
     @property
     def n_steps(self) -> int:
         return int(round(self.duration / self.dt))
 
     def validate(self, source: str) -> None:
-        for k in ("duration", "dt", "max_position", "max_speed", "max_tilt", "max_rate"):
-            v = getattr(self, k)
-            if not v > 0:
-                raise ConfigError(f"{source}: '{k}' must be positive, got {v!r}")
-        for k in ("substeps", "log_every", "unroll"):
-            v = getattr(self, k)
-            if not v >= 1:
-                raise ConfigError(f"{source}: '{k}' must be an integer >= 1, got {v!r}")
         n = self.duration / self.dt
+        if not math.isfinite(n) or n > 1e15:
+            raise ConfigError(f"{source}: 'duration' / 'dt' = {n:g} steps: far too many")
+        if self.n_steps < 1:
+            raise ConfigError(f"{source}: 'duration' ({self.duration!r}) is shorter than one step "
+                              f"'dt' ({self.dt!r}): at least one step is needed")
         if abs(n - round(n)) > 1e-9 * max(1.0, n):
             raise ConfigError(
                 f"{source}: 'duration' ({self.duration!r}) must be a whole number of 'dt' ({self.dt!r})"
@@ -113,6 +173,19 @@ class SimConfig:
                 f"{source}: 'log_every' ({self.log_every}) must divide the number of steps "
                 f"({self.n_steps})"
             )
+        work = self.n_steps * self.substeps
+        if work > self.max_work:
+            raise ConfigError(
+                f"{source}: {self.n_steps} steps x {self.substeps} substeps = {work:.3g} RK4 steps "
+                f"exceeds sim.max_work = {self.max_work:.3g} (about {self.max_work / 1.5e5 / 60:.0f} "
+                "min per run); shorten 'duration', raise 'dt', or set sim.max_work to go past it")
+        body = self.substeps * min(self.unroll, self.n_steps)
+        if body > self.max_unrolled:
+            raise ConfigError(
+                f"{source}: 'substeps' x 'unroll' = {self.substeps} x {self.unroll} = {body} RK4 steps "
+                f"in the compiled loop body exceeds sim.max_unrolled = {self.max_unrolled} (compile "
+                "time grows with it); use a smaller 'dt' instead of substeps, lower 'unroll', or "
+                "set sim.max_unrolled to go past it")
 
 
 @dataclasses.dataclass
@@ -137,10 +210,36 @@ class Result:
     end_time: np.ndarray
     saturated_steps: np.ndarray
     metrics: dict[str, np.ndarray]
+    reasons: np.ndarray  # str per run: what ended it, naming the quantity, value and limit
+
+    @property
+    def batched(self) -> bool:
+        return np.ndim(self.status) > 0
 
     def status_enum(self) -> Status:
-        """The status of a single run."""
+        """The status of a single run (for a batch use :meth:`statuses`)."""
+        if self.batched:
+            raise ValueError("a batch result holds one status per run: use statuses() or "
+                             "status_of(i)")
         return Status(int(self.status))
+
+    def statuses(self) -> list[Status]:
+        """The :class:`Status` of every run (one entry for a single run)."""
+        return [Status(int(v)) for v in np.atleast_1d(self.status)]
+
+    def status_of(self, i: int) -> Status:
+        """The :class:`Status` of run ``i`` of a batch."""
+        return Status(int(np.atleast_1d(self.status)[i]))
+
+    def reason(self, i: int | None = None) -> str:
+        """Why the run (run ``i`` of a batch) ended: e.g. ``"completed"`` or
+        ``"roll/pitch |theta| = 1.6 rad exceeds sim.max_tilt = 1.5708 rad at t = 0.412 s"``."""
+        r = np.atleast_1d(self.reasons)
+        if i is None:
+            if self.batched:
+                raise ValueError("a batch result: give the run index, reason(i)")
+            i = 0
+        return str(r[i])
 
 
 def _rk4(s: State, w: Wrench, plant: Vehicle, h: float, n: int) -> State:
@@ -171,16 +270,6 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
     n_rows = n_steps // le
     nominal = controller.vehicle
 
-    def envelope_ok(s: State) -> Array:
-        pos_ok = (jnp.abs(s.x) <= cfg.max_position) & (jnp.abs(s.y) <= cfg.max_position) & (
-            jnp.abs(s.z) <= cfg.max_position)
-        vel_ok = (jnp.abs(s.x_dot) <= cfg.max_speed) & (jnp.abs(s.y_dot) <= cfg.max_speed) & (
-            jnp.abs(s.z_dot) <= cfg.max_speed)
-        ang_ok = (jnp.abs(s.phi) <= cfg.max_tilt) & (jnp.abs(s.theta) <= cfg.max_tilt)
-        rate_ok = (jnp.abs(s.phi_dot) <= cfg.max_rate) & (jnp.abs(s.theta_dot) <= cfg.max_rate) & (
-            jnp.abs(s.psi_dot) <= cfg.max_rate)
-        return pos_ok & vel_ok & ang_ok & rate_ok
-
     logged_info = logged_info_keys(controller)
 
     def step(plant: Vehicle, carry: tuple, xs: tuple[Array, RefSample]) -> tuple[tuple, Array]:
@@ -199,7 +288,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         new_status = jnp.where(
             singular, Status.SINGULAR,
             jnp.where(~finite, Status.NAN,
-                      jnp.where(~envelope_ok(s_new), Status.DIVERGED,
+                      jnp.where(~envelope_ok(s_new, cfg), Status.DIVERGED,
                                 jnp.where(clipped, jnp.maximum(status, Status.SATURATED),
                                           status)))).astype(jnp.int32)
         ok_step = alive & ~singular
@@ -240,7 +329,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
                 c, _ = jax.lax.scan(stepf, c, rest, unroll=min(cfg.unroll, le - 1) or 1)
                 return c, first
             carry, rows = jax.lax.scan(block, carry0, blocks)
-        s_end, _, status, end_k, n_sat, acc = carry
+        s_end, cs_end, status, end_k, n_sat, acc = carry
         ref_end = reference.sample(end_k * dt)
         final_err = jnp.sqrt((s_end.x - ref_end.p[0]) ** 2 + (s_end.y - ref_end.p[1]) ** 2
                              + (s_end.z - ref_end.p[2]) ** 2)
@@ -254,6 +343,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
             "info": {kk: rows[:, 20 + i] for i, kk in enumerate(logged_info)},
             "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
             "end_time": end_k * dt, "saturated_steps": n_sat, "acc": acc, "final_error": final_err,
+            "cstate_end": cs_end,
         }
 
     return run
@@ -290,11 +380,68 @@ def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
-def _to_result(out: dict[str, Any], cfg: SimConfig) -> Result:
+def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, plant: Vehicle,
+            s: State, cs: Any, k: Array) -> tuple[State, dict[str, Array]]:
+    """The step that ended a run, again from its last valid state: ``(next state, info)``."""
+    t = k * cfg.dt
+    u_cmd, _, info = controller.step(t, s, reference.sample(t), cs)
+    act, _ = saturate(actuators_from_inputs(u_cmd, controller.vehicle), plant)
+    return _rk4(s, actuator_wrench(act, plant), plant, cfg.dt / cfg.substeps, cfg.substeps), info
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_replay(controller: AbstractController, reference: Any, cfg: SimConfig):
+    return jax.jit(jax.vmap(functools.partial(_replay, controller, reference, cfg)))
+
+
+def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any, cfg: SimConfig,
+             plants: Vehicle) -> np.ndarray:
+    """One line per run saying what ended it (batched ``out``; ``plants`` batched alike)."""
+    status = np.asarray(out["status"])
+    end_k = np.asarray(out["end_time"]) / cfg.dt
+    n_sat = np.asarray(out["saturated_steps"])
+    reasons = np.empty(status.shape, dtype=object)
+    for i, st in enumerate(status):
+        if st == Status.OK:
+            reasons[i] = "completed"
+        elif st == Status.SATURATED:
+            reasons[i] = (f"completed; actuators or commands were clipped in {int(n_sat[i])} of "
+                          f"{cfg.n_steps} steps")
+    failed = np.flatnonzero(status >= Status.NAN)
+    if failed.size:
+        take = lambda a: jnp.asarray(np.asarray(a)[failed])
+        s = state_from_array(take(out["final_state"]))
+        cs = jax.tree_util.tree_map(take, out["cstate_end"])
+        pl = jax.tree_util.tree_map(lambda a: jnp.asarray(np.broadcast_to(
+            np.asarray(a), status.shape)[failed]), plants)
+        k = jnp.asarray(np.rint(end_k[failed]).astype(np.int64))
+        s_new, info = _compiled_replay(controller, reference, cfg)(pl, s, cs, k)
+        s_new = np.stack([np.asarray(c) for c in s_new], -1)
+        info = {kk: np.asarray(v) for kk, v in info.items()}
+        for j, i in enumerate(failed):
+            t = f" at t = {end_k[i] * cfg.dt:.6g} s"
+            x = s_new[j]
+            if status[i] == Status.SINGULAR:
+                why = getattr(controller, "singular_reason", None)  # TODO(lead): base-class method
+                reasons[i] = (why({kk: v[j] for kk, v in info.items()}) if why else
+                              "controller demand not realisable") + t
+            elif status[i] == Status.NAN:
+                bad = [STATE_NAMES[n] for n in range(N_STATES) if not np.isfinite(x[n])]
+                reasons[i] = ("state became non-finite" + (f": {', '.join(bad)} = nan/inf" if bad
+                              else "") + t + " (the last finite state is kept)")
+            else:
+                v = envelope_violation(x, cfg)
+                reasons[i] = f"state left the envelope: {v or 'a limit of SimConfig'}" + t + \
+                    " (the last state inside is kept)"
+    return reasons
+
+
+def _to_result(out: dict[str, Any], reasons: np.ndarray) -> Result:
     from birotor.metrics import finish_metrics
 
     o = jax.device_get(out)
     acc = o.pop("acc")
+    o.pop("cstate_end")
     metrics = finish_metrics(acc, o["end_time"], o.pop("final_error"), o["state"], o["ref"],
                              o["valid"])
     return Result(
@@ -304,28 +451,48 @@ def _to_result(out: dict[str, Any], cfg: SimConfig) -> Result:
         valid=np.asarray(o["valid"]),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),
         end_time=np.asarray(o["end_time"]), saturated_steps=np.asarray(o["saturated_steps"]),
-        metrics=metrics,
+        metrics=metrics, reasons=reasons,
     )
 
 
-def _initial_state(x0: Any, shape: tuple[int, ...] = ()) -> State:
+def _initial_state(x0: Any, shape: tuple[int, ...] = ()) -> np.ndarray:
+    """The initial state(s) as a float64 NumPy array ``(..., 12)``, checked."""
     if x0 is None:
-        a = jnp.zeros((*shape, N_STATES))
-    else:
-        a = jnp.asarray(x0, dtype=float)
-        if a.shape[-1:] != (N_STATES,):
-            raise ConfigError(f"initial state must have {N_STATES} entries, got shape {a.shape}")
-        if not bool(jnp.all(jnp.isfinite(a))):
-            raise ConfigError("initial state must be finite")
-    return state_from_array(a)
+        return np.zeros((*shape, N_STATES))
+    try:
+        a = np.array(x0, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(f"initial state must be numbers, got {shorten(x0)}") from None
+    if a.shape[-1:] != (N_STATES,):
+        raise ConfigError(f"initial state must have {N_STATES} entries, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError("initial state must be finite")
+    return a
+
+
+def check_initial_state(x0: np.ndarray, cfg: SimConfig, source: str = "initial state") -> None:
+    """Reject an initial state (or a batch of them) outside the envelope of ``cfg``."""
+    for x in np.asarray(x0, dtype=float).reshape(-1, N_STATES):
+        v = envelope_violation(x, cfg)
+        if v is not None:
+            raise ConfigError(f"{source}: the initial state is outside the envelope: {v}")
 
 
 #: Largest log the simulator will allocate (bytes); beyond it, ask for --log-every.
 MAX_LOG_BYTES = 4 * 2**30
 
 
-def _check_run(controller: AbstractController, cfg: SimConfig, xs: State, n_runs: int = 1) -> None:
-    """Refuse settings that cannot run: dt mismatch, an oversized log, a start off the envelope."""
+def _check_run(controller: AbstractController, reference: Any, cfg: SimConfig, xs: np.ndarray,
+               n_runs: int = 1) -> None:
+    """Refuse what cannot run, before compiling: wrong types, dt mismatch, an oversized log."""
+    if not isinstance(controller, AbstractController):
+        raise ConfigError(f"controller must be an AbstractController (make_controller), got "
+                          f"{shorten(controller)}")
+    if not callable(getattr(reference, "sample", None)):
+        raise ConfigError(f"reference must be a path with a sample(t) method (make_reference), "
+                          f"got {shorten(reference)}")
+    if not isinstance(cfg, SimConfig):
+        raise ConfigError(f"cfg must be a SimConfig, got {shorten(cfg)}")
     if not math.isclose(controller.dt, cfg.dt):
         raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
     n_cols = 20 + len(logged_info_keys(controller))
@@ -339,14 +506,7 @@ def _check_run(controller: AbstractController, cfg: SimConfig, xs: State, n_runs
     if ref_size > MAX_LOG_BYTES:
         raise ConfigError(f"{cfg.n_steps} steps need {ref_size / 2**30:.1f} GiB for the reference "
                           "alone; simulate in shorter pieces (duration) or with a larger dt")
-    checks = (("position", (xs.x, xs.y, xs.z), cfg.max_position),
-              ("speed", (xs.x_dot, xs.y_dot, xs.z_dot), cfg.max_speed),
-              ("roll/pitch", (xs.phi, xs.theta), cfg.max_tilt),
-              ("angular rate", (xs.phi_dot, xs.theta_dot, xs.psi_dot), cfg.max_rate))
-    for what, comps, lim in checks:
-        worst = max(float(jnp.max(jnp.abs(c))) for c in comps)
-        if worst > lim:
-            raise ConfigError(f"initial state outside the envelope: {what} {worst:g} exceeds {lim:g}")
+    check_initial_state(xs, cfg)
 
 
 def simulate(
@@ -363,13 +523,29 @@ def simulate(
     cfg : simulation settings (default :class:`SimConfig`).
     plant : the simulated vehicle (default: the controller's own vehicle, i.e. no model error).
     x0 : initial state, 12 entries in the order of eq. (36) (default: at rest at the origin).
+
+    Returns
+    -------
+    Result
+        Arrays per logged row, the final (last valid) state, the :class:`Status` and the
+        reason the run ended (``res.status_enum()``, ``res.reason()``), and the metrics.
+        Runs in float64 without changing JAX's global setting.
     """
-    cfg = cfg or SimConfig()
-    plant = plant or controller.vehicle
+    cfg = SimConfig() if cfg is None else cfg
+    plant = controller.vehicle if plant is None else plant
     xs = _initial_state(x0)
-    _check_run(controller, cfg, xs)
-    out = _compiled(controller, reference, cfg, False)(plant, xs)
-    return _to_result(out, cfg)
+    if xs.ndim != 1:
+        raise ConfigError(f"simulate needs one initial state of 12 entries, got shape {xs.shape} "
+                          "(use simulate_batch for several)")
+    _check_run(controller, reference, cfg, xs)
+    if not isinstance(plant, Vehicle):
+        raise ConfigError(f"plant must be a Vehicle, got {shorten(plant)}")
+    with float64():
+        out = _compiled(controller, reference, cfg, False)(plant, state_from_array(jnp.asarray(xs)))
+        out = jax.device_get(out)
+        one = jax.tree_util.tree_map(lambda a: np.asarray(a)[None], out)
+        reasons = _reasons(one, controller, reference, cfg, plant)
+    return _to_result(out, np.asarray(reasons[0], dtype=object))
 
 
 def simulate_batch(
@@ -381,28 +557,47 @@ def simulate_batch(
     ``x0`` is ``(n, 12)`` (or ``None`` with ``n`` given: all at rest at the origin); ``plants``
     is a :class:`Vehicle` whose numeric fields are arrays of shape ``(n,)`` (see
     :func:`stack_vehicles`), or ``None`` for the controller's vehicle in every run.
+
+    Returns
+    -------
+    Result
+        The same fields as :func:`simulate` with a leading axis of ``n`` runs: ``state`` is
+        ``(n, rows, 12)``, ``status`` and ``end_time`` are ``(n,)``, each metric is ``(n,)``.
+        ``res.statuses()`` gives every run's :class:`Status`, ``res.reason(i)`` why run ``i``
+        ended; a failed run never stops the others.
     """
-    cfg = cfg or SimConfig()
+    cfg = SimConfig() if cfg is None else cfg
     if x0 is None and n is None:
         raise ConfigError("simulate_batch needs x0 of shape (n, 12) or n")
-    xs = _initial_state(x0, (n,) if x0 is None else ())
-    if xs.x.ndim != 1:
-        raise ConfigError(f"simulate_batch needs x0 of shape (n, 12), got {tuple(xs.x.shape) + (12,)}")
-    nb = xs.x.shape[0]
+    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        raise ConfigError(f"simulate_batch: n must be an integer >= 1, got {shorten(n)}")
+    xs = _initial_state(x0, (n,) if x0 is None else ())  # type: ignore[arg-type]
+    if xs.ndim != 2:
+        raise ConfigError(f"simulate_batch needs x0 of shape (n, 12), got {xs.shape}")
+    nb = xs.shape[0]
     if n is not None and n != nb:
         raise ConfigError(f"simulate_batch: n={n} but x0 holds {nb} initial states")
-    _check_run(controller, cfg, xs, nb)
+    _check_run(controller, reference, cfg, xs, nb)
     if plants is None:
         plants = stack_vehicles([controller.vehicle] * nb)
+    if not isinstance(plants, Vehicle):
+        raise ConfigError(f"plants must be a Vehicle of arrays (stack_vehicles), got {shorten(plants)}")
     n_plants = {np.shape(leaf)[0] if np.ndim(leaf) else None
                 for leaf in jax.tree_util.tree_leaves(plants)}
     if n_plants != {nb}:
         raise ConfigError(f"simulate_batch: plants must hold {nb} vehicles (stack_vehicles), "
                           f"got leading sizes {sorted(map(str, n_plants))}")
-    out = _run_batch(controller, reference, cfg, plants, xs)
-    return _to_result(out, cfg)
+    with float64():
+        out = _run_batch(controller, reference, cfg, plants, state_from_array(jnp.asarray(xs)))
+        out = jax.device_get(out)
+        reasons = _reasons(out, controller, reference, cfg, plants)
+    return _to_result(out, reasons)
 
 
 def stack_vehicles(vehicles: list[Vehicle]) -> Vehicle:
-    """Stack vehicles into one whose numeric fields are arrays (for :func:`simulate_batch`)."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.asarray(xs, dtype=float), *vehicles)
+    """Stack checked vehicles into one whose numeric fields are float64 arrays (for
+    :func:`simulate_batch`)."""
+    vehicles = list(vehicles)
+    if not vehicles or not all(isinstance(v, Vehicle) for v in vehicles):
+        raise ConfigError("stack_vehicles needs a non-empty list of Vehicle objects")
+    return jax.tree_util.tree_map(lambda *xs: np.asarray(xs, dtype=np.float64), *vehicles)

@@ -1,0 +1,52 @@
+# Two commands for a fresh machine (see README):
+#   make reproduce   set everything up, then reproduce the paper into results/
+#   make test        set everything up (Chromium included), then run the whole test suite
+# Everything lives in a project-local virtual environment, .venv/, so a system Python that
+# refuses pip installs (PEP 668, "externally managed") is no obstacle.
+
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.birotor-installed
+OUT    ?= results
+
+.PHONY: setup browser reproduce test test-slow lint bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	@touch $(STAMP)
+
+# Headless Chromium for the browser test of the HTML report (Debian's package), when missing.
+browser:
+	@if command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1; then \
+	  :; \
+	elif command -v apt-get >/dev/null 2>&1; then \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  echo "installing Debian's chromium for the browser test"; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; \
+	else \
+	  echo "no chromium and no apt-get: install Chromium for the browser test" >&2; exit 1; \
+	fi
+
+reproduce: setup
+	$(BIN)/birotor reproduce --out $(OUT)
+
+# The whole default suite, the browser test included (it fails, not skips, without Chromium).
+test: setup browser
+	BIROTOR_REQUIRE_BROWSER=1 $(BIN)/python -m pytest
+
+test-slow: setup
+	$(BIN)/python -m pytest -m slow
+
+lint: setup
+	$(BIN)/ruff check .
+
+bench: setup
+	$(BIN)/python benchmarks/bench_simulate.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache

@@ -1,0 +1,125 @@
+"""Command-line interface: a thin layer over the library, one module per command.
+
+Exit codes: 0 success; 1 a valid run that failed (diverged, non-finite, singular); 2 a usage or
+configuration error (always one line, ``birotor: error: ...``, never a traceback); 3 an
+internal error (a bug: one line, and the traceback with ``BIROTOR_DEBUG=1``); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import NoReturn
+
+from birotor.config import MAX_SHOWN
+
+#: Longest usage-error line printed (argparse echoes values; they are cut to this).
+MAX_ERROR_LINE = 300
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit code 2
+        msg = " ".join(message.split())
+        if len(msg) > MAX_ERROR_LINE:
+            msg = msg[: MAX_ERROR_LINE - 20] + f"... ({len(msg)} characters)"
+        sub = getattr(self, "_sub", None)
+        self.exit(2, f"birotor: error: {msg}" + (f" (see 'birotor {sub} --help')" if sub else "")
+                  + "\n")
+
+
+def number(name: str, integer: bool = False, minimum: float = 0.0, inclusive: bool = False):
+    """argparse type: a finite number above ``minimum`` (or an integer >= ``minimum``)."""
+    from birotor.config import Bound, ConfigError, check_float, shorten
+
+    def conv(text: str):
+        if len(text) > MAX_SHOWN:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {shorten(text)}")
+        try:
+            v: float | int = int(text) if integer else float(text)
+        except ValueError:
+            what = "an integer" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}") from None
+        bound = Bound(ge=minimum) if (integer or inclusive) else Bound(gt=minimum)
+        try:
+            return check_float(name, v, "option", bound) if not integer else (
+                v if bound.ok(v) else _bad(name, bound, text))
+        except ConfigError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix("option: ")) from None
+    return conv
+
+
+def _bad(name: str, bound, text: str) -> NoReturn:
+    from birotor.config import shorten
+
+    raise argparse.ArgumentTypeError(f"{name} must be {bound.describe()}, got {shorten(text)}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from birotor.controllers import CONTROLLERS
+    from birotor.references import TRAJECTORY_NAMES
+
+    p = _Parser(prog="birotor", description="Bi-rotor modelling, control and simulation.")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser, required=True)
+    s = sub.add_parser("simulate", help="simulate one closed-loop flight and write its results")
+    s._sub = "simulate"  # type: ignore[attr-defined]
+    s.add_argument("--controller", help=f"one of {', '.join(sorted(CONTROLLERS))} (default cbfl)")
+    s.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORY_NAMES)} (default paraboloid)")
+    s.add_argument("--vehicle", metavar="FILE.toml", help="vehicle file (default: the paper's Table 1)")
+    s.add_argument("--config", metavar="FILE", help="run config: a TOML file with [vehicle], "
+                   "[controller], [trajectory], [sim], [initial] tables, or a run.json to repeat a run")
+    s.add_argument("--duration", type=number("--duration"), help="simulated time, s (50)")
+    s.add_argument("--dt", type=number("--dt"), help="control period, s (0.001)")
+    s.add_argument("--substeps", type=number("--substeps", True, 1), help="RK4 steps per period (1)")
+    s.add_argument("--log-every", type=number("--log-every", True, 1), help="log every n-th step (1)")
+    s.add_argument("--waypoints", metavar="FILE.csv", help="t,x,y,z[,psi] CSV (trajectory waypoints)")
+    s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a config value, e.g. controller.kp=[2,2,2] or vehicle.m=6")
+    s.add_argument("--seed", type=number("--seed", True, 0), help="recorded in run.json (default 0; "
+                   "runs are deterministic)")
+    s.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    s.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r = sub.add_parser("reproduce", help="reproduce the paper's figures, Table 4 and a report")
+    r._sub = "reproduce"  # type: ignore[attr-defined]
+    r.add_argument("--out", default="results", metavar="DIR", help="output folder (results)")
+    r.add_argument("--list", action="store_true", help="list what can be reproduced and exit")
+    r.add_argument("--only", action="append", metavar="ITEM",
+                   help="reproduce only these items (e.g. table4, fig12 or 12; comma-separated)")
+    r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from birotor.config import ConfigError
+
+    try:
+        if args.command == "simulate":
+            from birotor.cli.simulate import cmd_simulate
+
+            return cmd_simulate(args, argv)
+        if args.command == "reproduce":
+            from birotor.cli.reproduce import cmd_reproduce
+
+            return cmd_reproduce(args)
+    except ConfigError as exc:
+        print(f"birotor: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("birotor: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, not a traceback
+        if os.environ.get("BIROTOR_DEBUG"):
+            raise
+        from birotor.config import shorten
+
+        print(f"birotor: internal error: {type(exc).__name__}: {shorten(str(exc), 200)} "
+              "(a bug: please report it; BIROTOR_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 3
+    parser.error(f"unknown command {args.command!r}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

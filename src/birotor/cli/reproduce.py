@@ -1,0 +1,28 @@
+"""``birotor reproduce``: the paper's figures, Table 4 and a report (see :mod:`birotor.report`)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """Entry point of ``birotor reproduce``."""
+    from birotor.cache import enable_compile_cache
+    from birotor.experiment import prepare_out
+    from birotor.report.items import ITEMS
+    from birotor.report.reproduce import parse_only, reproduce
+
+    if args.list:
+        for k, v in ITEMS.items():
+            print(f"{k:8s} {v}")
+        return 0
+    items = parse_only(args.only)
+    out = prepare_out(args.out)
+    enable_compile_cache()
+    summary = reproduce(out, items, progress=not args.quiet)
+    if not args.quiet:
+        failed = [k for k, r in summary["runs"].items() if r["failed"]]
+        print(f"reproduced {', '.join(items)} in {summary['elapsed_s']:.0f} s -> {out / 'report.html'}")
+        if failed:
+            print(f"runs that stopped early (reported, not errors): {', '.join(failed)}")
+    return 0

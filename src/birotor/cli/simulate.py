@@ -1,0 +1,86 @@
+"""``birotor simulate``: one closed-loop flight, written to an output folder.
+
+Precedence, lowest to highest: the defaults, the ``--config`` file (TOML, or a ``run.json`` whose
+``config`` block repeats a run), the explicit flags (``--vehicle``, ``--controller``,
+``--trajectory``, ``--waypoints``, ``--duration``, ``--dt``, ``--substeps``, ``--log-every``,
+``--seed``), then ``--set`` overrides.  A flag always beats the file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def flag_sections(args: argparse.Namespace, sections: dict) -> tuple[dict, list[str]]:
+    """Apply the explicit flags over the config file's sections; returns them and any notes."""
+    from birotor.config import check_path
+    from birotor.experiment import merge
+
+    notes: list[str] = []
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in sections.items()}
+    if args.vehicle is not None:
+        check_path(args.vehicle, "--vehicle")
+        if out.get("vehicle"):
+            notes.append("--vehicle replaces the config file's [vehicle] table")
+        out["vehicle"] = {"file": args.vehicle}
+    if args.controller is not None:
+        ctrl = out.get("controller", {})
+        old = ctrl.get("name")
+        if old is not None and old != args.controller and len(ctrl) > 1:
+            notes.append(f"--controller {args.controller} replaces [controller] of the config "
+                         f"file (its gains are for {old!r} and are not used)")
+            ctrl = {}
+        out["controller"] = {**ctrl, "name": args.controller}
+    if args.waypoints is not None:
+        check_path(args.waypoints, "--waypoints")
+        if args.trajectory not in (None, "waypoints"):
+            from birotor.config import ConfigError
+
+            raise ConfigError(f"--waypoints conflicts with --trajectory {args.trajectory}")
+        if out.get("trajectory"):
+            notes.append("--waypoints replaces the config file's [trajectory] table")
+        out["trajectory"] = {"kind": "waypoints", "file": args.waypoints}
+    elif args.trajectory is not None:
+        tsec = out.get("trajectory", {})
+        old = tsec.get("kind")
+        if old is not None and old != args.trajectory and len(tsec) > 1:
+            notes.append(f"--trajectory {args.trajectory} replaces [trajectory] of the config "
+                         f"file (its parameters are for {old!r} and are not used)")
+            tsec = {}
+        out["trajectory"] = {**tsec, "kind": args.trajectory}
+    cli_sim = {k: v for k, v in (("duration", args.duration), ("dt", args.dt),
+                                 ("substeps", args.substeps), ("log_every", args.log_every))
+               if v is not None}
+    out = merge(out, {"sim": cli_sim} if cli_sim else {})
+    if args.seed is not None:
+        out["seed"] = args.seed
+    return out, notes
+
+
+def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
+    from birotor.cache import enable_compile_cache
+    from birotor.config import check_path, parse_set
+    from birotor.experiment import load_config_file, merge, prepare_out, resolve, run, write_outputs
+
+    check_path(args.out, "--out")
+    sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
+    sections, notes = flag_sections(args, sections)
+    sections = merge(sections, parse_set(args.set))
+    source = " + ".join(([str(args.config)] if args.config is not None else [])
+                        + (["--set"] if args.set else [])) or "options"
+    spec = resolve(sections, source=source)
+    for n in notes:
+        print(f"birotor: note: {n}", file=sys.stderr)
+    prepare_out(args.out)
+    enable_compile_cache()
+    res, timing = run(spec)
+    out = write_outputs(args.out, spec, res, timing, argv)
+    st = res.status_enum()
+    if not args.quiet or st.failed:
+        m = res.metrics
+        print(f"{spec.controller_name} on {spec.trajectory.kind}: {st} at "
+              f"t={float(res.end_time):g} s ({res.reason()}); int_e_sq={float(m['int_e_sq']):.6g}, "
+              f"final error {float(m['final_position_error']):.3g} m -> {out}",
+              file=sys.stderr if st.failed else sys.stdout)
+    return 1 if st.failed else 0

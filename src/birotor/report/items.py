@@ -1,0 +1,48 @@
+"""What ``birotor reproduce`` can reproduce: the paper's scenarios, figures and Table 4.
+
+A catalogue only (no simulation, no plotting), imported by both :mod:`birotor.report.reproduce`
+and :mod:`birotor.report.html`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+CONTROLLERS = ("cbfl", "bs", "fl")
+#: The command limits of the "bounded" variant (not in the paper; see docs/controllers.md).
+BOUNDED = {"max_tilt_cmd": 0.5, "min_thrust": 0.2}
+
+#: scenario -> (trajectory sections, controllers, description)
+SCENARIOS: dict[str, tuple[dict[str, Any], tuple[str, ...], str]] = {
+    "cosim": ({"kind": "circle", "height": 3.0}, ("cbfl",), "circle of eq. (89), 10 m radius at 3 m"),
+    "circle": ({"kind": "circle"}, CONTROLLERS, "circle of eq. (90), 10 m radius at 10 m"),
+    "paraboloid": ({"kind": "paraboloid"}, CONTROLLERS, "paraboloid-hyperbolic path of eq. (91)"),
+}
+
+#: item -> (scenario, figure kind, title)
+FIGURES: dict[str, tuple[str, str, str]] = {
+    "fig7": ("cosim", "path3d", "Fig. 7 - Circular trajectory tracking, eq. (89), CBFL"),
+    "fig10": ("circle", "path3d", "Fig. 10 - Circular trajectory tracking, eq. (90)"),
+    "fig11": ("circle", "euler", "Fig. 11 - Euler angles, circle of eq. (90)"),
+    "fig12": ("circle", "errors", "Fig. 12 - Position errors e = x - x_r, circle of eq. (90)"),
+    "fig13": ("circle", "inputs", "Fig. 13 - Control inputs, circle of eq. (90)"),
+    "fig14": ("circle", "tilts", "Fig. 14 - Tilt angles, circle of eq. (90)"),
+    "fig15": ("paraboloid", "path3d", "Fig. 15 - Paraboloid-hyperbolic trajectory, eq. (91)"),
+    "fig16": ("paraboloid", "errors", "Fig. 16 - Position errors e = x - x_r, eq. (91)"),
+    "fig17": ("paraboloid", "euler", "Fig. 17 - Euler angles, eq. (91)"),
+    "fig18": ("paraboloid", "inputs", "Fig. 18 - Control inputs, eq. (91)"),
+    "fig19": ("paraboloid", "tilts", "Fig. 19 - Tilt angles, eq. (91)"),
+}
+#: figure kind -> what the figure shows beyond its title (added to its title and caption).
+FIGURE_NOTES: dict[str, str] = {
+    "inputs": "Right column: y axes zoomed to the range of the CBFL curves, so the spikes of the "
+              "runs that stop early (backstepping, before 0.4 s) are clipped there; the left "
+              "column shows the full range.",
+    "path3d": "Equal scales on x, y and z; circles mark where each run starts, the dashed black "
+              "line is the reference.",
+}
+ITEMS: dict[str, str] = {
+    **{k: v[2] for k, v in FIGURES.items()},
+    "table4": "Table 4 - integrals over the eq. (91) flight, ours beside the paper's "
+              "(also with bounded commands)",
+}
