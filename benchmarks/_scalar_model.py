@@ -36,6 +36,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 from typing import Any
 
+import jax
 import numpy as np
 
 from birotor.controllers.cascade import hover_inputs
@@ -120,8 +121,9 @@ def build_model(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = N
     max_pos, max_spd = float(cfg.max_position), float(cfg.max_speed)
     max_tilt, max_rate = float(cfg.max_tilt), float(cfg.max_rate)
     # hover inputs: birotor.controllers.cascade.hover_inputs itself
-    hov = hover_inputs(vehicle)
-    u1_h, u2_h = float(hov.u1), float(hov.u2)
+    with jax.enable_x64(True):  # in float64 whatever JAX's global setting, as birotor.sim runs
+        hov = hover_inputs(vehicle)
+        u1_h, u2_h = float(hov.u1), float(hov.u2)
     n_rows = n_steps + 1 if record else 1
 
     # ---- building blocks ---------------------------------------------------------------------

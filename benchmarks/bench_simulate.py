@@ -290,6 +290,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="smoke run: 5 s flights, batches of 100 and 1,000")
     ap.add_argument("--no-cli", action="store_true", help="skip the CLI row")
     args = ap.parse_args(argv)
+    # birotor.simulate runs in float64 under its own context; the internal functions timed here
+    # (_compiled, _initial_state) are called directly, so the benchmark turns float64 on itself
+    jax.config.update("jax_enable_x64", True)
     duration = 5.0 if args.quick else 50.0
     batches = (100, 1000) if args.quick else (1000, 10000)
     t_start = time.perf_counter()

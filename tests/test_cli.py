@@ -35,7 +35,7 @@ def test_simulate_writes_outputs(tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, _ = _run(["simulate", "--controller", "cbfl", "--trajectory", "paraboloid",
                             "--duration", "2", "--log-every", "5", "--out", str(out)], capsys)
-    assert code == 0 and "ok" in stdout
+    assert code == 0 and stdout.startswith("cbfl on paraboloid: ok at t=2 s (completed)")
     header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
     assert header[: len(ISSUE_COLUMNS)] == ISSUE_COLUMNS
     assert header[: len(BASE_COLUMNS)] == list(BASE_COLUMNS)
@@ -82,9 +82,9 @@ def test_set_overrides_and_config_file(tmp_path, capsys):
     "args, match",
     [
         (["--set", "vehicle.mass=3"], "unknown key 'mass' (did you mean 'm'?)"),
-        (["--set", "vehicle.m=-1"], "'m' must be positive, got -1.0"),
+        (["--set", "vehicle.m=-1"], "'m' must be in (0, 100000], got -1"),
         (["--set", "controller.kp=[1,2]"], "'kp' must have 3 entries"),
-        (["--set", "controller.c=[5,6,5,6,5,-6]"], "backstepping gain c[5] must be positive"),
+        (["--set", "controller.c=[5,6,5,6,5,-6]"], "[controller]: 'c[5]' must be in (0, 1e+06], got -6"),
         (["--set", "sim.dtt=0.1"], "unknown key 'dtt' (did you mean 'dt'?)"),
         (["--set", "foo.x=1"], "unknown section 'foo'"),
         (["--set", "novalue"], "expected section.key=value"),
@@ -92,11 +92,11 @@ def test_set_overrides_and_config_file(tmp_path, capsys):
         (["--controller", "fll"], "unknown controller 'fll'"),
         (["--trajectory", "parabola"], "unknown trajectory 'parabola' (did you mean 'paraboloid'?)"),
         (["--vehicle", "/nonexistent/v.toml"], "file not found"),
-        (["--duration", "abc"], "--duration must be a number"),
-        (["--duration", "nan"], "--duration must be positive and finite"),
-        (["--dt", "0"], "--dt must be positive"),
+        (["--duration", "abc"], "--duration must be a finite number > 0, got 'abc'"),
+        (["--duration", "nan"], "--duration must be a finite number > 0, got 'nan'"),
+        (["--dt", "0"], "--dt must be a finite number > 0, got '0'"),
         (["--log-every", "7", "--duration", "1"], "'log_every' (7) must divide"),
-        (["--waypoints", "/nonexistent.csv"], "cannot read waypoint file"),
+        (["--waypoints", "/nonexistent.csv"], "/nonexistent.csv: file not found"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args, match):
@@ -112,7 +112,7 @@ def test_argparse_errors_exit_2_one_line(capsys):
         main(["simulate", "--duration", "-3", "--out", "x"])
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "must be positive" in err[0]
+    assert len(err) == 1 and "--duration must be a finite number > 0, got '-3'" in err[0]
 
 
 def test_bad_vehicle_file_via_cli(tmp_path, capsys):
@@ -183,6 +183,7 @@ def test_set_accepts_paths_and_run_json_is_strict_json(tmp_path, capsys):
 def test_start_outside_envelope_and_oversized_log_are_config_errors(tmp_path, capsys):
     code, _, err = _run(["simulate", "--set", "initial.phi=2.0", "--out", str(tmp_path / "o")],
                         capsys)
-    assert code == 2 and "initial state outside the envelope: roll/pitch 2" in err
-    code, _, err = _run(["simulate", "--duration", "200000", "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and ("[initial]: the initial state is outside the envelope: roll/pitch |phi| = 2 "
+                          "rad exceeds sim.max_tilt = 1.5708 rad") in err
+    code, _, err = _run(["simulate", "--duration", "90000", "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "--log-every" in err and "GiB" in err

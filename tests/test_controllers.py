@@ -223,21 +223,29 @@ def test_eq52_sign_of_uy_term(rng):
     ac = attitude_commands(jnp.asarray(ux), jnp.asarray(uy), jnp.asarray(uz), jnp.asarray(psi))
     assert not np.any(np.asarray(ac.singular)) and not np.any(np.asarray(ac.limited))
     f = _thrust_vector(ac.phi, ac.theta, psi, ac.u2)
+    # exact up to rounding: a handful of trigonometric operations, measured relative error
+    # 1e-14; rtol 1e-12 (absolute floor 1e-12 of the largest input, 80 N) leaves 100x margin
     np.testing.assert_allclose(f, np.stack([ux, uy, uz]), rtol=1e-12, atol=1e-12 * 80.0)
 
     # the printed formula
     theta_p = np.arctan((ux * np.cos(psi) + uy * np.sin(psi)) / uz)  # eq. (53)
     phi_p = np.arctan(np.cos(theta_p) * (ux * np.sin(psi) + uy * np.cos(psi)) / uz)  # eq. (54)
     u2_p = uz / (np.cos(phi_p) * np.cos(theta_p))  # eq. (55)
+    # eq. (53) is printed correctly: arctan(n/u_z) and arctan2(n, u_z) agree to rounding for
+    # u_z > 0 (measured 1e-16 rad)
     np.testing.assert_allclose(theta_p, np.asarray(ac.theta), rtol=1e-12, atol=1e-14)
     f_p = _thrust_vector(phi_p, theta_p, psi, u2_p)
     miss = np.linalg.norm(f_p - np.stack([ux, uy, uz]), axis=0)
+    # the printed sign turns u_x sin psi - u_y cos psi into u_x sin psi + u_y cos psi, so the
+    # thrust misses the demand by about 2 |u_y cos psi| (> 2 N where it exceeds 1 N, 170 of the
+    # 200 samples); 0.1 N is far above the 1e-14 rounding of the corrected inversion
     big = np.abs(uy * np.cos(psi)) > 1.0
     assert big.sum() > 100
     assert np.all(miss[big] > 0.1)
     # at psi = 0 the printed roll command is the corrected one with the opposite sign
     ac0 = attitude_commands(jnp.asarray(ux), jnp.asarray(uy), jnp.asarray(uz), 0.0)
     th0 = np.arctan(ux / uz)
+    # the same expression up to sign: rounding only (measured 3e-16 relative)
     np.testing.assert_allclose(np.asarray(ac0.phi), -np.arctan(np.cos(th0) * uy / uz), rtol=1e-12)
 
 
@@ -248,11 +256,13 @@ def test_eq84_backstepping_is_pd(rng):
     c1, c2 = rng.uniform(0.1, 10.0, n), rng.uniform(0.1, 10.0, n)
     bs = backstep(x, xd, r, rd, rdd, c1, c2)
     pd = fl_acceleration(r - x, rd - xd, 0.0, rdd, 1.0 + c1 * c2, c1 + c2, 0.0)
+    # the two forms group the same terms differently: they differ by rounding of the largest
+    # term, ``scale`` (measured 1e-15 of it; 1e-14 of the result, which can be smaller)
     scale = np.abs(rdd) + (1 + c1 * c2) * np.abs(r - x) + (c1 + c2) * np.abs(rd - xd)
     np.testing.assert_allclose(np.asarray(bs.acc), np.asarray(pd), rtol=1e-12,
                                atol=0.0, err_msg="eq. (84) expanded")
     assert np.all(np.abs(np.asarray(bs.acc) - np.asarray(pd)) <= 1e-13 * scale)
-    # and the Lyapunov functions of eq. (69) and (78)
+    # and the Lyapunov functions of eq. (69) and (78): the same formulas, rounding only
     e1, e2 = r - x, xd - rd - c1 * (r - x)
     np.testing.assert_allclose(np.asarray(bs.W), 0.5 * e1**2, rtol=1e-12)
     np.testing.assert_allclose(np.asarray(bs.V), 0.5 * (e1**2 + e2**2), rtol=1e-12)
@@ -396,7 +406,13 @@ def test_lyapunov_psi_decreases_along_tracking_runs(controllers, name):
     res = simulate(controllers[(name, False)], ref, SimConfig(duration=3.0, unroll=1), x0=x0)
     assert res.status_enum() is Status.OK
     V = res.info["V_psi"]
+    # eq. (82) gives V' <= -2 min(c) V: at least e^-24 in 3 s for the slowest yaw pair (4, 4)
+    # (FL kP = 17, kD = 8 alike); 1e-3 only asks that yaw has converged, the next line is the
+    # sharp check
     assert V[0] > 1e-2 and V[-1] < 1e-3 * V[0]
+    # no increase at all while V is large: the absolute 1e-12 only admits changes at the scale
+    # V has once the yaw error is ~1e-6 rad, where the one-step lag of the rotor momentum in the
+    # drift (decision d) and rounding are of that size
     assert np.all(np.diff(V) <= 1e-12), np.flatnonzero(np.diff(V) > 1e-12)[:5]
 
 
@@ -419,15 +435,20 @@ def test_each_controller_tracks_circle_and_paraboloid(controllers, traj):
     ref = birotor.make_reference(traj)
     res = simulate(controllers[("cbfl", False)], ref, LONG)
     assert res.status_enum() is Status.OK and float(res.end_time) == 50.0
+    # measured 3.4 mm on both paths (the PD outer loop without integral action lags the
+    # curved path a little); 2 cm leaves 6x margin and is 500x below the 10 m start offset
     assert _final_error(res) < 0.02
     for name in ("bs", "fl"):
         strict = simulate(controllers[(name, False)], ref, LONG)
         assert strict.status_enum() is Status.SINGULAR, name
         assert strict.status_enum().failed
+        # measured 0.32 s (bs) and 0.71 / 0.86 s (fl): braking the initial climb
         assert float(strict.end_time) < 1.0, name
         bounded = simulate(controllers[(name, True)], ref, LONG)
         assert bounded.status_enum() is Status.SATURATED, name
         assert float(bounded.end_time) == 50.0, name
+        # measured 2.3-6.6 cm at the end and 6-13 cm over the last 10 s (BS's outer gains are
+        # softer than CBFL's); the bounds leave 2-3x margin and are still 30x below 10 m
         assert _final_error(bounded) < 0.2, name
         last10 = bounded.t >= 40.0
         err = np.linalg.norm(bounded.state[last10][:, POSITION] - bounded.ref[last10][:, :3],
@@ -441,5 +462,48 @@ def test_bounded_options_do_not_change_cbfl_tracking(controllers):
     a = simulate(controllers[("cbfl", False)], ref, LONG)
     b = simulate(controllers[("cbfl", True)], ref, LONG)
     assert b.status_enum() is Status.SATURATED
-    assert _final_error(b) == pytest.approx(_final_error(a), rel=1e-3)
+    # measured 1.2e-11 relative: the runs differ only while a limit acts at the start, and the
+    # stable closed loop contracts that difference over the remaining ~49 s; 1e-8 leaves 1000x
+    assert _final_error(b) == pytest.approx(_final_error(a), rel=1e-8)
 
+
+
+def test_command_filter_int_e_sq(vehicle, controllers):
+    """Decision (b): CBFL with the 5 rad/s command filter on eq. (91), its ``int e^2`` checked.
+
+    Provenance of 189.0 (``docs/controllers.md``, decision b): it is not a paper value.  It is
+    ``int e^2 dt`` of this code's CBFL with ``cmd_derivatives="filter"``,
+    ``filter_bandwidth=5`` on eq. (91), 50 s at dt = 1 ms (RK4, one substep) from rest at the
+    origin, measured by this code (188.99).  So the test does not trust it alone; it checks
+    what that number must agree with:
+
+    * the in-loop integral (left rectangle rule at every step) equals the same sum recomputed
+      here from the logged states and reference (``log_every=1``);
+    * it lies between the value with a perfect inner loop, eq. (59): the linear error dynamics
+      of the PD outer loop from the start offset give ``z0^T P z0`` per axis (179.88,
+      :func:`birotor.report.table4.linear_error_integral`), and the value of the same flight
+      without the filter (190.15), whose inner loop lags more (the claim of decision b).
+    """
+    from birotor.report.table4 import linear_error_integral
+
+    ref = birotor.make_reference("paraboloid")
+    ctrl = birotor.make_controller("cbfl", vehicle, {"cmd_derivatives": "filter",
+                                                    "filter_bandwidth": 5.0})
+    res = simulate(ctrl, ref, SimConfig(duration=50.0, unroll=1))
+    assert res.status_enum() is Status.OK
+    e = res.state[:, POSITION] - res.ref[:, :3]
+    rows = res.t[1] * np.sum(np.where(res.valid[:, None], e * e, 0.0), axis=0)
+    for i, k in enumerate(("int_ex_sq", "int_ey_sq", "int_ez_sq")):
+        # the same 50,000 positive terms summed in another order: rounding only (measured
+        # 6e-15 relative); 1e-12 leaves a wide margin, a missed or doubled step is 2e-5
+        assert rows[i] == pytest.approx(float(res.metrics[k]), rel=1e-12), k
+    J = float(res.metrics["int_e_sq"])
+    # eq. (91) at t = 0: x_r = 0, x_r' = r w = 1.25; y_r = 10, y_r' = 0; z_r = 10,
+    # z_r' = 2 w A = 2.5 (w = 1/8), against rest at the origin; kP = (2, 2, 2), kD = (2, 2, 3)
+    linear = (linear_error_integral(2.0, 2.0, 0.0, -1.25) + linear_error_integral(2.0, 2.0, -10.0, 0.0)
+              + linear_error_integral(2.0, 3.0, -10.0, -2.5))
+    neglect = float(simulate(controllers[("cbfl", False)], ref, LONG).metrics["int_e_sq"])
+    assert linear < J < neglect, (linear, J, neglect)
+    # the regression pin (provenance above): 0.1 % is 0.19, a sixth of the filter's gain
+    # over neglecting the derivatives (1.16), so a change that matters shows
+    assert J == pytest.approx(189.0, rel=1e-3)

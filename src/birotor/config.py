@@ -271,12 +271,13 @@ def _coerce(name: str, tp: Any, value: Any, source: str, bound: Bound | None) ->
         if len(args) == 2 and args[1] is Ellipsis:
             if len(value) > 1000:
                 raise ConfigError(f"{source}: '{name}' has {len(value)} entries, at most 1000")
-            return tuple(_coerce(name, args[0], v, source, bound) for v in value)
+            return tuple(_coerce(f"{name}[{i}]", args[0], v, source, bound) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(
                 f"{source}: '{name}' must have {len(args)} entries, got {len(value)}: {shorten(value)}"
             )
-        return tuple(_coerce(name, a, v, source, bound) for a, v in zip(args, value, strict=True))
+        return tuple(_coerce(f"{name}[{i}]", a, v, source, bound)
+                     for i, (a, v) in enumerate(zip(args, value, strict=True)))
     raise TypeError(f"unsupported field type {tp!r} for {name}")  # programming error
 
 
@@ -341,6 +342,8 @@ def check_path(text: Any, what: str) -> Path:
 def file_label(path: str | Path) -> str:
     """How a file is named in messages: its path, shortened past 200 characters."""
     text = str(path)
+    if not text.isprintable():
+        text = repr(text)
     return text if len(text) <= 200 else f"{text[:180]}... ({len(text)} characters)"
 
 

@@ -13,6 +13,7 @@ import dataclasses
 import json
 import math
 import platform
+import shutil
 import sys
 import time
 from importlib.metadata import PackageNotFoundError, version
@@ -34,7 +35,7 @@ from birotor.config import (
 )
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import STATE_NAMES
-from birotor.references import check_reference_span, make_reference, reference_to_dict
+from birotor.references import Waypoints, check_reference_span, make_reference, reference_to_dict
 from birotor.sim import Result, SimConfig, check_initial_state, simulate
 from birotor.vehicle import Vehicle, load_vehicle, vehicle_from_mapping, vehicle_to_dict
 
@@ -233,7 +234,7 @@ def status_dict(res: Result) -> dict[str, Any]:
 
 def prepare_out(out: str | Path) -> Path:
     """Create the output folder and check that it is writable (before any simulation runs)."""
-    d = Path(out)
+    d = check_path(out, "--out")
     try:
         d.mkdir(parents=True, exist_ok=True)
         probe = d / ".birotor-write-test"
@@ -289,5 +290,8 @@ def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
         "config": spec.to_dict(), "seed": spec.seed, "versions": versions(), **status,
         "timing": timing, "argv": argv if argv is not None else sys.argv,
     }
+    if isinstance(spec.trajectory, Waypoints) and spec.trajectory.file:
+        # the waypoints used, beside the run (the run.json config still names the original)
+        shutil.copyfile(spec.trajectory.file, d / "waypoints.csv")
     (d / "run.json").write_text(dump_json(run_info))
     return d

@@ -295,8 +295,12 @@ def load_waypoints(path: str | Path) -> Waypoints:
             raise ConfigError(f"{where}: row {lineno}: non-finite value in {shorten(','.join(row))}")
         data.append(vals)
     arr = np.array(data, dtype=float).reshape(-1, len(header))
+    try:
+        file = str(p.resolve())  # recorded in run.json: valid from any working directory
+    except (OSError, RuntimeError):
+        file = str(p)
     return waypoints_from_arrays(arr[:, 0], arr[:, 1:4], arr[:, 4] if arr.shape[1] == 5 else None,
-                                 file=str(p), source=where)
+                                 file=file, source=where)
 
 
 def waypoints_from_arrays(times: Any, positions: Any, yaw: Any = None, file: str = "",

@@ -8,6 +8,7 @@ internal error (a bug: one line, and the traceback with ``BIROTOR_DEBUG=1``); 13
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from typing import NoReturn
@@ -28,31 +29,24 @@ class _Parser(argparse.ArgumentParser):
                   + "\n")
 
 
-def number(name: str, integer: bool = False, minimum: float = 0.0, inclusive: bool = False):
-    """argparse type: a finite number above ``minimum`` (or an integer >= ``minimum``)."""
-    from birotor.config import Bound, ConfigError, check_float, shorten
+def number(name: str, integer: bool = False, minimum: float = 0.0):
+    """argparse type: a finite number > ``minimum``, or an integer >= ``minimum`` (``integer``)."""
+    from birotor.config import shorten
+
+    what = f"an integer >= {minimum:g}" if integer else f"a finite number > {minimum:g}"
 
     def conv(text: str):
-        if len(text) > MAX_SHOWN:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {shorten(text)}")
+        if len(text) > 40:
+            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}")
         try:
             v: float | int = int(text) if integer else float(text)
         except ValueError:
-            what = "an integer" if integer else "a number"
             raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}") from None
-        bound = Bound(ge=minimum) if (integer or inclusive) else Bound(gt=minimum)
-        try:
-            return check_float(name, v, "option", bound) if not integer else (
-                v if bound.ok(v) else _bad(name, bound, text))
-        except ConfigError as exc:
-            raise argparse.ArgumentTypeError(str(exc).removeprefix("option: ")) from None
+        ok = v >= minimum if integer else (math.isfinite(v) and v > minimum)
+        if not ok or (integer and v >= 2**63):
+            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}")
+        return v
     return conv
-
-
-def _bad(name: str, bound, text: str) -> NoReturn:
-    from birotor.config import shorten
-
-    raise argparse.ArgumentTypeError(f"{name} must be {bound.describe()}, got {shorten(text)}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "runs are deterministic)")
     s.add_argument("--out", required=True, metavar="DIR", help="output folder")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
+    s.add_argument("--dry-run", action="store_true",
+                   help="check the configuration, print it resolved (JSON) and exit; runs nothing")
     r = sub.add_parser("reproduce", help="reproduce the paper's figures, Table 4 and a report")
     r._sub = "reproduce"  # type: ignore[attr-defined]
     r.add_argument("--out", default="results", metavar="DIR", help="output folder (results)")

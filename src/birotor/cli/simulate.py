@@ -72,6 +72,11 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     spec = resolve(sections, source=source)
     for n in notes:
         print(f"birotor: note: {n}", file=sys.stderr)
+    if args.dry_run:
+        from birotor.experiment import dump_json
+
+        print(dump_json(spec.to_dict()), end="")
+        return 0
     prepare_out(args.out)
     enable_compile_cache()
     res, timing = run(spec)

@@ -8,9 +8,10 @@ end and its status in the legend; where the reproduction has it, the same contro
 bounded commands is drawn beside it (dotted).
 
 Layout: the legends sit below the axes (never over the first seconds' transient); the input
-figures (Fig. 13, 18) have a second column with the y axes zoomed to the CBFL range, since
-backstepping's spike before it stops (about 0.33 s) sets the scale of the full view; the 3-D
-paths have equal axis scaling, a start marker per path, and the reference dashed on top.
+figures (Fig. 13, 18) have a second column zoomed on the first 10 s with the y axes fitted to
+the CBFL curves, since backstepping's spike before it stops (about 0.33 s) sets the scale of the
+full view; the 3-D paths have equal axis scaling, a start marker per path, and the reference
+dashed on top.
 PNGs are written at :data:`DPI` (at least 1100 px wide).
 """
 
@@ -45,8 +46,9 @@ EULER = [StateIndex.PHI, StateIndex.THETA, StateIndex.PSI]
 #: Columns of ``Result.ref`` (x_r, y_r, z_r, psi_r) and of ``Result.actuators``.
 REF_POSITION = [0, 1, 2]
 TILTS = [ACTUATOR_NAMES.index("tilt1"), ACTUATOR_NAMES.index("tilt2")]
-#: The run whose range the zoomed input panels show.
+#: The run whose range the zoomed input panels show, and the time span they show [s].
 ZOOM_ON = "cbfl"
+ZOOM_T = 10.0
 
 
 def _label(name: str, res: Result) -> str:
@@ -70,10 +72,11 @@ def _legend_below(fig: Any, ax: Any) -> None:
 
 def _zoom_limits(runs: dict[str, Result], values: Callable[[Result], np.ndarray],
                  n: int) -> list[tuple[float, float]] | None:
-    """Per panel, the y range of the :data:`ZOOM_ON` run with a 10 % margin (None without it)."""
+    """Per panel, the y range of the :data:`ZOOM_ON` run over the first :data:`ZOOM_T` seconds,
+    with a 10 % margin (None without such a run)."""
     if ZOOM_ON not in runs:
         return None
-    vals = values(runs[ZOOM_ON])
+    vals = values(runs[ZOOM_ON])[_series(runs[ZOOM_ON])[0] <= ZOOM_T]
     if vals.shape[0] == 0:
         return None
     lims = []
@@ -91,7 +94,7 @@ def _panels(runs: dict[str, Result], title: str, ylabels: list[str],
     n = len(ylabels)
     lims = _zoom_limits(runs, values, n) if zoom else None
     ncols = 1 if lims is None else 2
-    fig, axes = plt.subplots(n, ncols, figsize=(7.5 * ncols, 1.9 * n + 1.4), sharex=True,
+    fig, axes = plt.subplots(n, ncols, figsize=(7.5 * ncols, 1.9 * n + 1.4), sharex="col",
                              squeeze=False, layout="constrained")
     for name, res in runs.items():
         t = _series(res)[0]
@@ -110,12 +113,13 @@ def _panels(runs: dict[str, Result], title: str, ylabels: list[str],
             axes[i, j].grid(True, alpha=0.3)
         if lims is not None:
             axes[i, 1].set_ylim(*lims[i])
+            axes[i, 1].set_xlim(0.0, ZOOM_T)
     for j in range(ncols):
         axes[-1, j].set_xlabel("time t [s]")
     if lims is not None:
         axes[0, 0].set_title("full range", fontsize=9)
-        axes[0, 1].set_title(f"zoomed: y axes fitted to the {NAMES[ZOOM_ON]} curves "
-                             "(others clipped)", fontsize=9)
+        axes[0, 1].set_title(f"zoomed: first {ZOOM_T:g} s, y axes fitted to the {NAMES[ZOOM_ON]} "
+                             "curves (others clipped)", fontsize=9)
         title = f"{title}\n{FIGURE_NOTES['inputs']}"
     _legend_below(fig, axes[0, 0])
     fig.suptitle(title, fontsize=11)
@@ -154,7 +158,9 @@ def fig_path3d(runs: dict[str, Result], title: str):
         color, ls = STYLE.get(name, ("k", "-"))
         ax.plot(pos[:, 0], pos[:, 1], pos[:, 2], color=color, ls=ls, lw=1.6, zorder=2 + k,
                 label=_label(name, res))
-        ax.scatter(*pos[0], color=color, marker="o", s=30, zorder=20, depthshade=False)
+        # every run starts at the origin: concentric rings, so that each start stays visible
+        ax.scatter(*pos[0], facecolor="none", edgecolor=color, linewidths=1.5, marker="o",
+                   s=30 + 40 * k, zorder=20, depthshade=False)
         if res.status_enum().failed:
             ax.scatter(*pos[-1], color=color, marker="x", s=40, zorder=20, depthshade=False)
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], color="k", ls=(0, (4, 3)), lw=1.1, zorder=10,
@@ -162,7 +168,8 @@ def fig_path3d(runs: dict[str, Result], title: str):
     if ref.shape[0]:
         ax.scatter(*ref[0], facecolor="white", edgecolor="k", marker="s", s=36, zorder=21,
                    depthshade=False, label="start of the reference")
-    ax.scatter([], [], [], facecolor="grey", marker="o", label="start of each run (its colour)")
+    ax.scatter([], [], [], facecolor="none", edgecolor="grey", marker="o",
+               label="start of each run (ring in its colour)")
     _equal_box(ax, np.concatenate(pts, axis=0))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
