@@ -15,6 +15,7 @@ from birotor.controllers.cascade import hover_inputs
 from birotor.conventions import Actuators, State, state_from_array, state_to_array
 from birotor.dynamics import (
     actuator_wrench,
+    derivative_from_wrench,
     kinetic_energy_rot,
     rotation_matrix,
     state_derivative,
@@ -85,17 +86,45 @@ def test_torque_free_spin_conserves_energy_and_momentum(vehicle):
 
 
 def test_gyroscopic_torque_does_no_work(vehicle):
-    """Spinning rotors without thrust or drag: energy and |I w + h| are conserved."""
-    v = dataclasses.replace(vehicle, b=0.0, d=0.0)
+    """Spinning rotors without thrust or drag: energy and |I w + h| are conserved.
+
+    The wrench of spinning, tilted rotors with its thrust and torques set to zero keeps only
+    the rotor momentum ``h = Jr (sigma_x, 0, sigma_z)`` (eq. 24, 25): the gyroscopic torque
+    ``-w x h`` alone (a vehicle with ``b = d = 0`` is not a valid :class:`Vehicle`).
+    """
     act = Actuators(*(jnp.asarray(a) for a in (400.0, 300.0, 0.3, -0.2)))
-    w = actuator_wrench(act, v)
-    hx, hz = v.Jr * float(w.sigma_x), v.Jr * float(w.sigma_z)
+    zero = jnp.asarray(0.0)
+    w = actuator_wrench(act, vehicle)._replace(u1=zero, u2=zero, Mx=zero, My=zero, Mz=zero)
+    hx, hz = vehicle.Jr * float(w.sigma_x), vehicle.Jr * float(w.sigma_z)
+    assert abs(hx) > 1e-3 and abs(hz) > 1e-3  # the rotors do carry momentum
     s = state_from_array(jnp.array([0, 0, 0, 0, 0, 0, 0, 0.8, 0, -0.4, 0, 0.6]))
-    ke0, L0 = float(kinetic_energy_rot(s, v)), _angular_momentum_norm(s, v, hx, hz)
-    end = _integrate(s, act, v, 1e-3, 3000)
-    assert float(kinetic_energy_rot(end, v)) == pytest.approx(ke0, rel=1e-9)
-    assert _angular_momentum_norm(end, v, hx, hz) == pytest.approx(L0, rel=1e-9)
-    assert _angular_momentum_norm(end, v) != pytest.approx(_angular_momentum_norm(s, v), rel=1e-4)
+    ke0, L0 = float(kinetic_energy_rot(s, vehicle)), _angular_momentum_norm(s, vehicle, hx, hz)
+    end = _integrate_wrench(s, w, vehicle, 1e-3, 3000)
+    # RK4 at dt = 1 ms over 3 s: the invariants drift by 4e-15 (measured); 1e-9 is a wide
+    # margin.  The gyroscopic torque does no work whatever its sign, but with the printed sign
+    # (errata E3) |I w + h| would change by 15 % here
+    assert float(kinetic_energy_rot(end, vehicle)) == pytest.approx(ke0, rel=1e-9)
+    assert _angular_momentum_norm(end, vehicle, hx, hz) == pytest.approx(L0, rel=1e-9)
+    assert _angular_momentum_norm(end, vehicle) != pytest.approx(_angular_momentum_norm(s, vehicle),
+                                                                 rel=1e-4)
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4))
+def _integrate_wrench(s, w, v, dt, n):
+    """Classic RK4 of eq. (29) with the wrench ``w`` held (as the simulator integrates)."""
+
+    def f(x):
+        return derivative_from_wrench(x, w, v)
+
+    def rk4(_, x):
+        k1 = f(x)
+        k2 = f(State(*(a + 0.5 * dt * b for a, b in zip(x, k1, strict=True))))
+        k3 = f(State(*(a + 0.5 * dt * b for a, b in zip(x, k2, strict=True))))
+        k4 = f(State(*(a + dt * b for a, b in zip(x, k3, strict=True))))
+        return State(*(a + dt / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                       for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)))
+
+    return jax.lax.fori_loop(0, n, rk4, s)
 
 
 def test_rk4_convergence_order(vehicle):

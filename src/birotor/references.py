@@ -337,7 +337,7 @@ def waypoints_from_arrays(times: Any, positions: Any, yaw: Any = None, file: str
     if np.any(gaps < MIN_WAYPOINT_GAP):
         k = int(np.argmax(gaps < MIN_WAYPOINT_GAP))
         what = "must increase strictly" if gaps[k] <= 0 else f"must be at least {MIN_WAYPOINT_GAP:g} s apart"
-        raise ConfigError(f"{source}: waypoint {k + 2} (t = {t[k + 1]!r}) after t = {t[k]!r}: "
+        raise ConfigError(f"{source}: waypoint {k + 2} (t = {float(t[k + 1])!r}) after t = {float(t[k])!r}: "
                           f"times {what}")
     cols = [pos[:, 0], pos[:, 1], pos[:, 2], psi]
     coeffs = np.stack([_quintic_segments(t, c) for c in cols])

@@ -13,8 +13,6 @@ import os
 import sys
 from typing import NoReturn
 
-from birotor.config import MAX_SHOWN
-
 #: Longest usage-error line printed (argparse echoes values; they are cut to this).
 MAX_ERROR_LINE = 300
 

@@ -1,0 +1,396 @@
+"""Property-based fuzz of the whole input boundary (Hypothesis).
+
+Every generated input (run-config tables, TOML and JSON documents, ``--set`` items, vehicle
+files, waypoint CSVs, command lines) must end in one of two ways: a valid, checked
+configuration, or a :class:`~birotor.ConfigError` whose message is one line, names where the
+value came from, and stays short.  Any other exception, or an example slower than the deadline,
+fails the test.  The default suite runs 2,100 examples in all; the slow-marked variants (``-m
+slow``) run ten times as many.
+
+When an input surface is added (a file, a flag, a table), it is added here in the same commit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+import birotor
+from birotor.cli import main
+from birotor.config import ConfigError, parse_set
+from birotor.controllers import CONTROLLERS
+from birotor.conventions import STATE_NAMES
+from birotor.experiment import SECTIONS, load_config_file, resolve
+from birotor.references import REFERENCES, check_reference_span, load_waypoints
+from birotor.sim import SimConfig
+from birotor.vehicle import Vehicle, load_vehicle
+
+#: Longest error message accepted: values are cut to 80 characters, file names to 200.
+MAX_MESSAGE = 700
+#: Per-example time bound (ms).  Validation never compiles or simulates; the bound is loose
+#: for slow CI machines but catches hangs (a step count or an unroll factor in the millions).
+DEADLINE_MS = 3000
+
+_TMP = Path(tempfile.mkdtemp(prefix="birotor-fuzz-"))
+
+
+def _profile(n: int) -> settings:
+    return settings(max_examples=n, deadline=DEADLINE_MS, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                           HealthCheck.filter_too_much])
+
+
+def _check_error(exc: ConfigError) -> None:
+    msg = str(exc)
+    assert "\n" not in msg and msg.strip() == msg, repr(msg)
+    assert 0 < len(msg) <= MAX_MESSAGE, f"{len(msg)} characters: {msg[:200]}"
+
+
+@contextlib.contextmanager
+def _boundary():
+    """The property: either the body returns, or it raises a well-formed ConfigError."""
+    try:
+        yield
+    except ConfigError as exc:
+        _check_error(exc)
+        event("ConfigError")
+    else:
+        event("valid")
+
+
+# ---------------------------------------------------------------------------------------------
+# Strategies
+# ---------------------------------------------------------------------------------------------
+
+_VALID_KEYS: dict[str, list[str]] = {
+    "vehicle": [f for f in Vehicle.__dataclass_fields__] + ["cT", "cD", "rho", "A", "R", "file"],
+    "controller": ["name", *sorted({f for c in CONTROLLERS.values()
+                                    for f in c.gains_class.__dataclass_fields__})],
+    "trajectory": ["kind", "file", "n_waypoints",
+                   *sorted({f for c in REFERENCES.values() for f in c.__dataclass_fields__})],
+    "sim": list(SimConfig.__dataclass_fields__),
+    "initial": list(STATE_NAMES),
+}
+
+_SPECIAL_FLOATS = [0.0, -0.0, 1e-300, -1e-300, 1e-9, 1e300, -1e300, math.inf, -math.inf, math.nan,
+                   0.5 * math.pi, math.pi, 1e5, 1e7, 1e9, 1e15, 5e-324]
+_SPECIAL_INTS = [0, -1, 1, 7, 64, 65, 10**6, 10**9, 2**63, 10**30, 10**400, -(10**400)]
+_SPECIAL_STRINGS = ["", " ", "inf", "nan", "-inf", "cbfl", "bs", "fl", "circle", "paraboloid",
+                    "hover", "figure8", "waypoints", "exact", "previous", "neglect", "filter",
+                    "\x00", "\ufeff", "<script>alert(1)</script>", "x" * 5000, "/nonexistent.csv",
+                    "../../etc/passwd", "é"]
+
+scalars = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from(_SPECIAL_FLOATS),
+    st.integers(min_value=-(10**20), max_value=10**20),
+    st.sampled_from(_SPECIAL_INTS),
+    st.booleans(),
+    st.text(max_size=12),
+    st.sampled_from(_SPECIAL_STRINGS),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.lists(inner, max_size=7) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+    max_leaves=12,
+)
+
+
+_PLAUSIBLE: dict[str, list[Any]] = {
+    "name": ["cbfl", "bs", "fl"], "kind": ["circle", "paraboloid", "hover", "figure8"],
+    "duration": [0.01, 0.1, 1.0, 2.0], "dt": [1e-3, 2e-3, 1e-2], "log_every": [1, 2, 5],
+    "substeps": [1, 2, 4], "unroll": [1, 4, 8], "loop": ["exact", "previous"],
+    "cmd_derivatives": ["neglect", "filter"], "kp": [[2.0, 2.0, 2.0], [1.0, 1.0, 1.0]],
+    "seed": [0, 1, 2**63],
+}
+
+
+@st.composite
+def near_valid(draw: Any, key: str) -> Any:
+    """A value for ``key`` that is often plausible: a default scaled, or a short list of them."""
+    choice = draw(st.integers(0, 5))
+    if choice == 0:
+        return draw(values)
+    if choice >= 4:  # a value the key plausibly takes
+        return draw(st.sampled_from(_PLAUSIBLE.get(key, [1.0])))
+    base = draw(st.sampled_from([0.0, 1.0, 0.03, 5.5, 10.0, 1e-3, 50.0, -2.0]))
+    scale = draw(st.sampled_from([1.0, -1.0, 0.0, 1e-6, 1e6, 1e300, 2.0]))
+    v = base * scale
+    if choice == 3:
+        return [v] * draw(st.integers(0, 7))
+    return v
+
+
+@st.composite
+def sections_st(draw: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    names = draw(st.lists(st.sampled_from([*SECTIONS, "controler", "seed", "x"]), max_size=5,
+                          unique=True))
+    for name in names:
+        if name == "seed":
+            out["seed"] = draw(st.one_of(st.integers(-5, 2**70), values))
+            continue
+        if draw(st.integers(0, 20)) == 0:
+            out[name] = draw(values)  # not a table at all
+            continue
+        keys = _VALID_KEYS.get(name, ["x"])
+        table: dict[str, Any] = {}
+        for _ in range(draw(st.integers(0, 4))):
+            key = draw(st.sampled_from(keys)) if draw(st.integers(0, 5)) else draw(st.text(max_size=8))
+            table[key] = draw(near_valid(key))
+        out[name] = table
+    return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(v)
+
+
+def to_toml(data: dict[str, Any]) -> str:
+    """A small TOML writer for the fuzz (top-level scalars first, then one table per section)."""
+    lines = [f"{json.dumps(k)} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines.append(f"[{json.dumps(k)}]")
+            lines += [f"{json.dumps(kk)} = {_toml_value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+@st.composite
+def mutated(draw: Any, text: str) -> bytes:
+    """The document as bytes, sometimes damaged: truncated, bytes flipped, a BOM, binary."""
+    data = text.encode("utf-8", "surrogatepass")
+    kind = draw(st.integers(0, 6))
+    if kind == 1 and data:
+        data = data[: draw(st.integers(0, len(data)))]
+    elif kind == 2 and data:
+        i = draw(st.integers(0, len(data) - 1))
+        data = data[:i] + bytes([draw(st.integers(0, 255))]) + data[i + 1:]
+    elif kind == 3:
+        data = b"\xef\xbb\xbf" + data
+    elif kind == 4:
+        data = draw(st.binary(max_size=200))
+    elif kind == 5:
+        depth = draw(st.integers(1, 3000))
+        data = data + b"deep = " + b"[" * depth + b"]" * depth + b"\n"
+    return data
+
+
+def _file(data: bytes, suffix: str) -> Path:
+    fd, name = tempfile.mkstemp(suffix=suffix, dir=_TMP)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+    return Path(name)
+
+
+# ---------------------------------------------------------------------------------------------
+# Properties (each used twice: the default count, and ten times more under -m slow)
+# ---------------------------------------------------------------------------------------------
+
+
+def prop_resolve(sections: dict[str, Any]) -> None:
+    with _boundary():
+        spec = resolve(sections, source="fuzz")
+        assert spec.sim.n_steps >= 1 and spec.sim.n_steps * spec.sim.substeps <= spec.sim.max_work
+        assert all(math.isfinite(v) for v in spec.x0)
+
+
+def prop_config_file(sections: dict[str, Any], data: st.DataObject) -> None:
+    as_json = data.draw(st.booleans())
+    if as_json:
+        try:  # strict JSON where the values allow it; NaN/Infinity tokens otherwise
+            text = json.dumps(sections, allow_nan=False, default=str)
+        except ValueError:
+            text = json.dumps(sections, default=str)
+    else:
+        try:
+            text = to_toml(sections)
+        except TypeError:
+            return
+    path = _file(data.draw(mutated(text)), ".json" if as_json else ".toml")
+    with _boundary():
+        resolve(load_config_file(path), source=str(path))
+
+
+def prop_set(items: list[str]) -> None:
+    with _boundary():
+        resolve(parse_set(items), source="--set")
+
+
+def prop_vehicle_file(table: dict[str, Any], data: st.DataObject) -> None:
+    try:
+        text = to_toml(table)
+    except TypeError:
+        return
+    path = _file(data.draw(mutated(text)), ".toml")
+    with _boundary():
+        v = load_vehicle(path)
+        assert v.m > 0 and min(v.principal_moments) > 0
+
+
+def prop_waypoints(text: str, data: st.DataObject) -> None:
+    path = _file(data.draw(mutated(text)), ".csv")
+    with _boundary():
+        ref = load_waypoints(path)
+        check_reference_span(ref, SimConfig(duration=data.draw(st.sampled_from([1.0, 50.0]))), "fuzz")
+        assert len(ref.times) >= 2
+
+
+def prop_cli(argv: list[str]) -> None:
+    err = io.StringIO()
+    out = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            code = main(["simulate", *argv, "--dry-run", "--out", str(_TMP / "never-written")])
+        except SystemExit as exc:  # argparse's own exits (usage errors, --help)
+            code = exc.code
+    text = err.getvalue()
+    assert code in (0, 2), (code, text[-500:])
+    event(f"exit {code}")
+    assert "Traceback" not in text
+    if code == 2:
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        assert lines and lines[-1].startswith("birotor: error:"), text[-500:]
+        assert all(ln.startswith("birotor: ") for ln in lines), text[-500:]
+        assert len(lines[-1]) <= MAX_MESSAGE + 100, lines[-1][:200]
+
+
+# ---- strategies for the files and command lines ----------------------------------------------
+
+_PAPER = {k: v for k, v in birotor.vehicle.vehicle_to_dict(birotor.paper_vehicle()).items()
+          if k != "name"}
+
+
+@st.composite
+def vehicle_tables(draw: Any) -> dict[str, Any]:
+    """The paper's vehicle with a few keys perturbed, dropped, misspelt or added."""
+    table = dict(_PAPER)
+    for _ in range(draw(st.integers(0, 3))):
+        key = draw(st.sampled_from([*_PAPER, "cT", "rho", "mass", "Ixx", "name"]))
+        how = draw(st.integers(0, 4))
+        if how == 0:
+            table.pop(key, None)
+        elif how == 1 or not isinstance(_PAPER.get(key), float):
+            table[key] = draw(values)
+        else:
+            table[key] = _PAPER[key] * draw(st.sampled_from([0.5, 2.0, 10.0, -1.0, 0.0, 1e6, 1e300,
+                                                             1e-300, 100.0]))
+    return table
+
+
+@st.composite
+def waypoint_texts(draw: Any) -> str:
+    header = draw(st.sampled_from(["t,x,y,z"] * 4 + ["t,x,y,z,psi"] * 2 + [
+        " t , x , y , z ", "t,x,y", "x,y,z,t", "", "t,x,y,z,psi,extra", "\ufefft,x,y,z"]))
+    ncol = max(1, len(header.split(",")))
+    nums = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                     st.integers(-(10**6), 10**6).map(str),
+                     st.sampled_from(["", "abc", "1e999", "0x10", "1_0", "nan", "-0", "1" * 400,
+                                      "\"1,2\"", "x" * 200_000]))
+    rows = []
+    t = draw(st.sampled_from([0.0, 0.0, -5.0, 1.0, 60.0, -100.0]))
+    for _ in range(draw(st.integers(0, 8) | st.integers(2, 5))):
+        if draw(st.integers(0, 9)):
+            t += draw(st.sampled_from([0.5, 2.0, 10.0, 1.0, 3.0, 1e-9, -1.0, 0.0]))
+            row = [repr(t)] + [draw(nums) if draw(st.integers(0, 30)) == 0 else
+                               repr(draw(st.floats(-50, 50))) for _ in range(ncol - 1)]
+        else:
+            row = [draw(nums) for _ in range(draw(st.integers(0, ncol + 1)))]
+        rows.append(",".join(row))
+    return "\n".join([header, *rows]) + draw(st.sampled_from(["", "\n", "\r\n"]))
+
+
+_FLAG_VALUES = {
+    "--controller": st.sampled_from(["cbfl", "bs", "fl", "fll", "", "5", "[1]"]),
+    "--trajectory": st.sampled_from(["circle", "paraboloid", "hover", "figure8", "waypoints", "x", ""]),
+    "--duration": st.sampled_from(["1", "50", "0", "-1", "nan", "inf", "1e300", "1e-300", "abc",
+                                   "1" * 5000, "0.0005"]),
+    "--dt": st.sampled_from(["0.001", "0", "1e-300", "1e300", "0.0007", "2"]),
+    "--substeps": st.sampled_from(["1", "4", "0", "-1", "1000000", "1.5", "9" * 50]),
+    "--log-every": st.sampled_from(["1", "10", "7", "0", "1000000000"]),
+    "--seed": st.sampled_from(["0", "1", "-1", "1e3", "9" * 5000, str(2**64)]),
+    "--set": st.one_of(
+        st.builds(lambda s, k, v: f"{s}.{k}={v}",
+                  st.sampled_from([*SECTIONS, "foo"]),
+                  st.sampled_from(sorted({k for ks in _VALID_KEYS.values() for k in ks}) + ["zz"]),
+                  st.sampled_from(["1", "-1", "0", "1e400", "nan", "inf", "[1,2,3]", "[[[[1]]]]",
+                                  "[" * 2000 + "]" * 2000, "\"a\"", "'unterminated", "{a=1}",
+                                  "true", "9" * 5000, "<b>x</b>", "1" * 100_000])),
+        st.text(max_size=30)),
+    "--vehicle": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", "/etc/passwd"]),
+    "--config": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", "/etc/hostname",
+                                 "/nonexistent.json"]),
+    "--waypoints": st.sampled_from(["", "/nonexistent.csv", "/", "/dev/null"]),
+}
+
+argvs = st.lists(
+    st.one_of(
+        st.sampled_from(sorted(_FLAG_VALUES)).flatmap(
+            lambda f: _FLAG_VALUES[f].map(lambda v, f=f: [f, v])),
+        st.lists(st.text(max_size=10), max_size=2),
+        st.sampled_from([["--quiet"], ["--unknown"], ["--duration"], ["-h"]]).filter(
+            lambda a: a != ["-h"]),
+    ),
+    max_size=6,
+).map(lambda parts: [x for p in parts for x in p])
+
+
+# ---- the tests ------------------------------------------------------------------------------
+
+def _make(prop: Any, n: int, *strategies: Any, slow: bool = False):
+    test = _profile(n)(given(*strategies)(prop))
+    return pytest.mark.slow(test) if slow else test
+
+
+test_fuzz_resolve_tables = _make(prop_resolve, 600, sections_st())
+test_fuzz_config_files = _make(prop_config_file, 300, sections_st(), st.data())
+test_fuzz_set_items = _make(prop_set, 300, st.lists(_FLAG_VALUES["--set"], max_size=4))
+test_fuzz_vehicle_files = _make(prop_vehicle_file, 300, vehicle_tables(), st.data())
+test_fuzz_waypoint_files = _make(prop_waypoints, 300, waypoint_texts(), st.data())
+test_fuzz_cli_argv = _make(prop_cli, 300, argvs)
+
+test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
+test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
+test_fuzz_set_items_slow = _make(prop_set, 3000, st.lists(_FLAG_VALUES["--set"], max_size=4),
+                                 slow=True)
+test_fuzz_vehicle_files_slow = _make(prop_vehicle_file, 3000, vehicle_tables(), st.data(),
+                                     slow=True)
+test_fuzz_waypoint_files_slow = _make(prop_waypoints, 3000, waypoint_texts(), st.data(), slow=True)
+test_fuzz_cli_argv_slow = _make(prop_cli, 3000, argvs, slow=True)
+
+
+def test_fuzz_counts_meet_the_issue():
+    """At least 2,000 examples by default and 20,000 under -m slow (the issue's figures)."""
+    fast = [test_fuzz_resolve_tables, test_fuzz_config_files, test_fuzz_set_items,
+            test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv]
+    slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
+            test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow]
+    count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
+                           for t in ts)
+    assert count(fast) >= 2000 and count(slow) >= 20000
