@@ -49,6 +49,7 @@ import numpy as np
 
 import birotor
 import birotor.sim as bsim
+from birotor.conventions import State, state_from_array
 from birotor.sim import _compiled, _initial_state, stack_vehicles
 
 try:
@@ -100,6 +101,12 @@ def best_of(n: int, fn, *args) -> tuple[float, Any]:
     return best, out
 
 
+def initial_state(x0: Any) -> State:
+    """The jitted run's initial-state argument: ``_initial_state`` gives a State or an array."""
+    a = _initial_state(x0)
+    return a if isinstance(a, State) else state_from_array(jax.numpy.asarray(a))
+
+
 def single_run(ctrl: Any, ref: Any, cfg: Any) -> tuple[Any, tuple, str]:
     """The jitted function and arguments that run one flight the way ``birotor.simulate`` does.
 
@@ -107,7 +114,7 @@ def single_run(ctrl: Any, ref: Any, cfg: Any) -> tuple[Any, tuple, str]:
     batched)`` (a single run is ``jit(run)``) and ``(controller, reference, cfg)`` (always
     ``jit(vmap(run))``; ``simulate`` then pads a batch of one to two, see ``_run_padded``).
     """
-    x0 = _initial_state(None)
+    x0 = initial_state(None)
     if "batched" in inspect.signature(_compiled).parameters:
         return _compiled(ctrl, ref, cfg, False), (ctrl.vehicle, x0), "jit(run)"
     xs = jax.tree_util.tree_map(lambda a: a[None], x0)
@@ -132,7 +139,7 @@ def batch_fn(ctrl: Any, ref: Any, cfg: Any, n: int) -> tuple[Any, tuple]:
     elif hasattr(bsim, "_run_padded"):
         n += n % 2
     plants = stack_vehicles([ctrl.vehicle] * n)
-    xs = _initial_state(np.zeros((n, 12)))
+    xs = initial_state(np.zeros((n, 12)))
     if "batched" in inspect.signature(_compiled).parameters:
         return _compiled(ctrl, ref, cfg, True), (plants, xs)
     return _compiled(ctrl, ref, cfg), (plants, xs)
@@ -339,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     if "batched" not in inspect.signature(_compiled).parameters:
         # for comparison: the same single run without vmap/padding, plain jit(run)
         f1 = jax.jit(bsim._make_run(ctrl, ref, cfg))
-        a1 = (ctrl.vehicle, _initial_state(None))
+        a1 = (ctrl.vehicle, initial_state(None))
         t1_first, _ = timed(lambda: jax.block_until_ready(f1(*a1)))
         t1_run, _ = best_of(3, lambda: jax.block_until_ready(f1(*a1)))
         tab.add("for comparison: plain jit(run), no vmap: first call", t1_first)

@@ -9,6 +9,7 @@ controller is flown on the paper's paths, eq. (90) and (91).
 from __future__ import annotations
 
 import math
+import re
 
 import jax
 import jax.numpy as jnp
@@ -92,7 +93,7 @@ def test_backstepping_gains_must_be_positive(vehicle, name, c, index):
     with pytest.raises(birotor.ConfigError) as exc:
         birotor.make_controller(name, vehicle, {"c": c})
     msg = str(exc.value)
-    assert "must be positive" in msg and "'c'" in msg and f"got {c[index]!r}" in msg
+    assert "must be positive" in msg and f"'c[{index}]'" in msg and f"got {c[index]!r}" in msg
     assert "eq. (73), (82)" in msg and "\n" not in msg
 
 
@@ -115,9 +116,9 @@ def test_huge_gains_are_refused(vehicle, name, key, huge):
     with pytest.raises(birotor.ConfigError) as exc:
         birotor.make_controller(name, vehicle, {key: default})
     msg = str(exc.value)
-    assert f"'{key}'" in msg and shorten(huge) in msg and "1e+06" in msg and "\n" not in msg
+    assert f"'{key}[0]'" in msg and shorten(huge) in msg and "1e+06" in msg and "\n" not in msg
     # the same check when the gains are constructed from Python (Validated)
-    with pytest.raises(birotor.ConfigError, match=f"'{key}'"):
+    with pytest.raises(birotor.ConfigError, match=re.escape(f"'{key}[0]'")):
         cls(**{key: tuple(default)})
 
 
@@ -134,22 +135,24 @@ def test_huge_gains_are_refused(vehicle, name, key, huge):
         ({"max_tilt_cmd": 2.0}, "max_tilt_cmd"),
         ({"min_thrust": 1.0}, "min_thrust"),
         ({"min_thrust": -0.1}, "min_thrust"),
-        ({"ki": [-1.0, 0.0, 0.0]}, "ki"),
+        ({"ki": [0.0, -1.0, 0.0]}, "ki"),
     ],
 )
 def test_option_ranges_are_declared(vehicle, params, key):
     with pytest.raises(birotor.ConfigError) as exc:
         birotor.make_controller("cbfl", vehicle, params)
     msg = str(exc.value)
-    assert msg.startswith("controller: ") and f"'{key}'" in msg and "\n" not in msg
-    assert shorten(params[key] if not isinstance(params[key], list) else params[key][0]) in msg
+    value = params[key]
+    shown = f"'{key}[1]'" if isinstance(value, list) else f"'{key}'"  # a list: the entry
+    assert msg.startswith("controller: ") and shown in msg and "\n" not in msg
+    assert f"got {shorten(value[1] if isinstance(value, list) else value)}" in msg
     # the same bound, from the field: what is refused here is what config.build refuses
     assert field_bound(CBFLGains, key) is not None
 
 
 def test_gains_constructed_from_python_are_checked():
     """The gains classes derive from ``Validated``: direct construction runs the same checks."""
-    with pytest.raises(birotor.ConfigError, match="'c' must be in"):
+    with pytest.raises(birotor.ConfigError, match=re.escape("'c[5]' must be in")):
         CBFLGains(c=(5.0, 6.0, 5.0, 6.0, 5.0, -6.0))
     with pytest.raises(birotor.ConfigError, match="not Hurwitz"):
         FLGains(kd_att=(8.0, -6.0, 8.0))

@@ -31,7 +31,12 @@ from birotor.config import ConfigError, parse_set
 from birotor.controllers import CONTROLLERS
 from birotor.conventions import STATE_NAMES
 from birotor.experiment import SECTIONS, load_config_file, resolve
-from birotor.references import REFERENCES, check_reference_span, load_waypoints
+from birotor.references import (
+    REFERENCES,
+    check_reference_span,
+    load_waypoints,
+    waypoints_from_arrays,
+)
 from birotor.sim import SimConfig
 from birotor.vehicle import Vehicle, load_vehicle
 
@@ -262,6 +267,18 @@ def prop_waypoints(text: str, data: st.DataObject) -> None:
         assert len(ref.times) >= 2
 
 
+def prop_waypoint_arrays(gaps: list[float], coords: list[list[float]], start: float) -> None:
+    """The library constructor: arrays of any size, gaps down to 1e-12 s, coordinates to 1e12."""
+    n = min(len(gaps) + 1, len(coords))
+    times = [start]
+    for g in gaps[: n - 1]:
+        times.append(times[-1] + g)
+    with _boundary():
+        ref = waypoints_from_arrays(times, [c[:3] for c in coords[:n]], source="fuzz")
+        sample = ref.sample(ref.times[0] + 0.5 * (ref.times[-1] - ref.times[0]))
+        assert all(math.isfinite(float(x)) for x in sample.s)  # the snap stays finite
+
+
 def prop_cli(argv: list[str]) -> None:
     err = io.StringIO()
     out = io.StringIO()
@@ -374,6 +391,12 @@ test_fuzz_set_items = _make(prop_set, 300, st.lists(_FLAG_VALUES["--set"], max_s
 test_fuzz_vehicle_files = _make(prop_vehicle_file, 300, vehicle_tables(), st.data())
 test_fuzz_waypoint_files = _make(prop_waypoints, 300, waypoint_texts(), st.data())
 test_fuzz_cli_argv = _make(prop_cli, 300, argvs)
+_gaps = st.lists(st.floats(1e-6, 100) | st.sampled_from([1e-12, 1e-7, 1e-6, 1e-3, 0.0, -1.0, 1e8]),
+                 max_size=6)
+_coords = st.lists(st.lists(st.floats(-100, 100) | st.floats(-2e6, 2e6) | st.sampled_from([0.0, 1e12]),
+                            min_size=3, max_size=3), min_size=1, max_size=7)
+_start = st.sampled_from([0.0, -1.0, 1e9, -2e9]) | st.floats(-1e3, 1e3)
+test_fuzz_waypoint_arrays = _make(prop_waypoint_arrays, 300, _gaps, _coords, _start)
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -383,14 +406,17 @@ test_fuzz_vehicle_files_slow = _make(prop_vehicle_file, 3000, vehicle_tables(), 
                                      slow=True)
 test_fuzz_waypoint_files_slow = _make(prop_waypoints, 3000, waypoint_texts(), st.data(), slow=True)
 test_fuzz_cli_argv_slow = _make(prop_cli, 3000, argvs, slow=True)
+test_fuzz_waypoint_arrays_slow = _make(prop_waypoint_arrays, 3000, _gaps, _coords, _start, slow=True)
 
 
 def test_fuzz_counts_meet_the_issue():
     """At least 2,000 examples by default and 20,000 under -m slow (the issue's figures)."""
     fast = [test_fuzz_resolve_tables, test_fuzz_config_files, test_fuzz_set_items,
-            test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv]
+            test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
+            test_fuzz_waypoint_arrays]
     slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
-            test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow]
+            test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
+            test_fuzz_waypoint_arrays_slow]
     count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
                            for t in ts)
     assert count(fast) >= 2000 and count(slow) >= 20000
