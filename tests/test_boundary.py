@@ -180,7 +180,7 @@ def test_outputs_are_strict_json_with_one_convention(tmp_path, capsys, monkeypat
     assert code == 1
     for name in ("run.json", "metrics.json"):
         data = json.loads((out / name).read_text(),
-                          parse_constant=lambda c: pytest.fail(f"{name}: non-strict {c}"))
+                          parse_constant=lambda c, n=name: pytest.fail(f"{n}: non-strict {c}"))
         assert data["status"] == "diverged"
         assert data["reason"].startswith("state left the envelope: position |")
         assert "exceeds sim.max_position = 0.5 m at t = " in data["reason"]
