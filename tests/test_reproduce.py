@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import html
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -89,7 +90,9 @@ def test_report_is_self_contained(table4_out):
 def test_report_renders_in_chromium(table4_out, tmp_path):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
-        pytest.skip("chromium is not installed (.ci/run installs Debian's chromium)")
+        if os.environ.get("BIROTOR_REQUIRE_BROWSER"):  # set by `make test` (and so by CI)
+            pytest.fail("chromium is not installed, but BIROTOR_REQUIRE_BROWSER is set")
+        pytest.skip("chromium is not installed (`make test` installs Debian's chromium)")
     shot = tmp_path / "shot.png"
     cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
            "--no-first-run", "--disable-background-networking", "--disable-component-update",

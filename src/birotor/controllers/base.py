@@ -78,7 +78,8 @@ class AbstractController(abc.ABC):
         :func:`logged_info_keys`).  Controllers that know their singularity override this to
         name the quantity, its value and the limit; this default is generic.
         """
-        return f"the {self.name} controller cannot realise its demand (singular step)"
+        name = getattr(self, "name", type(self).__name__)  # unregistered subclasses too
+        return f"the {name} controller cannot realise its demand (singular step)"
 
     @abc.abstractmethod
     def init(self, state: State, ref: RefSample) -> Any:

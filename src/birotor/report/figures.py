@@ -28,8 +28,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from birotor.conventions import ACTUATOR_NAMES, StateIndex  # noqa: E402
+from birotor.files import atomic_path  # noqa: E402
 from birotor.report.items import FIGURE_NOTES  # noqa: E402
-from birotor.report.reproduce import atomic_path  # noqa: E402
 from birotor.sim import Result  # noqa: E402
 
 STYLE = {"cbfl": ("C0", "-"), "bs": ("C3", "--"), "fl": ("C2", "-."),

@@ -186,6 +186,6 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
         parts.append(f"<details><summary>{_esc(k)}</summary><pre>"
                      f"{_esc(json.dumps(cfg, indent=2, default=str))}</pre></details>")
     parts.append("</body></html>\n")
-    from birotor.report.reproduce import atomic_write_text
+    from birotor.files import atomic_write_text
 
     return atomic_write_text(path, "".join(parts))

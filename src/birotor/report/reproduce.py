@@ -23,14 +23,10 @@ The output folder holds one *generation* of results at a time, described by ``ma
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import os
 import shutil
 import sys
 import time
-import uuid
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +39,7 @@ from birotor.experiment import (
     versions,
     write_outputs,
 )
+from birotor.files import atomic_path, atomic_write_text
 from birotor.report.items import BOUNDED, CONTROLLERS, FIGURES, ITEMS, SCENARIOS
 from birotor.sim import Result, simulate
 
@@ -52,28 +49,6 @@ MANIFEST = "manifest.json"
 #: Files of the top folder a reproduction writes (besides ``figures/`` and ``runs/``).
 TOP_FILES = ("report.html", "reproduce.json", "table4.md", "table4.csv")
 FIGURE_EXTS = ("png", "svg")
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """A temporary name beside ``path`` to write to; moved onto ``path`` if the block succeeds.
-
-    The temporary file is removed if the block raises (``KeyboardInterrupt`` included).
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def atomic_write_text(path: Path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-    return path
 
 
 def run_names() -> list[str]:

@@ -115,7 +115,7 @@ def write_table4(rows: list[dict[str, Any]], out: Path, variants: tuple[str, ...
     the strict run (empty unless it completed); then each run's status and the interval its
     integrals cover (``<c>_<variant>_interval_s``, e.g. ``0-50`` or ``0-0.334``).
     """
-    from birotor.report.reproduce import atomic_path, atomic_write_text
+    from birotor.files import atomic_path, atomic_write_text
 
     out.mkdir(parents=True, exist_ok=True)
     cols = ["metric"]
