@@ -35,6 +35,7 @@ from birotor.config import (
 )
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import STATE_NAMES
+from birotor.files import atomic_path, atomic_write_text
 from birotor.references import Waypoints, check_reference_span, make_reference, reference_to_dict
 from birotor.sim import Result, SimConfig, check_initial_state, simulate
 from birotor.vehicle import Vehicle, load_vehicle, vehicle_from_mapping, vehicle_to_dict
@@ -279,12 +280,13 @@ def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
            argv: list[str] | None) -> Path:
     t0 = time.perf_counter()
     table = timeseries_table(spec, res)
-    # '%.17g' round-trips every float64 exactly
-    np.savetxt(d / "timeseries.csv", table, fmt="%.17g", delimiter=",",
-               header=",".join(timeseries_columns(spec)), comments="")
+    # each file atomically (a temporary name, then a rename); '%.17g' round-trips every float64
+    with atomic_path(d / "timeseries.csv") as tmp:
+        np.savetxt(tmp, table, fmt="%.17g", delimiter=",",
+                   header=",".join(timeseries_columns(spec)), comments="")
     status = status_dict(res)
     metrics = {k: float(v) for k, v in res.metrics.items()}
-    (d / "metrics.json").write_text(dump_json({**metrics, **status}))
+    atomic_write_text(d / "metrics.json", dump_json({**metrics, **status}))
     timing = {**timing, "write_s": time.perf_counter() - t0}
     run_info = {
         "config": spec.to_dict(), "seed": spec.seed, "versions": versions(), **status,
@@ -292,6 +294,7 @@ def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
     }
     if isinstance(spec.trajectory, Waypoints) and spec.trajectory.file:
         # the waypoints used, beside the run (the run.json config still names the original)
-        shutil.copyfile(spec.trajectory.file, d / "waypoints.csv")
-    (d / "run.json").write_text(dump_json(run_info))
+        with atomic_path(d / "waypoints.csv") as tmp:
+            shutil.copyfile(spec.trajectory.file, tmp)
+    atomic_write_text(d / "run.json", dump_json(run_info))
     return d

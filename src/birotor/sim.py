@@ -39,7 +39,6 @@ from birotor.conventions import (
     N_STATES,
     STATE_NAMES,
     Actuators,
-    Inputs,
     State,
     StateIndex,
     state_from_array,
@@ -281,7 +280,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         act, clipped = saturate(actuators_from_inputs(u_cmd, nominal), plant)
         clipped = clipped | info["cmd_limited"]
         w = actuator_wrench(act, plant)  # eq. (11)-(25), held over the step
-        u = Inputs(w.u1, w.u2, w.Mz, w.Mx)  # what the plant receives, eq. (22)/(31)
+        u = w.inputs  # what the plant receives, eq. (22)/(31)
         s_new = _rk4(s, w, plant, dt / n_sub, n_sub)
         finite = jnp.all(jnp.stack([jnp.isfinite(c) for c in s_new]))
         singular = info["singular"]
@@ -408,31 +407,49 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
             reasons[i] = (f"completed; actuators or commands were clipped in {int(n_sat[i])} of "
                           f"{cfg.n_steps} steps")
     failed = np.flatnonzero(status >= Status.NAN)
-    if failed.size:
-        take = lambda a: jnp.asarray(np.asarray(a)[failed])
-        s = state_from_array(take(out["final_state"]))
-        cs = jax.tree_util.tree_map(take, out["cstate_end"])
-        pl = jax.tree_util.tree_map(lambda a: jnp.asarray(np.broadcast_to(
-            np.asarray(a), status.shape)[failed]), plants)
-        k = jnp.asarray(np.rint(end_k[failed]).astype(np.int64))
-        s_new, info = _compiled_replay(controller, reference, cfg)(pl, s, cs, k)
-        s_new = np.stack([np.asarray(c) for c in s_new], -1)
-        info = {kk: np.asarray(v) for kk, v in info.items()}
-        for j, i in enumerate(failed):
-            t = f" at t = {end_k[i] * cfg.dt:.6g} s"
-            x = s_new[j]
-            if status[i] == Status.SINGULAR:
-                why = getattr(controller, "singular_reason", None)  # TODO(lead): base-class method
-                reasons[i] = (why({kk: v[j] for kk, v in info.items()}) if why else
-                              "controller demand not realisable") + t
-            elif status[i] == Status.NAN:
-                bad = [STATE_NAMES[n] for n in range(N_STATES) if not np.isfinite(x[n])]
-                reasons[i] = ("state became non-finite" + (f": {', '.join(bad)} = nan/inf" if bad
-                              else "") + t + " (the last finite state is kept)")
-            else:
-                v = envelope_violation(x, cfg)
-                reasons[i] = f"state left the envelope: {v or 'a limit of SimConfig'}" + t + \
-                    " (the last state inside is kept)"
+    if not failed.size:
+        return reasons
+    k_end = np.rint(end_k[failed]).astype(np.int64)
+    # The failing step's actuators and info are in its logged row when that step was logged:
+    # then only the plant's step is redone (cheap).  Otherwise the whole step is replayed.
+    le = cfg.log_every
+    n_rows = np.asarray(out["actuators"]).shape[1]
+    logged = (k_end % le == 0) & (k_end // le < n_rows)
+    take = lambda a, sel: jnp.asarray(np.asarray(a)[sel])
+    pl_all = jax.tree_util.tree_map(lambda a: np.broadcast_to(np.asarray(a), status.shape), plants)
+    s_new = np.empty((failed.size, N_STATES))
+    info: dict[str, np.ndarray] = {}
+    if logged.any():
+        sel, rows = failed[logged], k_end[logged] // le
+        s = state_from_array(take(out["final_state"], sel))
+        act = Actuators(*(jnp.asarray(np.asarray(out["actuators"])[sel, rows, c]) for c in range(4)))
+        pl = jax.tree_util.tree_map(lambda a: jnp.asarray(a[sel]), pl_all)
+        nxt = _rk4(s, actuator_wrench(act, pl), pl, cfg.dt / cfg.substeps, cfg.substeps)
+        s_new[logged] = np.stack([np.asarray(c) for c in nxt], -1)
+        for kk, v in out["info"].items():
+            info.setdefault(kk, np.full(failed.size, np.nan))[logged] = np.asarray(v)[sel, rows]
+    if (~logged).any():
+        sel = failed[~logged]
+        s = state_from_array(take(out["final_state"], sel))
+        cs = jax.tree_util.tree_map(lambda a: take(a, sel), out["cstate_end"])
+        pl = jax.tree_util.tree_map(lambda a: jnp.asarray(a[sel]), pl_all)
+        nxt, inf = _compiled_replay(controller, reference, cfg)(pl, s, cs, jnp.asarray(k_end[~logged]))
+        s_new[~logged] = np.stack([np.asarray(c) for c in nxt], -1)
+        for kk, v in inf.items():
+            info.setdefault(kk, np.full(failed.size, np.nan))[~logged] = np.asarray(v, dtype=float)
+    for j, i in enumerate(failed):
+        t = f" at t = {k_end[j] * cfg.dt:.6g} s"
+        x = s_new[j]
+        if status[i] == Status.SINGULAR:
+            reasons[i] = controller.singular_reason({kk: v[j] for kk, v in info.items()}) + t
+        elif status[i] == Status.NAN:
+            bad = [STATE_NAMES[n] for n in range(N_STATES) if not np.isfinite(x[n])]
+            reasons[i] = ("state became non-finite" + (f": {', '.join(bad)} = nan/inf" if bad
+                          else "") + t + " (the last finite state is kept)")
+        else:
+            v = envelope_violation(x, cfg)
+            reasons[i] = (f"state left the envelope: {v or 'a limit of SimConfig'}" + t
+                          + " (the last state inside is kept)")
     return reasons
 
 
