@@ -146,8 +146,8 @@ def test_sim_config_validation():
                       ({"log_every": 7}, "must divide"),
                       ({"substeps": 0}, r"'substeps' must be in \[1, 10000\], got 0"),
                       ({"duration": 1e-4}, "at least one step"),
-                      ({"duration": 1e7, "dt": 1e-8}, r"le=|must be in|too many"),
-                      ({"duration": 1e5}, r"exceeds sim.max_work = 1e\+08 .* set sim.max_work"),
+                      ({"duration": 1e7, "dt": 1e-8}, r"1e\+15 RK4 steps exceeds sim.max_work"),
+                      ({"duration": 2e5}, r"exceeds sim.max_work = 1e\+08 .* set sim.max_work"),
                       ({"substeps": 100}, r"exceeds sim.max_unrolled = 256 .* set sim.max_unrolled"),
                       ({"unroll": 10**6}, r"'unroll' must be in \[1, 64\]")):
         with pytest.raises(birotor.ConfigError, match=match):

@@ -255,7 +255,8 @@ MAX_WAYPOINT_BYTES = 16 << 20  # 16 MiB of text
 MAX_WAYPOINTS = 20_000  # the path is compiled into the simulation as constants
 MIN_WAYPOINT_GAP = 1e-6  # s: far below any control period
 MAX_WAYPOINT_TIME = 1e9  # s
-MAX_WAYPOINT_COORD = 1e6  # m (and rad for psi)
+MAX_WAYPOINT_COORD = 1e6  # m
+MAX_WAYPOINT_YAW = 1e3  # rad, as for the yaw of the analytic paths
 
 
 def load_waypoints(path: str | Path) -> Waypoints:
@@ -329,10 +330,13 @@ def waypoints_from_arrays(times: Any, positions: Any, yaw: Any = None, file: str
     if np.max(np.abs(t)) > MAX_WAYPOINT_TIME:
         raise ConfigError(f"{source}: waypoint times must be within +-{MAX_WAYPOINT_TIME:g} s, "
                           f"got {np.max(np.abs(t)):g}")
-    big = max(np.max(np.abs(pos)), np.max(np.abs(psi)))
+    big = float(np.max(np.abs(pos)))
     if big > MAX_WAYPOINT_COORD:
         raise ConfigError(f"{source}: waypoint coordinates must be within +-{MAX_WAYPOINT_COORD:g} "
-                          f"m (rad for psi), got {big:g}")
+                          f"m, got {big:g}")
+    if float(np.max(np.abs(psi))) > MAX_WAYPOINT_YAW:
+        raise ConfigError(f"{source}: waypoint yaw psi must be within +-{MAX_WAYPOINT_YAW:g} rad, "
+                          f"got {float(np.max(np.abs(psi))):g}")
     gaps = np.diff(t)
     if np.any(gaps < MIN_WAYPOINT_GAP):
         k = int(np.argmax(gaps < MIN_WAYPOINT_GAP))

@@ -146,7 +146,8 @@ class SimConfig(Validated):
     max_position: float = param(1e4, gt=0, le=1e9, why="an envelope is a positive bound")
     max_speed: float = param(1e3, gt=0, le=1e9, why="an envelope is a positive bound")
     max_tilt: float = param(0.5 * math.pi, gt=0, le=0.5 * math.pi,
-                            why="the Euler angles of eq. (36) are singular at |theta| = pi/2")
+                            why="beyond pi/2 rad of roll or pitch the vehicle is upside down, where "
+                            "the paper's small-angle rate model (eq. 9) means nothing")
     max_rate: float = param(1e3, gt=0, le=1e9, why="an envelope is a positive bound")
     unroll: int = param(4, ge=1, le=64, why="more than 64 gives no speed and compiles for minutes")
     max_work: int = param(MAX_WORK, ge=1, le=10**13, why="resource guard")

@@ -16,7 +16,18 @@ from typing import Any
 import jax
 import numpy as np
 
-from birotor.config import Bound, ConfigError, Validated, build, check_float, check_path, load_toml, param
+from birotor.config import (
+    Bound,
+    ConfigError,
+    Validated,
+    build,
+    check_float,
+    check_path,
+    load_toml,
+    param,
+    shorten,
+    suggest,
+)
 
 #: Highest rotor speed accepted (rad/s; about 1e6 rpm, beyond any rotor).
 MAX_ROTOR_SPEED = 1e5
@@ -178,6 +189,13 @@ def vehicle_from_mapping(mapping: dict[str, Any], source: str) -> Vehicle:
     If the aerodynamic data ``cT, cD, rho, A, R`` are given, ``b`` and ``d`` are computed from
     them when absent, and checked against them (1 % relative) when present.
     """
+    if not isinstance(mapping, dict):
+        raise ConfigError(f"{source}: a vehicle must be a table of key = value, got {shorten(mapping)}")
+    valid = [f.name for f in dataclasses.fields(Vehicle)] + list(_AERO)
+    for key in mapping:
+        if key not in valid:
+            raise ConfigError(f"{source}: unknown key {shorten(key)}{suggest(key, valid)}; "
+                              f"valid keys: {', '.join(valid)}")
     data = dict(mapping)
     aero = {k: data.pop(k) for k in _AERO if k in data}
     if aero:

@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config value, e.g. controller.kp=[2,2,2] or vehicle.m=6")
     s.add_argument("--seed", type=number("--seed", True, 0), help="recorded in run.json (default 0; "
                    "runs are deterministic)")
-    s.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    s.add_argument("--out", metavar="DIR", help="output folder (required unless --dry-run)")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
     s.add_argument("--dry-run", action="store_true",
                    help="check the configuration, print it resolved (JSON) and exit; runs nothing")

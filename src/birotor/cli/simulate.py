@@ -63,7 +63,12 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     from birotor.config import check_path, parse_set
     from birotor.experiment import load_config_file, merge, prepare_out, resolve, run, write_outputs
 
-    check_path(args.out, "--out")
+    if args.out is None and not args.dry_run:
+        from birotor.config import ConfigError
+
+        raise ConfigError("--out DIR is required (or --dry-run to only check the configuration)")
+    if args.out is not None:
+        check_path(args.out, "--out")
     sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
     sections, notes = flag_sections(args, sections)
     sections = merge(sections, parse_set(args.set))

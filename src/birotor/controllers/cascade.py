@@ -117,7 +117,7 @@ class LoopOptions(Validated):
         "rad/s; the discrete filter needs filter_bandwidth x dt < 0.83, so 1e4 rad/s already "
         "needs dt < 83 us"))
     max_tilt_cmd: float = param(math.inf, gt=0, le=0.5 * math.pi, allow_inf=True, why=(
-        "rad; a roll or pitch command beyond 90 degrees points the thrust down; inf (the "
+        "rad; a roll or pitch command beyond pi/2 rad points the thrust down; inf (the "
         "default) turns the limit off"))
     min_thrust: float = param(0.0, ge=0, lt=1, why=(
         "a fraction of m g; a floor of m g or more would forbid the vehicle to descend"))
