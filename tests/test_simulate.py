@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import birotor
+from birotor.metrics import POSITION
 from birotor.sim import SimConfig, Status, _compiled, simulate, simulate_batch, stack_vehicles
 
 SHORT = SimConfig(duration=3.0)
@@ -28,7 +29,7 @@ def test_cbfl_tracks_paper_paths_from_rest(cbfl, traj):
     # the initial error is the paper's (10 m in y and z): large at first, then it decays
     assert float(res.metrics["max_position_error"]) == pytest.approx(np.sqrt(200.0), rel=0.01)
     last10 = res.t >= 40.0
-    err = np.linalg.norm(res.state[last10][:, [0, 2, 4]] - res.ref[last10][:, :3], axis=1)
+    err = np.linalg.norm(res.state[last10][:, POSITION] - res.ref[last10][:, :3], axis=1)
     assert err.max() < 0.05
     assert float(res.info["loop_residual"].max()) < 1e-6  # decision (a): loop solved exactly
 
@@ -36,7 +37,7 @@ def test_cbfl_tracks_paper_paths_from_rest(cbfl, traj):
 def test_batch_equals_loop_exactly(cbfl, vehicle, rng):
     ref = birotor.make_reference("paraboloid")
     x0 = np.zeros((3, 12))
-    x0[:, [0, 2, 4]] = rng.normal(scale=0.5, size=(3, 3))
+    x0[:, POSITION] = rng.normal(scale=0.5, size=(3, 3))
     plants = [dataclasses.replace(vehicle, m=vehicle.m * s) for s in (1.0, 1.05, 0.97)]
     batch = simulate_batch(cbfl, ref, SHORT, plants=stack_vehicles(plants), x0=x0)
     for i in range(3):
@@ -82,9 +83,9 @@ def test_leaving_the_envelope_stops_the_run_and_keeps_what_was_computed(cbfl):
     assert 0.0 < end < 3.0
     # rows up to and including the last state inside the envelope are kept
     assert res.valid.sum() == round(end / cfg.dt) + 1
-    assert np.all(np.abs(res.state[res.valid][:, [0, 2, 4]]) <= 2.0)
+    assert np.all(np.abs(res.state[res.valid][:, POSITION]) <= 2.0)
     assert np.all(np.isfinite(res.state)) and np.isfinite(res.metrics["int_e_sq"])
-    assert np.abs(res.final_state[[0, 2, 4]]).max() <= 2.0
+    assert np.abs(res.final_state[list(POSITION)]).max() <= 2.0
 
 
 def test_singular_demand_is_reported(vehicle):

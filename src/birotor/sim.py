@@ -263,6 +263,13 @@ def rk4_step(s: State, act: Actuators, plant: Vehicle, dt: float, substeps: int 
     return _rk4(s, actuator_wrench(act, plant), plant, dt / substeps, substeps)
 
 
+#: Layout of a logged row in the loop: state, inputs, actuators, then the controller's info.
+_ROW_STATE = slice(0, N_STATES)
+_ROW_INPUTS = slice(N_STATES, N_STATES + 4)
+_ROW_ACTUATORS = slice(N_STATES + 4, N_STATES + 8)
+_ROW_INFO = N_STATES + 8
+
+
 def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
     """Build the single-run function ``run(plant, x0) -> dict of arrays`` (pure, jittable)."""
     dt, n_sub = cfg.dt, cfg.substeps
@@ -337,10 +344,10 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         # a row is valid if its state was inside the envelope; a singular step's row is not
         valid = k_rows < end_k + (status != Status.SINGULAR)
         return {
-            "t": k_rows * dt, "state": rows[:, 0:12],
+            "t": k_rows * dt, "state": rows[:, _ROW_STATE],
             "ref": jnp.stack([refs.p[0][::le], refs.p[1][::le], refs.p[2][::le], refs.psi[::le]], -1),
-            "inputs": rows[:, 12:16], "actuators": rows[:, 16:20],
-            "info": {kk: rows[:, 20 + i] for i, kk in enumerate(logged_info)},
+            "inputs": rows[:, _ROW_INPUTS], "actuators": rows[:, _ROW_ACTUATORS],
+            "info": {kk: rows[:, _ROW_INFO + i] for i, kk in enumerate(logged_info)},
             "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
             "end_time": end_k * dt, "saturated_steps": n_sat, "acc": acc, "final_error": final_err,
             "cstate_end": cs_end,
@@ -513,7 +520,7 @@ def _check_run(controller: AbstractController, reference: Any, cfg: SimConfig, x
         raise ConfigError(f"cfg must be a SimConfig, got {shorten(cfg)}")
     if not math.isclose(controller.dt, cfg.dt):
         raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
-    n_cols = 20 + len(logged_info_keys(controller))
+    n_cols = _ROW_INFO + len(logged_info_keys(controller))
     size = n_runs * (cfg.n_steps // cfg.log_every) * n_cols * 8
     if size > MAX_LOG_BYTES:
         need = math.ceil(size / MAX_LOG_BYTES) * cfg.log_every

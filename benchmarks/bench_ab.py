@@ -1,0 +1,81 @@
+"""Before/after timing of the paper plant, for a change to the loop.
+
+Usage::
+
+    git worktree add /tmp/base <commit-before>
+    python benchmarks/bench_ab.py /tmp/base/src src        # alternates the two, twice each
+
+Each tree is timed in its own process (the two cannot share one), alternating A, B, A, B so
+that drift of a noisy machine hits both alike.  Printed per tree: the best of 5 single 50 s
+CBFL flights on eq. (91) at 1 kHz (logging every step), the best of 3 batches of 256 flights of
+10 s (``log_every=100``), and the ∫e² of the single flight, which must agree to the last bit
+when the change is meant to keep results.  The last lines give the ratios B/A from the same run.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+ROUNDS = 2
+
+
+def measure(src: str) -> dict[str, float]:
+    """Time one source tree (run in a child process with ``src`` first on ``sys.path``)."""
+    sys.path.insert(0, src)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import birotor
+
+    v = birotor.paper_vehicle()
+    ctrl = birotor.make_controller("cbfl", v)
+    ref = birotor.make_reference("paraboloid")
+    cfg = birotor.SimConfig(duration=50.0)
+    birotor.simulate(ctrl, ref, cfg)  # compile
+    single = []
+    for _ in range(5):
+        t = time.perf_counter()
+        res = birotor.simulate(ctrl, ref, cfg)
+        single.append(time.perf_counter() - t)
+    cfg_b = birotor.SimConfig(duration=10.0, log_every=100)
+    birotor.simulate_batch(ctrl, ref, cfg_b, n=256)
+    batch = []
+    for _ in range(3):
+        t = time.perf_counter()
+        birotor.simulate_batch(ctrl, ref, cfg_b, n=256)
+        batch.append(time.perf_counter() - t)
+    return {"single_s": min(single), "batch_s": min(batch),
+            "traj_steps_per_s": 256 * cfg_b.n_steps / min(batch),
+            "int_e_sq": float(res.metrics["int_e_sq"])}
+
+
+def main() -> int:
+    if len(sys.argv) == 3 and sys.argv[1] == "--child":
+        print(json.dumps(measure(sys.argv[2])))
+        return 0
+    if len(sys.argv) != 3:
+        print(__doc__)
+        return 2
+    a, b = sys.argv[1], sys.argv[2]
+    runs: dict[str, list[dict[str, float]]] = {a: [], b: []}
+    for _ in range(ROUNDS):
+        for src in (a, b):
+            out = subprocess.run([sys.executable, __file__, "--child", src], capture_output=True,
+                                 text=True, check=True)
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            runs[src].append(r)
+            print(f"{src}: single 50 s {r['single_s']:.4f} s; batch 256 x 10 s {r['batch_s']:.4f} s "
+                  f"({r['traj_steps_per_s'] / 1e6:.3f} M traj-steps/s); int_e_sq={r['int_e_sq']!r}")
+    best = {s: {k: min(x[k] for x in v) if k != "traj_steps_per_s" else max(x[k] for x in v)
+                for k in v[0]} for s, v in runs.items()}
+    print(f"ratio B/A single run time: {best[b]['single_s'] / best[a]['single_s']:.3f}")
+    print(f"ratio B/A batch throughput: {best[b]['traj_steps_per_s'] / best[a]['traj_steps_per_s']:.3f}")
+    print("int_e_sq bit-identical:", best[a]["int_e_sq"] == best[b]["int_e_sq"])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
