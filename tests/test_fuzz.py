@@ -1,7 +1,7 @@
 """Property-based fuzz of the whole input boundary (Hypothesis).
 
 Every generated input (run-config tables, TOML and JSON documents, ``--set`` items, vehicle
-files, waypoint CSVs, command lines) must end in one of two ways: a valid, checked
+files, waypoint CSVs, command lines, ``reproduce --only`` lists) must end in one of two ways: a valid, checked
 configuration, or a :class:`~birotor.ConfigError` whose message is one line, names where the
 value came from, and stays short.  Any other exception, or an example slower than the deadline,
 fails the test.  The default suite runs 2,100 examples in all; the slow-marked variants (``-m
@@ -37,6 +37,8 @@ from birotor.references import (
     load_waypoints,
     waypoints_from_arrays,
 )
+from birotor.report.items import ITEMS
+from birotor.report.reproduce import parse_only
 from birotor.sim import SimConfig
 from birotor.vehicle import Vehicle, load_vehicle
 
@@ -50,7 +52,9 @@ _TMP = Path(tempfile.mkdtemp(prefix="birotor-fuzz-"))
 
 
 def _profile(n: int) -> settings:
-    return settings(max_examples=n, deadline=DEADLINE_MS, derandomize=True, database=None,
+    # derandomized, so CI is repeatable; BIROTOR_FUZZ_RANDOM=1 explores new examples instead
+    return settings(max_examples=n, deadline=DEADLINE_MS, database=None,
+                    derandomize=not os.environ.get("BIROTOR_FUZZ_RANDOM"),
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                            HealthCheck.filter_too_much])
 
@@ -279,6 +283,13 @@ def prop_waypoint_arrays(gaps: list[float], coords: list[list[float]], start: fl
         assert all(math.isfinite(float(x)) for x in sample.s)  # the snap stays finite
 
 
+def prop_reproduce_only(values: list[str]) -> None:
+    """``birotor reproduce --only ...``: the item list is checked before anything runs."""
+    with _boundary():
+        items = parse_only(values)
+        assert items and set(items) <= set(ITEMS)
+
+
 def prop_cli(argv: list[str]) -> None:
     err = io.StringIO()
     out = io.StringIO()
@@ -397,6 +408,10 @@ _coords = st.lists(st.lists(st.floats(-100, 100) | st.floats(-2e6, 2e6) | st.sam
                             min_size=3, max_size=3), min_size=1, max_size=7)
 _start = st.sampled_from([0.0, -1.0, 1e9, -2e9]) | st.floats(-1e3, 1e3)
 test_fuzz_waypoint_arrays = _make(prop_waypoint_arrays, 300, _gaps, _coords, _start)
+_only = st.lists(st.one_of(st.text(max_size=12), st.sampled_from(
+    ["12", "fig12", "table4", "19,20", ",", "", " FIG 15 ", "fig7,table4", "0", "-1", "1e3"])),
+    max_size=4)
+test_fuzz_reproduce_only = _make(prop_reproduce_only, 200, _only)
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -407,16 +422,17 @@ test_fuzz_vehicle_files_slow = _make(prop_vehicle_file, 3000, vehicle_tables(), 
 test_fuzz_waypoint_files_slow = _make(prop_waypoints, 3000, waypoint_texts(), st.data(), slow=True)
 test_fuzz_cli_argv_slow = _make(prop_cli, 3000, argvs, slow=True)
 test_fuzz_waypoint_arrays_slow = _make(prop_waypoint_arrays, 3000, _gaps, _coords, _start, slow=True)
+test_fuzz_reproduce_only_slow = _make(prop_reproduce_only, 2000, _only, slow=True)
 
 
 def test_fuzz_counts_meet_the_issue():
     """At least 2,000 examples by default and 20,000 under -m slow (the issue's figures)."""
     fast = [test_fuzz_resolve_tables, test_fuzz_config_files, test_fuzz_set_items,
             test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
-            test_fuzz_waypoint_arrays]
+            test_fuzz_waypoint_arrays, test_fuzz_reproduce_only]
     slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
             test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
-            test_fuzz_waypoint_arrays_slow]
+            test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow]
     count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
                            for t in ts)
     assert count(fast) >= 2000 and count(slow) >= 20000
