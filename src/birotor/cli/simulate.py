@@ -12,6 +12,18 @@ import argparse
 import sys
 
 
+def _name_flag(out: dict, notes: list[str], section: str, key: str, value: str, what: str) -> None:
+    """``--controller``/``--trajectory``: set the section's name; a table written for another
+    name is replaced (with a note), since its keys would not fit."""
+    table = out.get(section, {})
+    old = table.get(key)
+    if old is not None and old != value and len(table) > 1:
+        notes.append(f"--{section} {value} replaces [{section}] of the config file (its {what} "
+                     f"are for {old!r} and are not used)")
+        table = {}
+    out[section] = {**table, key: value}
+
+
 def flag_sections(args: argparse.Namespace, sections: dict) -> tuple[dict, list[str]]:
     """Apply the explicit flags over the config file's sections; returns them and any notes."""
     from birotor.config import check_path
@@ -25,13 +37,7 @@ def flag_sections(args: argparse.Namespace, sections: dict) -> tuple[dict, list[
             notes.append("--vehicle replaces the config file's [vehicle] table")
         out["vehicle"] = {"file": args.vehicle}
     if args.controller is not None:
-        ctrl = out.get("controller", {})
-        old = ctrl.get("name")
-        if old is not None and old != args.controller and len(ctrl) > 1:
-            notes.append(f"--controller {args.controller} replaces [controller] of the config "
-                         f"file (its gains are for {old!r} and are not used)")
-            ctrl = {}
-        out["controller"] = {**ctrl, "name": args.controller}
+        _name_flag(out, notes, "controller", "name", args.controller, "gains")
     if args.waypoints is not None:
         check_path(args.waypoints, "--waypoints")
         if args.trajectory not in (None, "waypoints"):
@@ -42,13 +48,7 @@ def flag_sections(args: argparse.Namespace, sections: dict) -> tuple[dict, list[
             notes.append("--waypoints replaces the config file's [trajectory] table")
         out["trajectory"] = {"kind": "waypoints", "file": args.waypoints}
     elif args.trajectory is not None:
-        tsec = out.get("trajectory", {})
-        old = tsec.get("kind")
-        if old is not None and old != args.trajectory and len(tsec) > 1:
-            notes.append(f"--trajectory {args.trajectory} replaces [trajectory] of the config "
-                         f"file (its parameters are for {old!r} and are not used)")
-            tsec = {}
-        out["trajectory"] = {**tsec, "kind": args.trajectory}
+        _name_flag(out, notes, "trajectory", "kind", args.trajectory, "parameters")
     cli_sim = {k: v for k, v in (("duration", args.duration), ("dt", args.dt),
                                  ("substeps", args.substeps), ("log_every", args.log_every))
                if v is not None}

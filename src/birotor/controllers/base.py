@@ -127,6 +127,9 @@ def make_controller(
             f"{source}: unknown controller {shorten(name)}{suggest(name, CONTROLLERS)}; "
             f"choose from {choices}"
         )
+    if not isinstance(vehicle, Vehicle):
+        raise ConfigError(f"{source}: the controller's vehicle must be a Vehicle (load_vehicle), "
+                          f"got {shorten(vehicle)}")
     dt = check_float("dt", dt, source, _DT_BOUND)
     cls = CONTROLLERS[name]
     gains = build(cls.gains_class, {} if params is None else params, source)
