@@ -73,15 +73,6 @@ class Status(enum.IntEnum):
         return format(str(self), spec)
 
 
-#: What each status means in general; a run's own reason (``Result.reason``) is more precise.
-STATUS_REASONS = {
-    Status.OK: "completed",
-    Status.SATURATED: "completed with actuator saturation",
-    Status.NAN: "state became non-finite",
-    Status.DIVERGED: "state left the envelope",
-    Status.SINGULAR: "controller demand not realisable",
-}
-
 #: The envelope of a run: (what, state indices, SimConfig limit, unit).  Used by the traced
 #: check in the loop, by the check of the initial state, and to explain a diverged run.
 ENVELOPE: tuple[tuple[str, tuple[int, ...], str, str], ...] = (
