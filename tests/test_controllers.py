@@ -198,7 +198,7 @@ def test_singular_reason(vehicle):
     info = {"u_z": np.float64(-3.2137), "singular": np.bool_(True)}
     assert ctrl.singular_reason(info) == (
         "u_z = -3.21 N <= 0: the outer loop demands a downward thrust, which eq. (51)-(55) "
-        "cannot realise (min_thrust > 0 sets a floor)")
+        "cannot realise (controller.min_thrust > 0 puts a floor under it)")
     generic = AbstractController.singular_reason(ctrl, info)
     for r in (generic, ctrl.singular_reason({"u_z": np.float64(1.0)})):
         assert r and "\n" not in r and "bs" in r

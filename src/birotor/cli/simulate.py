@@ -89,8 +89,10 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     st = res.status_enum()
     if not args.quiet or st.failed:
         m = res.metrics
-        print(f"{spec.controller_name} on {spec.trajectory.kind}: {st} at "
-              f"t={float(res.end_time):g} s ({res.reason()}); int_e_sq={float(m['int_e_sq']):.6g}, "
-              f"final error {float(m['final_position_error']):.3g} m -> {out}",
+        end = float(res.end_time)
+        how = f"{st}: {res.reason()}" if st.failed else f"{st} at t={end:g} s ({res.reason()})"
+        print(f"{spec.controller_name} on {spec.trajectory.kind}: {how}; "
+              f"int_e_sq={float(m['int_e_sq']):.6g}, final error {float(m['final_position_error']):.3g} m "
+              f"-> {out}",
               file=sys.stderr if st.failed else sys.stdout)
     return 1 if st.failed else 0

@@ -262,7 +262,7 @@ class CascadeController(AbstractController):
         uz = info.get("u_z")
         if uz is not None and float(uz) <= 0.0:
             return (f"u_z = {float(uz):.3g} N <= 0: the outer loop demands a downward thrust, "
-                    "which eq. (51)-(55) cannot realise (min_thrust > 0 sets a floor)")
+                    "which eq. (51)-(55) cannot realise (controller.min_thrust > 0 puts a floor under it)")
         return super().singular_reason(info)
 
     def init(self, state: State, ref: RefSample) -> CascadeState:
