@@ -16,6 +16,7 @@ from birotor.references import (
     Waypoints,
     load_waypoints,
     make_reference,
+    waypoints_from_arrays,
 )
 from birotor.sim import Result, SimConfig, Status, simulate, simulate_batch, stack_vehicles
 from birotor.vehicle import Vehicle, load_vehicle, paper_vehicle
@@ -30,5 +31,5 @@ __all__ = [
     "Hover", "Inputs", "Paraboloid", "Result", "SimConfig", "State", "StateIndex", "Status",
     "Vehicle", "Waypoints", "load_vehicle", "load_waypoints", "make_controller",
     "make_reference", "paper_vehicle", "register", "simulate", "simulate_batch",
-    "stack_vehicles", "__version__",
+    "stack_vehicles", "waypoints_from_arrays", "__version__",
 ]
