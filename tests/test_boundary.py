@@ -190,11 +190,11 @@ def test_outputs_are_strict_json_with_one_convention(tmp_path, capsys, monkeypat
 
 
 def test_library_constructors_are_checked(vehicle):
-    with pytest.raises(birotor.ConfigError, match=r"Vehicle: 'm' must be in \(0, 100000\], got -1"):
+    with pytest.raises(birotor.ConfigError, match=r"Vehicle: 'm' must be in \[0.0001, 100000\], got -1"):
         dataclasses.replace(vehicle, m=-1.0)
     with pytest.raises(birotor.ConfigError, match="triangle inequality"):
         dataclasses.replace(vehicle, Iy=3.0)
-    with pytest.raises(birotor.ConfigError, match=r"SimConfig: 'dt' must be in \(0, 1\]"):
+    with pytest.raises(birotor.ConfigError, match=r"SimConfig: 'dt' must be in \[1e-07, 1\]"):
         birotor.SimConfig(dt=-1.0)
     with pytest.raises(birotor.ConfigError, match="Circle: 'radius' must be finite, got nan"):
         birotor.Circle(radius=math.nan)

@@ -82,7 +82,7 @@ def test_set_overrides_and_config_file(tmp_path, capsys):
     "args, match",
     [
         (["--set", "vehicle.mass=3"], "unknown key 'mass' (did you mean 'm'?)"),
-        (["--set", "vehicle.m=-1"], "'m' must be in (0, 100000], got -1"),
+        (["--set", "vehicle.m=-1"], "'m' must be in [0.0001, 100000], got -1"),
         (["--set", "controller.kp=[1,2]"], "'kp' must have 3 entries"),
         (["--set", "controller.c=[5,6,5,6,5,-6]"], "[controller]: 'c[5]' must be in (0, 1e+06], got -6"),
         (["--set", "sim.dtt=0.1"], "unknown key 'dtt' (did you mean 'dt'?)"),

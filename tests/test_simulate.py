@@ -142,12 +142,12 @@ def test_initial_state_validation(cbfl):
 
 
 def test_sim_config_validation():
-    for kw, match in (({"dt": 0.0}, r"'dt' must be in \(0, 1\], got 0.0"),
+    for kw, match in (({"dt": 0.0}, r"'dt' must be in \[1e-07, 1\], got 0.0"),
                       ({"duration": 1.0005}, "whole number"),
                       ({"log_every": 7}, "must divide"),
                       ({"substeps": 0}, r"'substeps' must be in \[1, 10000\], got 0"),
                       ({"duration": 1e-4}, "at least one step"),
-                      ({"duration": 1e7, "dt": 1e-8}, r"1e\+15 RK4 steps exceeds sim.max_work"),
+                      ({"duration": 1e7, "dt": 1e-7}, r"1e\+14 RK4 steps exceeds sim.max_work"),
                       ({"duration": 2e5}, r"exceeds sim.max_work = 1e\+08 .* set sim.max_work"),
                       ({"substeps": 100}, r"exceeds sim.max_unrolled = 256 .* set sim.max_unrolled"),
                       ({"unroll": 10**6}, r"'unroll' must be in \[1, 64\]")):

@@ -66,7 +66,7 @@ def _variant(tmp_path, replace: dict[str, str | None], extra: str = ""):
         ({"m": "true"}, "", r"'m' must be a number"),
         ({"m": "nan"}, "", r"'m' must be finite"),
         ({"Iy": "inf"}, "", r"'Iy' must be finite"),
-        ({"m": "-5.549"}, "", r"'m' must be in \(0, 100000\], got -5.549 \(a mass is positive"),
+        ({"m": "-5.549"}, "", r"'m' must be in \[0.0001, 100000\], got -5.549 \(a mass is positive"),
         ({"l": "0.0"}, "", r"'l' must be in \(0, 100\]"),
         ({"Ix": "0.0"}, "", r"'Ix' must be in \(0, "),
         ({"Ixz": "1.2"}, "", r"not positive definite"),

@@ -25,11 +25,15 @@ import difflib
 import functools
 import json
 import math
+import numbers
+import re
 import tomllib
 import typing
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
+
+import numpy as np
 
 T = TypeVar("T")
 
@@ -167,7 +171,7 @@ def source_of(source: str) -> Iterator[None]:
 
 def _concrete(v: Any) -> bool:
     """A plain Python value (what a user writes), not an array or a JAX tracer."""
-    if isinstance(v, (bool, int, float, str)) or v is None:
+    if isinstance(v, (bool, numbers.Number, str)) or v is None:
         return True
     if isinstance(v, tuple):
         return all(_concrete(x) for x in v)
@@ -199,8 +203,13 @@ class Validated:
     ``vmap``) are not checked here: they are built from checked scalar objects.
     """
 
+    #: True for pytrees (the vehicle) whose fields become arrays or tracers in a batch: such
+    #: objects are not checked; every other class checks whatever it is given.
+    batchable: typing.ClassVar[bool] = False
+
     def __post_init__(self) -> None:
-        if all(_concrete(getattr(self, f.name)) for f in dataclasses.fields(self)):  # type: ignore[arg-type]
+        if not self.batchable or all(_concrete(getattr(self, f.name))
+                                     for f in dataclasses.fields(self)):  # type: ignore[arg-type]
             source = _SOURCE.get() or type(self).__name__
             check_fields(self, source)
             self.validate(source)
@@ -219,7 +228,7 @@ def check_float(name: str, value: Any, source: str, bound: Bound | None = None) 
     allow_inf = bound is not None and bound.allow_inf
     if allow_inf and isinstance(value, str) and value.strip().lower() in ("inf", "+inf"):
         value = math.inf  # the JSON convention of run.json: +inf is written "inf"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ConfigError(f"{source}: '{name}' must be a number, got {shorten(value)}")
     try:
         v = float(value)
@@ -246,8 +255,9 @@ def _coerce(name: str, tp: Any, value: Any, source: str, bound: Bound | None) ->
     if tp is int:
         if isinstance(value, float) and value.is_integer() and abs(value) < 2**53:
             value = int(value)  # 8.0 from JSON or a computation
-        if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
             raise ConfigError(f"{source}: '{name}' must be an integer, got {shorten(value)}")
+        value = int(value)
         if bound is not None and not bound.ok(value):
             raise ConfigError(f"{source}: '{name}' must be {bound.describe()}, got {shorten(value)}"
                               + (f" ({bound.why})" if bound.why else ""))
@@ -357,6 +367,8 @@ def read_text(path: str | Path, what: str | None = None, max_bytes: int = MAX_CO
     try:
         if p.is_dir():
             raise ConfigError(f"{where}: is a folder, not a file")
+        if p.exists() and not p.is_file():  # a FIFO, a device, a socket: reading could hang
+            raise ConfigError(f"{where}: not a regular file")
         with p.open("rb") as fh:
             data = fh.read(max_bytes + 1)
     except FileNotFoundError:
@@ -372,6 +384,22 @@ def read_text(path: str | Path, what: str | None = None, max_bytes: int = MAX_CO
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{where}: not a text (UTF-8) file: invalid byte at offset {exc.start}") from None
     return text.removeprefix("\ufeff")
+
+
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:inf|infinity|nan)",
+                     re.IGNORECASE)
+
+
+def parse_number(text: str) -> float:
+    """A decimal number written in ASCII (``1.5``, ``-2e3``, ``inf``), as a float.
+
+    Stricter than ``float()``, which also takes ``1_0`` and non-ASCII digits such as ``١``:
+    anything else raises ``ValueError``.
+    """
+    t = text.strip()
+    if len(t) > 400 or not _NUMBER.fullmatch(t):
+        raise ValueError(f"not a number: {text!r}")
+    return float(t)
 
 
 def _depth(value: Any, limit: int = MAX_DEPTH) -> int:
@@ -456,6 +484,8 @@ def parse_set(items: typing.Sequence[str]) -> dict[str, dict[str, Any]]:
             raise ConfigError(f"--set: expected section.key=value, got {shorten(item)}")
         if "\x00" in item:
             raise ConfigError(f"--set: value contains a NUL byte: {shorten(item)}")
+        if "\n" in item or "\r" in item:
+            raise ConfigError(f"--set: one key=value per --set, without line breaks: {shorten(item)}")
         key, raw = item.split("=", 1)
         key = key.strip()
         if key.count(".") != 1 or not all(key.split(".")):

@@ -37,8 +37,14 @@ from birotor.controllers import AbstractController, gains_to_dict, make_controll
 from birotor.conventions import STATE_NAMES
 from birotor.files import atomic_path, atomic_write_text
 from birotor.references import Waypoints, check_reference_span, make_reference, reference_to_dict
-from birotor.sim import Result, SimConfig, check_initial_state, simulate
-from birotor.vehicle import Vehicle, load_vehicle, vehicle_from_mapping, vehicle_to_dict
+from birotor.sim import Result, SimConfig, check_initial_state, check_resources, simulate
+from birotor.vehicle import (
+    Vehicle,
+    override_vehicle,
+    vehicle_from_mapping,
+    vehicle_mapping,
+    vehicle_to_dict,
+)
 
 SECTIONS = ("vehicle", "controller", "trajectory", "sim", "initial")
 
@@ -159,11 +165,11 @@ def resolve(
         vfile, vsec = vehicle_file, {}
     if vfile is not None:
         check_path(vfile, f"{source} [vehicle] file")
-    base = load_vehicle(vfile)
+    base, base_name = vehicle_mapping(vfile)
     if vsec:
-        vehicle = vehicle_from_mapping({**vehicle_to_dict(base), **vsec}, f"{source} [vehicle]")
+        vehicle = vehicle_from_mapping(override_vehicle(base, vsec), f"{source} [vehicle]")
     else:
-        vehicle = base
+        vehicle = vehicle_from_mapping(base, base_name)
     sim = build(SimConfig, sections.get("sim", {}), f"{source} [sim]")
     tsec = dict(sections.get("trajectory", {}))
     kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",
@@ -183,6 +189,7 @@ def resolve(
             raise ConfigError(f"{source} [initial]: unknown state {shorten(k)}{suggest(k, STATE_NAMES)}")
         x0[STATE_NAMES.index(k)] = check_float(k, val, f"{source} [initial]")
     check_initial_state(np.array(x0), sim, f"{source} [initial]")
+    check_resources(ctrl, sim, 1, f"{source} [sim]")
     return RunSpec(vehicle, None if vfile is None else str(Path(vfile).resolve()), name, ctrl, ref,
                    sim, tuple(x0), seed_v)
 
@@ -292,6 +299,7 @@ def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
         "config": spec.to_dict(), "seed": spec.seed, "versions": versions(), **status,
         "timing": timing, "argv": argv if argv is not None else sys.argv,
     }
+    (d / "waypoints.csv").unlink(missing_ok=True)  # of an earlier run in the same folder
     if isinstance(spec.trajectory, Waypoints) and spec.trajectory.file:
         # the waypoints used, beside the run (the run.json config still names the original)
         with atomic_path(d / "waypoints.csv") as tmp:

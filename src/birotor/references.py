@@ -22,7 +22,17 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor.config import ConfigError, Validated, build, check_path, file_label, param, read_text, shorten
+from birotor.config import (
+    ConfigError,
+    Validated,
+    build,
+    check_path,
+    file_label,
+    param,
+    parse_number,
+    read_text,
+    shorten,
+)
 
 Vec3 = tuple[Array, Array, Array]
 
@@ -207,22 +217,37 @@ class Waypoints:
 def _quintic_segments(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Coefficients ``(N-1, 6)`` of the C2 quintic Hermite path of :class:`Waypoints`."""
     cub = _clamped_cubic(t, y)
-    h = np.diff(t)
+    T = np.diff(t)
     v = np.append(cub[:, 1], 0.0)  # knot velocities (clamped: zero at both ends)
     a = np.append(2 * cub[:, 2], 0.0)  # knot accelerations of the cubic...
     a[0] = 0.0  # ...set to zero at the ends, where the path joins the hold
-    out = np.zeros((h.size, 6))
-    for i, T in enumerate(h):
-        p0, p1, v0, v1, a0, a1 = y[i], y[i + 1], v[i], v[i + 1], a[i], a[i + 1]
-        # quintic Hermite: match (p, v, a) at h = 0 and h = T
-        d = p1 - p0 - v0 * T - 0.5 * a0 * T * T
-        e = v1 - v0 - a0 * T
-        f = a1 - a0
-        c3 = (10 * d - 4 * e * T + 0.5 * f * T * T) / T**3
-        c4 = (-15 * d + 7 * e * T - f * T * T) / T**4
-        c5 = (6 * d - 3 * e * T + 0.5 * f * T * T) / T**5
-        out[i] = (p0, v0, 0.5 * a0, c3, c4, c5)
-    return out
+    p0, p1, v0, v1, a0, a1 = y[:-1], y[1:], v[:-1], v[1:], a[:-1], a[1:]
+    # quintic Hermite: match (p, v, a) at h = 0 and h = T
+    d = p1 - p0 - v0 * T - 0.5 * a0 * T * T
+    e = v1 - v0 - a0 * T
+    f = a1 - a0
+    c3 = (10 * d - 4 * e * T + 0.5 * f * T * T) / T**3
+    c4 = (-15 * d + 7 * e * T - f * T * T) / T**4
+    c5 = (6 * d - 3 * e * T + 0.5 * f * T * T) / T**5
+    return np.stack([p0, v0, 0.5 * a0, c3, c4, c5], axis=1)
+
+
+def _solve_tridiagonal(lower: np.ndarray, diag: np.ndarray, upper: np.ndarray,
+                       rhs: np.ndarray) -> np.ndarray:
+    """Thomas algorithm for a diagonally dominant tridiagonal system (O(n), no pivoting needed)."""
+    n = diag.size
+    c = np.zeros(n)
+    d = np.zeros(n)
+    c[0], d[0] = upper[0] / diag[0], rhs[0] / diag[0]
+    for i in range(1, n):
+        m = diag[i] - lower[i] * c[i - 1]
+        c[i] = upper[i] / m if i < n - 1 else 0.0
+        d[i] = (rhs[i] - lower[i] * d[i - 1]) / m
+    x = np.zeros(n)
+    x[-1] = d[-1]
+    for i in range(n - 2, -1, -1):
+        x[i] = d[i] - c[i] * x[i + 1]
+    return x
 
 
 def _clamped_cubic(t: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -232,17 +257,16 @@ def _clamped_cubic(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     if n == 2:
         dy = y[1] - y[0]
         return np.array([[y[0], 0.0, 3 * dy / h[0] ** 2, -2 * dy / h[0] ** 3]])
-    # Solve for the knot second derivatives M with clamped ends (slope 0).
-    A = np.zeros((n, n))
-    rhs = np.zeros(n)
-    A[0, 0], A[0, 1] = 2 * h[0], h[0]
+    # The knot second derivatives M with clamped ends (slope 0): a tridiagonal system,
+    # strictly diagonally dominant, solved in O(n).
+    lower, diag, upper, rhs = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    diag[0], upper[0] = 2 * h[0], h[0]
     rhs[0] = 6 * ((y[1] - y[0]) / h[0])
-    A[-1, -2], A[-1, -1] = h[-1], 2 * h[-1]
+    lower[-1], diag[-1] = h[-1], 2 * h[-1]
     rhs[-1] = 6 * (0.0 - (y[-1] - y[-2]) / h[-1])
-    for i in range(1, n - 1):
-        A[i, i - 1], A[i, i], A[i, i + 1] = h[i - 1], 2 * (h[i - 1] + h[i]), h[i]
-        rhs[i] = 6 * ((y[i + 1] - y[i]) / h[i] - (y[i] - y[i - 1]) / h[i - 1])
-    M = np.linalg.solve(A, rhs)
+    lower[1:-1], diag[1:-1], upper[1:-1] = h[:-1], 2 * (h[:-1] + h[1:]), h[1:]
+    rhs[1:-1] = 6 * ((y[2:] - y[1:-1]) / h[1:] - (y[1:-1] - y[:-2]) / h[:-1])
+    M = _solve_tridiagonal(lower, diag, upper, rhs)
     c0 = y[:-1]
     c1 = (y[1:] - y[:-1]) / h - h * (2 * M[:-1] + M[1:]) / 6
     c2 = M[:-1] / 2
@@ -289,7 +313,7 @@ def load_waypoints(path: str | Path) -> Waypoints:
             raise ConfigError(f"{where}: row {lineno}: expected {len(header)} values, got {len(row)}: "
                               f"{shorten(','.join(row))}")
         try:
-            vals = [float(c) for c in row]
+            vals = [parse_number(c) for c in row]
         except ValueError:
             raise ConfigError(f"{where}: row {lineno}: not a number in {shorten(','.join(row))}") from None
         if not all(math.isfinite(v) for v in vals):
@@ -361,7 +385,8 @@ def check_reference_span(ref: Any, sim: Any, source: str) -> None:
         t0, t1 = ref.times[0], ref.times[-1]
         if t1 <= 0.0 or t0 >= sim.duration:
             raise ConfigError(
-                f"{source}: the waypoints span t = {t0:g} .. {t1:g} s, outside the run "
+                f"{source}: the waypoints of {file_label(ref.file)} span t = {t0:g} .. {t1:g} s, "
+                "outside the run "
                 f"(0 .. {sim.duration:g} s): the path would never move")
 
 
@@ -378,6 +403,8 @@ def make_reference(kind: str, params: dict[str, Any] | None = None, source: str 
     if not isinstance(kind, str):
         raise ConfigError(f"{source}: 'kind' must be a string, one of {', '.join(TRAJECTORY_NAMES)}; "
                           f"got {shorten(kind)}")
+    if params is not None and not isinstance(params, dict):
+        raise ConfigError(f"{source}: parameters must be a table of key = value, got {shorten(params)}")
     params = dict(params or {})
     if kind == "waypoints":
         file = params.pop("file", None)

@@ -25,6 +25,7 @@ import dataclasses
 import enum
 import functools
 import math
+import numbers
 from typing import Any
 
 import jax
@@ -130,8 +131,8 @@ class SimConfig(Validated):
     """
 
     duration: float = param(50.0, gt=0, le=1e7, why="a run lasts a positive time, at most 1e7 s")
-    dt: float = param(1e-3, gt=0, le=1.0, why="a control period is positive; above 1 s RK4 "
-                      "cannot follow a rotorcraft's attitude")
+    dt: float = param(1e-3, ge=1e-7, le=1.0, why="a control period is positive, at least 0.1 us; "
+                      "above 1 s RK4 cannot follow a rotorcraft's attitude")
     substeps: int = param(1, ge=1, le=10_000, why="at least one RK4 step per control period")
     log_every: int = param(1, ge=1, why="keep every n-th step, n >= 1")
     max_position: float = param(1e4, gt=0, le=1e9, why="an envelope is a positive bound")
@@ -151,7 +152,7 @@ class SimConfig(Validated):
     def validate(self, source: str) -> None:
         n = self.duration / self.dt
         if not math.isfinite(n) or n > 1e15:
-            raise ConfigError(f"{source}: 'duration' / 'dt' = {n:g} steps: far too many")
+            raise ConfigError(f"{source}: 'duration' / 'dt' = {n:g} steps, more than 1e15")
         if self.n_steps < 1:
             raise ConfigError(f"{source}: 'duration' ({self.duration!r}) is shorter than one step "
                               f"'dt' ({self.dt!r}): at least one step is needed")
@@ -297,7 +298,8 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         # Table 4 integrals: ZOH inputs are exact; errors by the left rectangle rule.
         e = (s.x - ref.p[0], s.y - ref.p[1], s.z - ref.p[2])
         incr = (u.u1 * u.u1, u.u2 * u.u2, e[0] * e[0], e[1] * e[1], e[2] * e[2])
-        acc = tuple(a + jnp.where(ok_step, dt * d, 0.0) for a, d in zip(acc, incr, strict=True))
+        # only steps whose result is kept count, so the integrals cover [0, end_time] exactly
+        acc = tuple(a + jnp.where(advance, dt * d, 0.0) for a, d in zip(acc, incr, strict=True))
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
         s_next = keep(s_new, s)
         cs_next = keep(cs_new, cs)
@@ -476,6 +478,8 @@ def _initial_state(x0: Any, shape: tuple[int, ...] = ()) -> np.ndarray:
     if x0 is None:
         return np.zeros((*shape, N_STATES))
     try:
+        if np.iscomplexobj(np.asarray(x0)):
+            raise TypeError("complex")
         a = np.array(x0, dtype=float)
     except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"initial state must be numbers, got {shorten(x0)}") from None
@@ -501,6 +505,12 @@ MAX_LOG_BYTES = 4 * 2**30
 def _check_run(controller: AbstractController, reference: Any, cfg: SimConfig, xs: np.ndarray,
                n_runs: int = 1) -> None:
     """Refuse what cannot run, before compiling: wrong types, dt mismatch, an oversized log."""
+    _check_types(controller, reference, cfg)
+    check_resources(controller, cfg, n_runs)
+    check_initial_state(xs, cfg)
+
+
+def _check_types(controller: AbstractController, reference: Any, cfg: SimConfig) -> None:
     if not isinstance(controller, AbstractController):
         raise ConfigError(f"controller must be an AbstractController (make_controller), got "
                           f"{shorten(controller)}")
@@ -509,20 +519,31 @@ def _check_run(controller: AbstractController, reference: Any, cfg: SimConfig, x
                           f"got {shorten(reference)}")
     if not isinstance(cfg, SimConfig):
         raise ConfigError(f"cfg must be a SimConfig, got {shorten(cfg)}")
+
+
+def check_resources(controller: AbstractController, cfg: SimConfig, n_runs: int = 1,
+                    source: str = "sim") -> None:
+    """Refuse a run whose memory would not fit: the log and the sampled reference, each at most
+    :data:`MAX_LOG_BYTES`; and a controller built for another ``dt``."""
     if not math.isclose(controller.dt, cfg.dt):
-        raise ConfigError(f"controller dt ({controller.dt}) differs from simulation dt ({cfg.dt})")
+        raise ConfigError(f"{source}: controller dt ({controller.dt}) differs from simulation dt "
+                          f"({cfg.dt})")
     n_cols = _ROW_INFO + len(logged_info_keys(controller))
     size = n_runs * (cfg.n_steps // cfg.log_every) * n_cols * 8
     if size > MAX_LOG_BYTES:
-        need = math.ceil(size / MAX_LOG_BYTES) * cfg.log_every
+        least = math.ceil(size / MAX_LOG_BYTES) * cfg.log_every
+        need = next((k for k in range(least, cfg.n_steps + 1) if cfg.n_steps % k == 0), None)
+        if need is None:
+            raise ConfigError(f"{source}: the log of {n_runs} run(s) would take "
+                              f"{size / 2**30:.1f} GiB even with one row per run; run fewer at once")
         raise ConfigError(
-            f"the log would take {size / 2**30:.1f} GiB ({cfg.n_steps} steps x {n_runs} run(s)); "
-            f"log fewer rows with --log-every {need} (sim.log_every) or a shorter duration")
+            f"{source}: the log would take {size / 2**30:.1f} GiB ({cfg.n_steps} steps x {n_runs} "
+            f"run(s), at most {MAX_LOG_BYTES / 2**30:g} GiB); log fewer rows with sim.log_every = "
+            f"{need} (--log-every {need}) or simulate a shorter duration")
     ref_size = cfg.n_steps * 8 * 8  # the reference, sampled once for every step
     if ref_size > MAX_LOG_BYTES:
-        raise ConfigError(f"{cfg.n_steps} steps need {ref_size / 2**30:.1f} GiB for the reference "
-                          "alone; simulate in shorter pieces (duration) or with a larger dt")
-    check_initial_state(xs, cfg)
+        raise ConfigError(f"{source}: {cfg.n_steps} steps need {ref_size / 2**30:.1f} GiB for the "
+                          "reference alone; simulate in shorter pieces (duration) or with a larger dt")
 
 
 def simulate(
@@ -548,14 +569,15 @@ def simulate(
         Runs in float64 without changing JAX's global setting.
     """
     cfg = SimConfig() if cfg is None else cfg
-    plant = controller.vehicle if plant is None else plant
     xs = _initial_state(x0)
     if xs.ndim != 1:
         raise ConfigError(f"simulate needs one initial state of 12 entries, got shape {xs.shape} "
                           "(use simulate_batch for several)")
     _check_run(controller, reference, cfg, xs)
-    if not isinstance(plant, Vehicle):
-        raise ConfigError(f"plant must be a Vehicle, got {shorten(plant)}")
+    plant = controller.vehicle if plant is None else plant
+    if not isinstance(plant, Vehicle) or not plant.is_single:
+        raise ConfigError(f"plant must be one Vehicle of numbers (a stacked batch of vehicles goes "
+                          f"to simulate_batch), got {shorten(plant)}")
     with float64():
         out = _compiled(controller, reference, cfg, False)(plant, state_from_array(jnp.asarray(xs)))
         out = jax.device_get(out)
@@ -585,8 +607,12 @@ def simulate_batch(
     cfg = SimConfig() if cfg is None else cfg
     if x0 is None and n is None:
         raise ConfigError("simulate_batch needs x0 of shape (n, 12) or n")
-    if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+    if n is not None and (isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1):
         raise ConfigError(f"simulate_batch: n must be an integer >= 1, got {shorten(n)}")
+    n = None if n is None else int(n)
+    _check_types(controller, reference, cfg)
+    if x0 is None:
+        check_resources(controller, cfg, n)  # before allocating n initial states
     xs = _initial_state(x0, (n,) if x0 is None else ())  # type: ignore[arg-type]
     if xs.ndim != 2:
         raise ConfigError(f"simulate_batch needs x0 of shape (n, 12), got {xs.shape}")
@@ -613,7 +639,11 @@ def simulate_batch(
 def stack_vehicles(vehicles: list[Vehicle]) -> Vehicle:
     """Stack checked vehicles into one whose numeric fields are float64 arrays (for
     :func:`simulate_batch`)."""
-    vehicles = list(vehicles)
-    if not vehicles or not all(isinstance(v, Vehicle) for v in vehicles):
-        raise ConfigError("stack_vehicles needs a non-empty list of Vehicle objects")
+    if isinstance(vehicles, Vehicle) or not isinstance(vehicles, (list, tuple)):
+        raise ConfigError(f"stack_vehicles needs a list of Vehicle objects, got {shorten(vehicles)}")
+    if not vehicles or not all(isinstance(v, Vehicle) and v.is_single for v in vehicles):
+        raise ConfigError("stack_vehicles needs a non-empty list of Vehicle objects of numbers")
+    # the name is a label, not data: the stack carries the first one's
+    vehicles = [v if v.name == vehicles[0].name else dataclasses.replace(v, name=vehicles[0].name)
+                for v in vehicles]
     return jax.tree_util.tree_map(lambda *xs: np.asarray(xs, dtype=np.float64), *vehicles)

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import numpy as np
@@ -34,7 +35,8 @@ MAX_ROTOR_SPEED = 1e5
 _SPEED = "rotor speeds are non-negative; 1e5 rad/s (about 1e6 rpm) is beyond any rotor"
 
 #: Reasons for the bounds of :class:`Vehicle` (also in docs/conventions.md).
-_HUGE_MASS = "a mass is positive, and 1e5 kg is beyond any tilt-rotor (a V-22 weighs 2.7e4 kg)"
+_HUGE_MASS = ("a mass is positive: from 0.1 g (below any flying robot) to 1e5 kg (beyond any "
+              "tilt-rotor: a V-22 weighs 2.7e4 kg)")
 _HUGE_LEN = "100 m is beyond any centre-of-mass offset"
 _HUGE_I = "principal inertias are positive, and 1e7 kg m^2 is beyond any rotorcraft"
 _FRICTION = "friction dissipates energy (non-negative); 1e6 is beyond any airframe"
@@ -70,7 +72,7 @@ class Vehicle(Validated):
     ``d`` from them.
     """
 
-    m: float = param(gt=0, le=1e5, why=_HUGE_MASS)
+    m: float = param(ge=1e-4, le=1e5, why=_HUGE_MASS)
     Ix: float = param(gt=0, le=1e7, why=_HUGE_I)
     Iy: float = param(gt=0, le=1e7, why=_HUGE_I)
     Iz: float = param(gt=0, le=1e7, why=_HUGE_I)
@@ -81,7 +83,8 @@ class Vehicle(Validated):
     Jr: float = param(ge=0, le=1e5, why="a rotor inertia is non-negative and far below 1e5 kg m^2")
     b: float = param(gt=0, le=1e4, why=_COEF)
     d: float = param(gt=0, le=1e4, why=_COEF)
-    g: float = param(9.806, gt=0, le=100, why="gravity points down; 100 m/s^2 is 4 times Jupiter's")
+    g: float = param(9.806, ge=0.1, le=100, why="gravity points down, from 0.1 m/s^2 (a small moon) "
+                     "to 100 m/s^2 (4 times Jupiter's)")
     gamma_x: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
     gamma_y: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
     gamma_z: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
@@ -93,6 +96,14 @@ class Vehicle(Validated):
     tilt_max: float = param(math.inf, gt=0, le=math.pi, allow_inf=True,
                             why="a tilt beyond pi turns the rotor over")
     name: str = "vehicle"
+    batchable: ClassVar[bool] = True  # stacked for simulate_batch: fields become arrays
+
+    @property
+    def is_single(self) -> bool:
+        """Whether every numeric field is one real number (not the arrays of a stacked batch)."""
+        return all(isinstance(getattr(self, f.name), numbers.Real)
+                   and not isinstance(getattr(self, f.name), bool)
+                   for f in dataclasses.fields(self) if f.name != "name")
 
     # -- derived quantities (never stored) -------------------------------------------------
     @property
@@ -222,17 +233,40 @@ def vehicle_from_mapping(mapping: dict[str, Any], source: str) -> Vehicle:
     return build(Vehicle, data, source)
 
 
-def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load a vehicle TOML file; ``None`` gives the paper's Table 1 vehicle."""
+def vehicle_mapping(path: str | Path | None = None) -> tuple[dict[str, Any], str]:
+    """The raw table of a vehicle TOML file (``None``: Table 1) and the name to report it by."""
     if path is None:
         ref = resources.files("birotor") / "data" / "paper_table1.toml"
         with resources.as_file(ref) as p:
-            return vehicle_from_mapping(load_toml(p), "paper_table1.toml")
+            return load_toml(p, "paper_table1.toml"), "paper_table1.toml"
     p = check_path(path, "--vehicle")
     data = load_toml(p)
     if "file" in data:
         raise ConfigError(f"{p}: 'file' is not a vehicle key (a vehicle file holds the values)")
-    return vehicle_from_mapping(data, str(p))
+    return data, str(p)
+
+
+def override_vehicle(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """A vehicle table with some keys overridden, keeping the rotor's description coherent.
+
+    ``b`` and ``d`` may be given directly or through the aerodynamic data of eq. (12), (19).
+    Overriding ``b`` or ``d`` alone replaces the aerodynamic data of ``base`` (which no longer
+    describes the rotor); overriding aerodynamic data alone derives ``b`` and ``d`` from it
+    again.  Overriding both keeps both, and they must agree.
+    """
+    merged = {**base, **override}
+    keys = set(override)
+    if keys & {"b", "d"} and not keys & set(_AERO):
+        merged = {k: v for k, v in merged.items() if k not in _AERO}
+    elif keys & set(_AERO) and not keys & {"b", "d"}:
+        merged = {k: v for k, v in merged.items() if k not in ("b", "d")}
+    return merged
+
+
+def load_vehicle(path: str | Path | None = None) -> Vehicle:
+    """Load a vehicle TOML file; ``None`` gives the paper's Table 1 vehicle."""
+    data, name = vehicle_mapping(path)
+    return vehicle_from_mapping(data, name)
 
 
 def vehicle_to_dict(v: Vehicle) -> dict[str, Any]:

@@ -27,21 +27,24 @@ class _Parser(argparse.ArgumentParser):
                   + "\n")
 
 
-def number(name: str, integer: bool = False, minimum: float = 0.0):
-    """argparse type: a finite number > ``minimum``, or an integer >= ``minimum`` (``integer``)."""
-    from birotor.config import shorten
+def number(name: str, integer: bool = False, minimum: float = 0.0, below: int = 2**63):
+    """argparse type: a finite number > ``minimum``, or an integer in ``[minimum, below)``."""
+    from birotor.config import parse_number, shorten
 
-    what = f"an integer >= {minimum:g}" if integer else f"a finite number > {minimum:g}"
+    what = (f"an integer >= {minimum:g} and below {below}" if integer
+            else f"a finite number > {minimum:g}")
 
     def conv(text: str):
         if len(text) > 40:
             raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}")
         try:
-            v: float | int = int(text) if integer else float(text)
+            if integer and not text.strip().lstrip("+-").isdigit() or not text.isascii():
+                raise ValueError(text)
+            v: float | int = int(text) if integer else parse_number(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}") from None
-        ok = v >= minimum if integer else (math.isfinite(v) and v > minimum)
-        if not ok or (integer and v >= 2**63):
+        ok = minimum <= v < below if integer else (math.isfinite(v) and v > minimum)
+        if not ok:
             raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}")
         return v
     return conv
@@ -67,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--waypoints", metavar="FILE.csv", help="t,x,y,z[,psi] CSV (trajectory waypoints)")
     s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value, e.g. controller.kp=[2,2,2] or vehicle.m=6")
-    s.add_argument("--seed", type=number("--seed", True, 0), help="recorded in run.json (default 0; "
+    s.add_argument("--seed", type=number("--seed", True, 0, 2**64), help="recorded in run.json (default 0; "
                    "runs are deterministic)")
     s.add_argument("--out", metavar="DIR", help="output folder (required unless --dry-run)")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
@@ -115,5 +118,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.error(f"unknown command {args.command!r}")
 
 
+def entry() -> NoReturn:
+    """The ``birotor`` command: :func:`main`, then exit with its code.
+
+    After an interrupt it leaves at once (``os._exit``): tearing the interpreter down while
+    XLA's threads still run can crash with a segmentation fault instead of exiting with 130.
+    """
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    raise SystemExit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    entry()

@@ -127,8 +127,8 @@ def make_controller(
             f"{source}: unknown controller {shorten(name)}{suggest(name, CONTROLLERS)}; "
             f"choose from {choices}"
         )
-    if not isinstance(vehicle, Vehicle):
-        raise ConfigError(f"{source}: the controller's vehicle must be a Vehicle (load_vehicle), "
+    if not isinstance(vehicle, Vehicle) or not vehicle.is_single:
+        raise ConfigError(f"{source}: the controller's vehicle must be one Vehicle (load_vehicle), "
                           f"got {shorten(vehicle)}")
     dt = check_float("dt", dt, source, _DT_BOUND)
     cls = CONTROLLERS[name]
