@@ -7,8 +7,10 @@ import dataclasses
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +72,14 @@ WORST = {
     "rotors cannot hover": ({}, ["--set", "vehicle.omega_max=100"], "cannot hover"),
     "100 kB value": ({}, ["--set", "vehicle.name=\"" + "x" * 100_000 + "\""], "100002 characters"),
     "100 kB flag": ({}, ["--controller", "c" * 100_000], "characters)"),
+    "line break in --set": ({}, ["--set", "vehicle.m=6\nvehicle.Ix=2"], "without line breaks"),
+    "non-ASCII digit in CSV": ({"w.csv": "t,x,y,z\n0,0,0,0\n1,\u0661,1,1\n"}, ["--waypoints", "w.csv"],
+                               "row 3: not a number"),
+    "underscore number flag": ({}, ["--duration", "1_0"], "--duration must be a finite number"),
+    "log too large for --dry-run": ({}, ["--dt", "1e-4", "--duration", "2000"],
+                                    "the log would take 4.5 GiB"),
+    "b against aerodynamic data": ({"v.toml": ""}, ["--set", "vehicle.b=2e-4", "--set",
+                                                    "vehicle.rho=1.184"], "disagrees with eq. (12)"),
 }
 
 
@@ -109,6 +119,45 @@ def test_worst_inputs_exit_2_with_one_line(tmp_path, case, capsys, monkeypatch):
     args = _args(tmp_path, case)
     code, _, err = _run(args, capsys)
     _check_one_line(code, err, WORST[case][2], tmp_path / "out")
+
+
+def test_fifo_is_refused_without_waiting(tmp_path):
+    fifo = tmp_path / "v.toml"
+    os.mkfifo(fifo)
+    p = _cli(["simulate", "--vehicle", str(fifo), "--dry-run"], tmp_path, timeout=30)
+    _check_one_line(p.returncode, p.stderr, "not a regular file", tmp_path / "out")
+
+
+def test_overriding_b_or_the_aerodynamic_data_keeps_the_rotor_coherent(capsys):
+    """b alone replaces the file's aerodynamic data; aerodynamic data alone re-derives b, d."""
+    code, out, err = _run(["simulate", "--set", "vehicle.b=2e-4", "--dry-run"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["vehicle"]["b"] == 2e-4
+    code, out, err = _run(["simulate", "--set", "vehicle.rho=1.0", "--dry-run"], capsys)
+    assert code == 0, err
+    v = json.loads(out)["vehicle"]
+    assert v["b"] == pytest.approx(0.0047 * 1.0 * 0.283 * 0.3**2, rel=1e-12)  # eq. (12)
+    assert v["d"] == pytest.approx(0.228e-3 * 1.0 * 0.283 * 0.3**3, rel=1e-12)  # eq. (19)
+
+
+def test_20000_waypoints_load_in_seconds(tmp_path):
+    rows = "\n".join(f"{i * 1e-3!r},{i * 1e-4!r},0,0" for i in range(20_000))
+    path = _write(tmp_path / "w.csv", "t,x,y,z\n" + rows + "\n")
+    t0 = time.perf_counter()
+    ref = birotor.load_waypoints(path)
+    assert len(ref.times) == 20_000 and time.perf_counter() - t0 < 10.0  # dense solve: minutes
+
+
+def test_interrupt_exits_130_without_a_crash(tmp_path):
+    exe = [str(BIROTOR)] if BIROTOR.exists() else [sys.executable, "-m", "birotor.cli"]
+    p = subprocess.Popen([*exe, "simulate", "--duration", "50", "--out", "o"], cwd=tmp_path,
+                         stderr=subprocess.PIPE, text=True,
+                         env={**os.environ, "BIROTOR_NO_CACHE": "1"})
+    time.sleep(5.0)  # past the imports, inside compilation or the run
+    p.send_signal(signal.SIGINT)
+    err = p.communicate(timeout=60)[1]
+    assert p.returncode == 130, (p.returncode, err[-1000:])
+    assert err.strip().splitlines()[-1] == "birotor: interrupted"
 
 
 def test_bom_in_waypoints_is_accepted(tmp_path):

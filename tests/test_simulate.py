@@ -104,6 +104,16 @@ def test_singular_demand_is_reported(vehicle):
     assert np.all(np.isfinite(res.state[res.valid]))
 
 
+def test_integrals_cover_exactly_the_kept_steps(cbfl):
+    """The Table 4 integrals run over [0, end_time]: a step whose result is not kept adds nothing."""
+    x0 = np.zeros(12)
+    x0[0], x0[1] = 1.999, 5.0  # leaves |x| <= 2 within the first step
+    res = simulate(cbfl, birotor.make_reference("paraboloid"), dataclasses.replace(SHORT, max_position=2.0),
+                   x0=x0)
+    assert res.status_enum() is Status.DIVERGED and float(res.end_time) == 0.0
+    assert all(float(res.metrics[k]) == 0.0 for k in ("int_u1_sq", "int_u2_sq", "int_e_sq"))
+
+
 def test_envelope_reason_names_quantity_value_and_limit(cbfl):
     cfg = dataclasses.replace(SHORT, max_tilt=0.05)
     res = simulate(cbfl, birotor.make_reference("paraboloid"), cfg)

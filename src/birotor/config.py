@@ -387,7 +387,7 @@ def read_text(path: str | Path, what: str | None = None, max_bytes: int = MAX_CO
 
 
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?(?:inf|infinity|nan)",
-                     re.IGNORECASE)
+                     re.IGNORECASE | re.ASCII)
 
 
 def parse_number(text: str) -> float:
