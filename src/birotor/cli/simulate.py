@@ -72,8 +72,14 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
     sections, notes = flag_sections(args, sections)
     sections = merge(sections, parse_set(args.set))
-    source = " + ".join(([str(args.config)] if args.config is not None else [])
-                        + (["--set"] if args.set else [])) or "options"
+    flags = [f for f, v in (("--vehicle", args.vehicle), ("--controller", args.controller),
+                            ("--trajectory", args.trajectory), ("--waypoints", args.waypoints),
+                            ("--duration", args.duration), ("--dt", args.dt),
+                            ("--substeps", args.substeps), ("--log-every", args.log_every),
+                            ("--seed", args.seed)) if v is not None]
+    # where a value came from: the file, the flags given, --set (each merged over the one before)
+    source = " + ".join(([str(args.config)] if args.config is not None else []) + flags
+                        + (["--set"] if args.set else [])) or "defaults"
     spec = resolve(sections, source=source)
     for n in notes:
         print(f"birotor: note: {n}", file=sys.stderr)
