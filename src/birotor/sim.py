@@ -264,10 +264,9 @@ _ROW_INFO = N_STATES + 8
 
 def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
     """Build the single-run function ``run(plant, x0) -> dict of arrays`` (pure, jittable)."""
-    dt, n_sub = cfg.dt, cfg.substeps
+    dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     n_rows = n_steps // le
-    nominal = controller.vehicle
 
     logged_info = logged_info_keys(controller)
 
@@ -276,12 +275,9 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         k, ref = xs
         alive = status <= Status.SATURATED
         t = k * dt
-        u_cmd, cs_new, info = controller.step(t, s, ref, cs)
-        act, clipped = saturate(actuators_from_inputs(u_cmd, nominal), plant)
+        s_new, cs_new, info, act, w, clipped = control_step(controller, plant, cfg, t, s, ref, cs)
         clipped = clipped | info["cmd_limited"]
-        w = actuator_wrench(act, plant)  # eq. (11)-(25), held over the step
         u = w.inputs  # what the plant receives, eq. (22)/(31)
-        s_new = _rk4(s, w, plant, dt / n_sub, n_sub)
         finite = jnp.all(jnp.stack([jnp.isfinite(c) for c in s_new]))
         singular = info["singular"]
         new_status = jnp.where(
@@ -380,13 +376,24 @@ def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
+def control_step(controller: AbstractController, plant: Vehicle, cfg: SimConfig, t: Array,
+                 s: State, ref: RefSample, cs: Any) -> tuple[State, Any, dict, Actuators, Wrench, Array]:
+    """One control period: the controller's inputs, allocated with its nominal vehicle (eq. 32-35)
+    and clipped by the plant's limits, then the plant's wrench (eq. 11-25) held while RK4
+    integrates eq. (29).  Returns ``(next state, controller state, info, actuators, wrench,
+    clipped)``; the loop and the replay of a failed step both use it."""
+    u_cmd, cs_new, info = controller.step(t, s, ref, cs)
+    act, clipped = saturate(actuators_from_inputs(u_cmd, controller.vehicle), plant)
+    w = actuator_wrench(act, plant)
+    return _rk4(s, w, plant, cfg.dt / cfg.substeps, cfg.substeps), cs_new, info, act, w, clipped
+
+
 def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, plant: Vehicle,
             s: State, cs: Any, k: Array) -> tuple[State, dict[str, Array]]:
     """The step that ended a run, again from its last valid state: ``(next state, info)``."""
     t = k * cfg.dt
-    u_cmd, _, info = controller.step(t, s, reference.sample(t), cs)
-    act, _ = saturate(actuators_from_inputs(u_cmd, controller.vehicle), plant)
-    return _rk4(s, actuator_wrench(act, plant), plant, cfg.dt / cfg.substeps, cfg.substeps), info
+    s_new, _, info, *_ = control_step(controller, plant, cfg, t, s, reference.sample(t), cs)
+    return s_new, info
 
 
 @functools.lru_cache(maxsize=32)
@@ -425,7 +432,7 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
         s = state_from_array(take(out["final_state"], sel))
         act = Actuators(*(jnp.asarray(np.asarray(out["actuators"])[sel, rows, c]) for c in range(4)))
         pl = jax.tree_util.tree_map(lambda a: jnp.asarray(a[sel]), pl_all)
-        nxt = _rk4(s, actuator_wrench(act, pl), pl, cfg.dt / cfg.substeps, cfg.substeps)
+        nxt = rk4_step(s, act, pl, cfg.dt, cfg.substeps)
         s_new[logged] = np.stack([np.asarray(c) for c in nxt], -1)
         for kk, v in out["info"].items():
             info.setdefault(kk, np.full(failed.size, np.nan))[logged] = np.asarray(v)[sel, rows]
