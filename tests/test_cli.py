@@ -9,7 +9,7 @@ import pytest
 
 import birotor
 from birotor.cli import main
-from birotor.experiment import BASE_COLUMNS
+from birotor.recorder import BASE_COLUMNS
 
 ISSUE_COLUMNS = (
     "t, x, x_dot, y, y_dot, z, z_dot, phi, phi_dot, theta, theta_dot, psi, psi_dot, x_ref, y_ref, "

@@ -110,7 +110,16 @@ def rotational_acceleration(
     where ``M_f = gamma * w * |w|`` (eq. 26, with the sign that opposes motion) and the
     gyroscopic torque ``M_g = -w x h`` (eq. 23 prints ``+w x h``; errata E3).
     """
-    p, q, r = s.phi_dot, s.theta_dot, s.psi_dot
+    return euler_equation(s.phi_dot, s.theta_dot, s.psi_dot, Mx, My, Mz, sigma_x, sigma_z, v)
+
+
+def euler_equation(
+    p: Array, q: Array, r: Array, Mx: Array, My: Array, Mz: Array, sigma_x: Array, sigma_z: Array,
+    v: Vehicle,
+) -> tuple[Array, Array, Array]:
+    """Euler's equation with rotor momentum, eq. (27) corrected, for body rates ``(p, q, r)``:
+    ``w' = I^-1 (M - w x (I w + h) - gamma w |w|)``.  The paper's model (eq. 9) feeds it the
+    Euler rates; the exact rigid-body plant feeds it the body rates."""
     # I w of eq. (8)
     Lx = v.Ix * p + v.Ixz * r
     Ly = v.Iy * q

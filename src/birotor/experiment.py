@@ -36,6 +36,7 @@ from birotor.config import (
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import STATE_NAMES
 from birotor.files import atomic_path, atomic_write_text
+from birotor.recorder import csv_columns, csv_table, layout_for
 from birotor.references import Waypoints, check_reference_span, make_reference, reference_to_dict
 from birotor.sim import Result, SimConfig, check_initial_state, check_resources, simulate
 from birotor.vehicle import (
@@ -47,13 +48,6 @@ from birotor.vehicle import (
 )
 
 SECTIONS = ("vehicle", "controller", "trajectory", "sim", "initial")
-
-#: Columns of ``timeseries.csv`` before the controller's info columns.
-BASE_COLUMNS: tuple[str, ...] = (
-    "t", *STATE_NAMES, "x_ref", "y_ref", "z_ref", "psi_ref",
-    "u1", "u2", "u3", "u4", "omega1", "omega2", "tilt1", "tilt2",
-)
-
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
@@ -214,20 +208,13 @@ def versions() -> dict[str, str]:
 
 
 def timeseries_columns(spec: RunSpec) -> list[str]:
-    """Header of ``timeseries.csv`` for this run's controller."""
-    from birotor.controllers.base import logged_info_keys
-
-    return [*BASE_COLUMNS, *logged_info_keys(spec.controller)]
+    """Header of ``timeseries.csv`` for this run's controller (:mod:`birotor.recorder`)."""
+    return csv_columns(layout_for(spec.controller))
 
 
 def timeseries_table(spec: RunSpec, res: Result) -> np.ndarray:
     """The valid rows of a single run as a 2-D array in the order of :func:`timeseries_columns`."""
-    cols = timeseries_columns(spec)
-    info_cols = cols[len(BASE_COLUMNS):]
-    m = res.valid
-    parts = [res.t[m, None], res.state[m], res.ref[m], res.inputs[m], res.actuators[m]]
-    parts += [res.info[k][m, None].astype(float) for k in info_cols]
-    return np.concatenate(parts, axis=1)
+    return csv_table(layout_for(spec.controller), res)
 
 
 def status_dict(res: Result) -> dict[str, Any]:

@@ -1,22 +1,29 @@
-"""Fixed-step closed-loop simulation: controller at the control rate, zero-order hold, RK4 plant.
+"""Fixed-step closed-loop simulation: controller at the control rate, zero-order hold, a plant.
 
-One code path serves a single run and a batch: the single-run function is written once;
-:func:`simulate` runs it under ``jit`` and :func:`simulate_batch` under ``jit(vmap(...))`` over
-initial states and plant parameters (see :func:`_run_batch` for why batches are padded).  The
-time loop is a ``lax.scan`` whose carry holds the state as a tuple of scalars
-(see :class:`~birotor.conventions.State`).
+One code path serves a single run and a batch, and every plant: the single-run function is
+written once; :func:`simulate` runs it under ``jit`` and :func:`simulate_batch` under
+``jit(vmap(...))`` over initial states and plants (see :func:`_run_batch` for why batches are
+padded).  The time loop is a ``lax.scan`` whose :class:`Carry` holds the plant's own state
+(for the paper's plant, the 12 states as a tuple of scalars, see
+:class:`~birotor.conventions.State`), the controller's state, the status and the integrals.
 
 Each control step ``k`` (time ``t_k = k dt``):
 
-1. the controller maps ``(t_k, x_k, ref(t_k))`` to virtual inputs ``u`` (eq. 22);
+1. the plant's observation ``x_k`` (the 12 states of eq. 36, :meth:`AbstractPlant.observe
+   <birotor.plants.AbstractPlant.observe>`) and ``ref(t_k)`` give the controller's virtual
+   inputs ``u`` (eq. 22);
 2. the controller's allocation (with its nominal vehicle) turns them into rotor speeds and
    tilts (eq. 32-35), which the plant's limits clip (saturation is counted);
-3. the plant's wrench from the clipped actuators (eq. 11-25) is held over the step while RK4
-   integrates eq. (29) with ``substeps`` substeps.
+3. the plant advances one period with the actuators held (:meth:`AbstractPlant.step
+   <birotor.plants.AbstractPlant.step>`): for the paper's plant, RK4 on eq. (29) with
+   ``substeps`` substeps; the logged row (:mod:`birotor.recorder`) holds ``x_k``, the inputs
+   the plant received (eq. 22 of its vehicle), the actuators and the controller's info.
 
 A run stops advancing (its state is frozen and the rest of its rows marked invalid) as soon as
-the state is not finite, leaves the envelope of :class:`SimConfig`, or the controller reports a
-singular demand; the :class:`Status`, time and reason are returned with everything computed.
+the state is not finite, leaves the envelope of :class:`SimConfig`, the controller reports a
+singular demand or the plant a fault; the :class:`Status`, time and reason (worded by the
+controller's ``singular_reason`` or the plant's ``fault_reason``) are returned with everything
+computed.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ import enum
 import functools
 import math
 import numbers
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -35,17 +42,20 @@ from jax import Array
 
 from birotor.allocation import actuators_from_inputs, saturate
 from birotor.config import ConfigError, Validated, param, shorten
-from birotor.controllers.base import AbstractController, logged_info_keys
+from birotor.controllers.base import AbstractController
 from birotor.conventions import (
     N_STATES,
     STATE_NAMES,
     Actuators,
+    Inputs,
     State,
     StateIndex,
     state_from_array,
 )
-from birotor.dynamics import Wrench, actuator_wrench, derivative_from_wrench
+from birotor.dynamics import actuator_wrench
 from birotor.metrics import METRIC_KEYS
+from birotor.plants import AbstractPlant, PaperPlant, as_plant
+from birotor.recorder import layout_for
 from birotor.references import RefSample
 from birotor.vehicle import Vehicle
 
@@ -61,7 +71,8 @@ class Status(enum.IntEnum):
     SATURATED = 1  # ran to the end, but actuators or commands were clipped at some steps
     NAN = 2  # the state stopped being finite
     DIVERGED = 3  # the state left the envelope of SimConfig
-    SINGULAR = 4  # the controller could not realise its demand (e.g. u_z <= 0)
+    SINGULAR = 4  # the controller could not realise its demand (its singular_reason says why)
+    FAULT = 5  # the plant reported a fault (a MuJoCo warning, gimbal lock; its fault_reason)
 
     @property
     def failed(self) -> bool:
@@ -234,32 +245,36 @@ class Result:
         return str(r[i])
 
 
-def _rk4(s: State, w: Wrench, plant: Vehicle, h: float, n: int) -> State:
-    """``n`` RK4 steps of size ``h`` of eq. (29) (eq. 17 and 27) with the wrench ``w`` held."""
-
-    def f(x: State) -> State:
-        return derivative_from_wrench(x, w, plant)
-
-    for _ in range(n):
-        k1 = f(s)
-        k2 = f(State(*(a + 0.5 * h * b for a, b in zip(s, k1, strict=True))))
-        k3 = f(State(*(a + 0.5 * h * b for a, b in zip(s, k2, strict=True))))
-        k4 = f(State(*(a + h * b for a, b in zip(s, k3, strict=True))))
-        s = State(*(a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                    for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)))
-    return s
-
-
 def rk4_step(s: State, act: Actuators, plant: Vehicle, dt: float, substeps: int = 1) -> State:
-    """Advance the plant (eq. 29) over one control period with actuators held (zero-order hold)."""
-    return _rk4(s, actuator_wrench(act, plant), plant, dt / substeps, substeps)
+    """Advance the paper's model (eq. 29) over one control period with actuators held
+    (zero-order hold): :meth:`PaperPlant.step <birotor.plants.PaperPlant.step>`."""
+    return PaperPlant(plant).step(s, act, 0.0, dt, substeps)
 
 
-#: Layout of a logged row in the loop: state, inputs, actuators, then the controller's info.
-_ROW_STATE = slice(0, N_STATES)
-_ROW_INPUTS = slice(N_STATES, N_STATES + 4)
-_ROW_ACTUATORS = slice(N_STATES + 4, N_STATES + 8)
-_ROW_INFO = N_STATES + 8
+class Carry(NamedTuple):
+    """What the time loop carries from one control step to the next (one run)."""
+
+    plant_state: Any  # the plant's own state (a pytree)
+    cstate: Any  # the controller's state
+    status: Array  # int32 Status
+    end_k: Array  # steps kept so far (the run ends at end_k * dt)
+    n_sat: Array  # steps with a clipped actuator or command
+    acc: tuple[Array, ...]  # the Table 4 integrals so far
+    fault: Array  # the plant's fault code at the step that ended the run (0 if none)
+
+
+def control_step(controller: AbstractController, plant: AbstractPlant, cfg: SimConfig, t: Array,
+                 ps: Any, s: State, ref: RefSample, cs: Any
+                 ) -> tuple[Any, Any, dict, Actuators, Inputs, Array]:
+    """One control period: the controller's inputs from the observed state ``s``, allocated with
+    its nominal vehicle (eq. 32-35) and clipped by the plant's limits, held while the plant
+    advances.  Returns ``(next plant state, controller state, info, actuators, inputs the plant
+    received (eq. 22 of its vehicle), clipped)``; the loop and the replay of a failed step both
+    use it."""
+    u_cmd, cs_new, info = controller.step(t, s, ref, cs)
+    act, clipped = saturate(actuators_from_inputs(u_cmd, controller.vehicle), plant.vehicle)
+    u = actuator_wrench(act, plant.vehicle).inputs  # what the plant receives, eq. (22)/(31)
+    return plant.step(ps, act, t, cfg.dt, cfg.substeps), cs_new, info, act, u, clipped
 
 
 def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
@@ -267,49 +282,54 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
     dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     n_rows = n_steps // le
+    layout = layout_for(controller)
 
-    logged_info = logged_info_keys(controller)
-
-    def step(plant: Vehicle, carry: tuple, xs: tuple[Array, RefSample]) -> tuple[tuple, Array]:
-        s, cs, status, end_k, n_sat, acc = carry
+    def step(plant: AbstractPlant, carry: Carry, xs: tuple[Array, RefSample]) -> tuple[Carry, Array]:
+        c = carry
         k, ref = xs
-        alive = status <= Status.SATURATED
+        alive = c.status <= Status.SATURATED
         t = k * dt
-        s_new, cs_new, info, act, w, clipped = control_step(controller, plant, cfg, t, s, ref, cs)
+        s = plant.observe(c.plant_state)
+        ps_new, cs_new, info, act, u, clipped = control_step(controller, plant, cfg, t,
+                                                              c.plant_state, s, ref, c.cstate)
         clipped = clipped | info["cmd_limited"]
-        u = w.inputs  # what the plant receives, eq. (22)/(31)
-        finite = jnp.all(jnp.stack([jnp.isfinite(c) for c in s_new]))
+        s_new = plant.observe(ps_new)
+        # a fault of the observed state (e.g. the initial one) or of the next ends the run here
+        f_now = plant.fault(c.plant_state)
+        fault = jnp.where(f_now != 0, f_now, plant.fault(ps_new))
+        finite = jnp.all(jnp.stack([jnp.isfinite(v) for v in s_new]))
         singular = info["singular"]
         new_status = jnp.where(
             singular, Status.SINGULAR,
-            jnp.where(~finite, Status.NAN,
-                      jnp.where(~envelope_ok(s_new, cfg), Status.DIVERGED,
-                                jnp.where(clipped, jnp.maximum(status, Status.SATURATED),
-                                          status)))).astype(jnp.int32)
+            jnp.where(fault != 0, Status.FAULT,
+                      jnp.where(~finite, Status.NAN,
+                                jnp.where(~envelope_ok(s_new, cfg), Status.DIVERGED,
+                                          jnp.where(clipped, jnp.maximum(c.status, Status.SATURATED),
+                                                    c.status))))).astype(jnp.int32)
         ok_step = alive & ~singular
-        status = jnp.where(alive, new_status, status)
+        status = jnp.where(alive, new_status, c.status)
         advance = alive & (status <= Status.SATURATED)
-        end_k = jnp.where(advance, k + 1, end_k).astype(jnp.int32)
-        n_sat = n_sat + (ok_step & clipped).astype(jnp.int32)
+        end_k = jnp.where(advance, k + 1, c.end_k).astype(jnp.int32)
+        n_sat = c.n_sat + (ok_step & clipped).astype(jnp.int32)
+        fault_code = jnp.where(alive & (status == Status.FAULT), fault, c.fault).astype(jnp.int32)
         # Table 4 integrals: ZOH inputs are exact; errors by the left rectangle rule.
         e = (s.x - ref.p[0], s.y - ref.p[1], s.z - ref.p[2])
         incr = (u.u1 * u.u1, u.u2 * u.u2, e[0] * e[0], e[1] * e[1], e[2] * e[2])
         # only steps whose result is kept count, so the integrals cover [0, end_time] exactly
-        acc = tuple(a + jnp.where(advance, dt * d, 0.0) for a, d in zip(acc, incr, strict=True))
+        acc = tuple(a + jnp.where(advance, dt * d, 0.0) for a, d in zip(c.acc, incr, strict=True))
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
-        s_next = keep(s_new, s)
-        cs_next = keep(cs_new, cs)
-        # one stacked row per step (a single buffer update instead of one per quantity); time,
-        # reference and validity are rebuilt after the loop from its inputs and end step
-        vals = [*s, *u, *act, *(jnp.asarray(info[kk], dtype=float) for kk in logged_info)]
-        row = jnp.stack(jax.lax.optimization_barrier(vals))
-        return (s_next, cs_next, status, end_k, n_sat, acc), row
+        nxt = Carry(keep(ps_new, c.plant_state), keep(cs_new, c.cstate), status, end_k, n_sat, acc,
+                    fault_code)
+        # time, reference and validity are rebuilt after the loop from its inputs and end step
+        return nxt, layout.row(s, u, act, info)
 
-    def run(plant: Vehicle, x0: State) -> dict[str, Any]:
+    def run(plant: AbstractPlant, x0: State) -> dict[str, Any]:
         z = jnp.zeros_like(x0.x)
-        cs0 = controller.init(x0, reference.sample(z))
-        carry0 = (x0, cs0, jnp.asarray(Status.OK, dtype=jnp.int32), jnp.asarray(0, dtype=jnp.int32),
-                  jnp.asarray(0, dtype=jnp.int32), tuple(z for _ in METRIC_KEYS[:5]))
+        i0 = jnp.asarray(0, dtype=jnp.int32)
+        ps0 = plant.init(x0)
+        cs0 = controller.init(plant.observe(ps0), reference.sample(z))
+        carry0 = Carry(ps0, cs0, jnp.asarray(Status.OK, dtype=jnp.int32), i0, i0,
+                       tuple(z for _ in METRIC_KEYS[:5]), i0)
         stepf = functools.partial(step, plant)
         # the reference does not depend on the run: sampled once, outside the loop
         ks = jnp.arange(n_steps)
@@ -319,27 +339,29 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         else:
             blocks = jax.tree_util.tree_map(lambda a: a.reshape(n_rows, le), (ks, refs))
 
-            def block(c: tuple, xs: tuple) -> tuple[tuple, Array]:
+            def block(c: Carry, xs: tuple) -> tuple[Carry, Array]:
                 c, first = stepf(c, jax.tree_util.tree_map(lambda a: a[0], xs))
                 rest = jax.tree_util.tree_map(lambda a: a[1:], xs)
                 c, _ = jax.lax.scan(stepf, c, rest, unroll=min(cfg.unroll, le - 1) or 1)
                 return c, first
             carry, rows = jax.lax.scan(block, carry0, blocks)
-        s_end, cs_end, status, end_k, n_sat, acc = carry
+        s_end = plant.observe(carry.plant_state)
+        status, end_k = carry.status, carry.end_k
         ref_end = reference.sample(end_k * dt)
         final_err = jnp.sqrt((s_end.x - ref_end.p[0]) ** 2 + (s_end.y - ref_end.p[1]) ** 2
                              + (s_end.z - ref_end.p[2]) ** 2)
         k_rows = ks[::le]
         # a row is valid if its state was inside the envelope; a singular step's row is not
         valid = k_rows < end_k + (status != Status.SINGULAR)
+        cols = layout.split(rows)
         return {
-            "t": k_rows * dt, "state": rows[:, _ROW_STATE],
+            "t": k_rows * dt, "state": cols["state"],
             "ref": jnp.stack([refs.p[0][::le], refs.p[1][::le], refs.p[2][::le], refs.psi[::le]], -1),
-            "inputs": rows[:, _ROW_INPUTS], "actuators": rows[:, _ROW_ACTUATORS],
-            "info": {kk: rows[:, _ROW_INFO + i] for i, kk in enumerate(logged_info)},
+            "inputs": cols["inputs"], "actuators": cols["actuators"], "info": cols["info"],
             "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
-            "end_time": end_k * dt, "saturated_steps": n_sat, "acc": acc, "final_error": final_err,
-            "cstate_end": cs_end,
+            "end_time": end_k * dt, "saturated_steps": carry.n_sat, "acc": carry.acc,
+            "final_error": final_err, "fault": carry.fault,
+            "cstate_end": carry.cstate, "plant_end": carry.plant_state,
         }
 
     return run
@@ -351,13 +373,14 @@ BATCH_MULTIPLE = 8
 
 @functools.lru_cache(maxsize=32)
 def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool):
-    """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings)."""
+    """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings);
+    ``jit`` traces it again for each kind of plant."""
     run = _make_run(controller, reference, cfg)
     return jax.jit(jax.vmap(run) if batched else run)
 
 
 def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
-               plants: Vehicle, xs: State) -> dict[str, Any]:
+               plant: AbstractPlant, xs: State) -> dict[str, Any]:
     """Run a batch, padded to a multiple of :data:`BATCH_MULTIPLE` runs by repeating its last.
 
     On FMA-capable CPUs XLA's vectorised loop body and the scalar code of a single run agree
@@ -371,29 +394,18 @@ def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
     if pad:
         rep = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)], axis=0)
         xs = jax.tree_util.tree_map(rep, xs)
-        plants = jax.tree_util.tree_map(rep, plants)
-    out = _compiled(controller, reference, cfg, True)(plants, xs)
+        plant = jax.tree_util.tree_map(rep, plant)
+    out = _compiled(controller, reference, cfg, True)(plant, xs)
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
-def control_step(controller: AbstractController, plant: Vehicle, cfg: SimConfig, t: Array,
-                 s: State, ref: RefSample, cs: Any) -> tuple[State, Any, dict, Actuators, Wrench, Array]:
-    """One control period: the controller's inputs, allocated with its nominal vehicle (eq. 32-35)
-    and clipped by the plant's limits, then the plant's wrench (eq. 11-25) held while RK4
-    integrates eq. (29).  Returns ``(next state, controller state, info, actuators, wrench,
-    clipped)``; the loop and the replay of a failed step both use it."""
-    u_cmd, cs_new, info = controller.step(t, s, ref, cs)
-    act, clipped = saturate(actuators_from_inputs(u_cmd, controller.vehicle), plant)
-    w = actuator_wrench(act, plant)
-    return _rk4(s, w, plant, cfg.dt / cfg.substeps, cfg.substeps), cs_new, info, act, w, clipped
-
-
-def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, plant: Vehicle,
-            s: State, cs: Any, k: Array) -> tuple[State, dict[str, Array]]:
+def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, plant: AbstractPlant,
+            ps: Any, cs: Any, k: Array) -> tuple[State, dict[str, Array]]:
     """The step that ended a run, again from its last valid state: ``(next state, info)``."""
     t = k * cfg.dt
-    s_new, _, info, *_ = control_step(controller, plant, cfg, t, s, reference.sample(t), cs)
-    return s_new, info
+    ps_new, _, info, *_ = control_step(controller, plant, cfg, t, ps, plant.observe(ps),
+                                       reference.sample(t), cs)
+    return plant.observe(ps_new), info
 
 
 @functools.lru_cache(maxsize=32)
@@ -401,9 +413,13 @@ def _compiled_replay(controller: AbstractController, reference: Any, cfg: SimCon
     return jax.jit(jax.vmap(functools.partial(_replay, controller, reference, cfg)))
 
 
+def _plant_step(cfg: SimConfig, plant: AbstractPlant, ps: Any, act: Actuators, t: Array) -> State:
+    return plant.observe(plant.step(ps, act, t, cfg.dt, cfg.substeps))
+
+
 def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any, cfg: SimConfig,
-             plants: Vehicle) -> np.ndarray:
-    """One line per run saying what ended it (batched ``out``; ``plants`` batched alike)."""
+             plant: AbstractPlant) -> np.ndarray:
+    """One line per run saying what ended it (batched ``out``; ``plant`` batched alike)."""
     status = np.asarray(out["status"])
     end_k = np.asarray(out["end_time"]) / cfg.dt
     n_sat = np.asarray(out["saturated_steps"])
@@ -423,33 +439,35 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
     le = cfg.log_every
     n_rows = np.asarray(out["actuators"]).shape[1]
     logged = (k_end % le == 0) & (k_end // le < n_rows)
-    take = lambda a, sel: jnp.asarray(np.asarray(a)[sel])
-    pl_all = jax.tree_util.tree_map(lambda a: np.broadcast_to(np.asarray(a), status.shape), plants)
+    take = lambda tree, sel: jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)[sel]), tree)
+    pl_all = jax.tree_util.tree_map(lambda a: np.broadcast_to(np.asarray(a), status.shape), plant)
     s_new = np.empty((failed.size, N_STATES))
     info: dict[str, np.ndarray] = {}
     if logged.any():
         sel, rows = failed[logged], k_end[logged] // le
-        s = state_from_array(take(out["final_state"], sel))
         act = Actuators(*(jnp.asarray(np.asarray(out["actuators"])[sel, rows, c]) for c in range(4)))
-        pl = jax.tree_util.tree_map(lambda a: jnp.asarray(a[sel]), pl_all)
-        nxt = rk4_step(s, act, pl, cfg.dt, cfg.substeps)
+        nxt = jax.vmap(functools.partial(_plant_step, cfg))(
+            take(pl_all, sel), take(out["plant_end"], sel), act, jnp.asarray(k_end[logged] * cfg.dt))
         s_new[logged] = np.stack([np.asarray(c) for c in nxt], -1)
         for kk, v in out["info"].items():
             info.setdefault(kk, np.full(failed.size, np.nan))[logged] = np.asarray(v)[sel, rows]
     if (~logged).any():
         sel = failed[~logged]
-        s = state_from_array(take(out["final_state"], sel))
-        cs = jax.tree_util.tree_map(lambda a: take(a, sel), out["cstate_end"])
-        pl = jax.tree_util.tree_map(lambda a: jnp.asarray(a[sel]), pl_all)
-        nxt, inf = _compiled_replay(controller, reference, cfg)(pl, s, cs, jnp.asarray(k_end[~logged]))
+        nxt, inf = _compiled_replay(controller, reference, cfg)(
+            take(pl_all, sel), take(out["plant_end"], sel), take(out["cstate_end"], sel),
+            jnp.asarray(k_end[~logged]))
         s_new[~logged] = np.stack([np.asarray(c) for c in nxt], -1)
         for kk, v in inf.items():
             info.setdefault(kk, np.full(failed.size, np.nan))[~logged] = np.asarray(v, dtype=float)
+    one = lambda i: jax.tree_util.tree_map(lambda a: a[i], pl_all)
+    fault = np.asarray(out["fault"])
     for j, i in enumerate(failed):
         t = f" at t = {k_end[j] * cfg.dt:.6g} s"
         x = s_new[j]
         if status[i] == Status.SINGULAR:
             reasons[i] = controller.singular_reason({kk: v[j] for kk, v in info.items()}) + t
+        elif status[i] == Status.FAULT:
+            reasons[i] = one(i).fault_reason(int(fault[i])) + t + " (the last state before it is kept)"
         elif status[i] == Status.NAN:
             bad = [STATE_NAMES[n] for n in range(N_STATES) if not np.isfinite(x[n])]
             reasons[i] = ("state became non-finite" + (f": {', '.join(bad)} = nan/inf" if bad
@@ -467,6 +485,8 @@ def _to_result(out: dict[str, Any], reasons: np.ndarray) -> Result:
     o = jax.device_get(out)
     acc = o.pop("acc")
     o.pop("cstate_end")
+    o.pop("plant_end")
+    o.pop("fault")
     metrics = finish_metrics(acc, o["end_time"], o.pop("final_error"), o["state"], o["ref"],
                              o["valid"])
     return Result(
@@ -535,7 +555,7 @@ def check_resources(controller: AbstractController, cfg: SimConfig, n_runs: int 
     if not math.isclose(controller.dt, cfg.dt):
         raise ConfigError(f"{source}: controller dt ({controller.dt}) differs from simulation dt "
                           f"({cfg.dt})")
-    n_cols = _ROW_INFO + len(logged_info_keys(controller))
+    n_cols = layout_for(controller).n_columns
     size = n_runs * (cfg.n_steps // cfg.log_every) * n_cols * 8
     if size > MAX_LOG_BYTES:
         least = math.ceil(size / MAX_LOG_BYTES) * cfg.log_every
@@ -555,7 +575,7 @@ def check_resources(controller: AbstractController, cfg: SimConfig, n_runs: int 
 
 def simulate(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
-    plant: Vehicle | None = None, x0: Any = None,
+    plant: Vehicle | AbstractPlant | None = None, x0: Any = None,
 ) -> Result:
     """Simulate one closed-loop run.
 
@@ -565,7 +585,10 @@ def simulate(
         the controller's model.
     reference : a reference path (:mod:`birotor.references`).
     cfg : simulation settings (default :class:`SimConfig`).
-    plant : the simulated vehicle (default: the controller's own vehicle, i.e. no model error).
+    plant : what the controller flies against: a plant (:func:`~birotor.plants.make_plant`:
+        the paper's model, the exact rigid body or MuJoCo), or a :class:`Vehicle` (the paper's
+        model of it).  Default: the paper's model of the controller's own vehicle (no model
+        error).
     x0 : initial state, 12 entries in the order of eq. (36) (default: at rest at the origin).
 
     Returns
@@ -581,10 +604,10 @@ def simulate(
         raise ConfigError(f"simulate needs one initial state of 12 entries, got shape {xs.shape} "
                           "(use simulate_batch for several)")
     _check_run(controller, reference, cfg, xs)
-    plant = controller.vehicle if plant is None else plant
-    if not isinstance(plant, Vehicle) or not plant.is_single:
+    plant = as_plant(plant, controller.vehicle)
+    if not plant.vehicle.is_single:
         raise ConfigError(f"plant must be one Vehicle of numbers (a stacked batch of vehicles goes "
-                          f"to simulate_batch), got {shorten(plant)}")
+                          f"to simulate_batch), got {shorten(plant.vehicle)}")
     with float64():
         out = _compiled(controller, reference, cfg, False)(plant, state_from_array(jnp.asarray(xs)))
         out = jax.device_get(out)
@@ -595,13 +618,14 @@ def simulate(
 
 def simulate_batch(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
-    plants: Vehicle | None = None, x0: Any = None, n: int | None = None,
+    plants: Vehicle | AbstractPlant | None = None, x0: Any = None, n: int | None = None,
 ) -> Result:
     """Simulate a batch of runs on the same code path as :func:`simulate` (``vmap``).
 
     ``x0`` is ``(n, 12)`` (or ``None`` with ``n`` given: all at rest at the origin); ``plants``
     is a :class:`Vehicle` whose numeric fields are arrays of shape ``(n,)`` (see
-    :func:`stack_vehicles`), or ``None`` for the controller's vehicle in every run.
+    :func:`stack_vehicles`) or a plant of such a vehicle (``make_plant("rigid", stacked)``),
+    or ``None`` for the controller's vehicle in every run.
 
     Returns
     -------
@@ -629,17 +653,19 @@ def simulate_batch(
     _check_run(controller, reference, cfg, xs, nb)
     if plants is None:
         plants = stack_vehicles([controller.vehicle] * nb)
-    if not isinstance(plants, Vehicle):
-        raise ConfigError(f"plants must be a Vehicle of arrays (stack_vehicles), got {shorten(plants)}")
+    if not isinstance(plants, (Vehicle, AbstractPlant)):
+        raise ConfigError(f"plants must be a Vehicle of arrays (stack_vehicles) or a plant of one, "
+                          f"got {shorten(plants)}")
+    plant = as_plant(plants, controller.vehicle, "plants")
     n_plants = {np.shape(leaf)[0] if np.ndim(leaf) else None
-                for leaf in jax.tree_util.tree_leaves(plants)}
+                for leaf in jax.tree_util.tree_leaves(plant)}
     if n_plants != {nb}:
         raise ConfigError(f"simulate_batch: plants must hold {nb} vehicles (stack_vehicles), "
                           f"got leading sizes {sorted(map(str, n_plants))}")
     with float64():
-        out = _run_batch(controller, reference, cfg, plants, state_from_array(jnp.asarray(xs)))
+        out = _run_batch(controller, reference, cfg, plant, state_from_array(jnp.asarray(xs)))
         out = jax.device_get(out)
-        reasons = _reasons(out, controller, reference, cfg, plants)
+        reasons = _reasons(out, controller, reference, cfg, plant)
     return _to_result(out, reasons)
 
 

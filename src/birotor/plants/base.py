@@ -1,0 +1,92 @@
+"""The plant interface: what the closed loop flies against.
+
+A plant is an immutable pytree (its :class:`~birotor.vehicle.Vehicle` is the data, a batch of
+plants is a plant whose vehicle holds arrays; its options are static) with pure methods, so
+the simulator can ``jit``, ``scan`` and ``vmap`` it like the controllers:
+
+* ``init(x0) -> plant_state``: the plant's own state (a pytree) from the 12 states of eq. (36);
+* ``step(plant_state, actuators, t, dt, substeps) -> plant_state``: one control period with the
+  actuators held (zero-order hold), integrated in ``substeps`` steps;
+* ``observe(plant_state) -> State``: the 12 states the controller sees, in the conventions of
+  :mod:`birotor.conventions` (Euler angles and Euler rates);
+* ``fault(plant_state) -> int32``: 0, or a code of something the plant itself reports (a MuJoCo
+  warning, gimbal lock); the run then ends with :attr:`~birotor.sim.Status.FAULT` and
+  ``fault_reason(code)`` says why in one line.
+
+The plant's wrench is not part of the interface: the virtual inputs logged per step are the
+forward map eq. (22) of the plant's vehicle (:attr:`birotor.dynamics.Wrench.inputs`).  Actuator
+dynamics (motor and servo lags) will live inside a plant's state; wind and noise will enter as
+inputs of ``step`` and ``observe``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import Any, ClassVar
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from birotor.conventions import Actuators, State
+from birotor.vehicle import Vehicle
+
+#: No fault.
+NO_FAULT = 0
+
+
+class AbstractPlant(abc.ABC):
+    """Base class of all plants (abstract-or-final: subclasses are final frozen dataclasses
+    registered with :func:`plant_dataclass`; ``vehicle`` is their only data field)."""
+
+    name: ClassVar[str]
+    vehicle: Vehicle
+    #: whether gradients flow through ``step`` (MuJoCo's C engine: no)
+    differentiable: ClassVar[bool] = True
+
+    @abc.abstractmethod
+    def init(self, x0: State) -> Any:
+        """The plant state of a run starting at the paper state ``x0``."""
+
+    @abc.abstractmethod
+    def step(self, ps: Any, act: Actuators, t: Array, dt: float, substeps: int) -> Any:
+        """Advance one control period ``dt`` with ``act`` held, in ``substeps`` steps."""
+
+    @abc.abstractmethod
+    def observe(self, ps: Any) -> State:
+        """The 12 states of eq. (36) that the controller sees."""
+
+    def fault(self, ps: Any) -> Array:
+        """0, or a code the plant reports (ends the run with status ``fault``)."""
+        return jnp.zeros((), dtype=jnp.int32)
+
+    def fault_reason(self, code: int) -> str:
+        """One line for a fault code of :meth:`fault`."""
+        return f"the {self.name} plant reported fault {code}"
+
+    def options(self) -> dict[str, Any]:
+        """The plant's static options (recorded in ``run.json``)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)  # type: ignore[arg-type]
+                if f.name != "vehicle"}
+
+    def replace_vehicle(self, vehicle: Vehicle) -> AbstractPlant:
+        """The same plant with another (e.g. stacked) vehicle."""
+        return dataclasses.replace(self, vehicle=vehicle)  # type: ignore[type-var]
+
+
+PLANTS: dict[str, type[AbstractPlant]] = {}
+
+
+def register_plant(name: str):
+    """Class decorator: a frozen dataclass plant registered by ``name`` and as a JAX pytree
+    (``vehicle`` the data, every other field static)."""
+
+    def deco(cls: type[AbstractPlant]) -> type[AbstractPlant]:
+        cls.name = name
+        meta = [f.name for f in dataclasses.fields(cls) if f.name != "vehicle"]  # type: ignore[arg-type]
+        jax.tree_util.register_dataclass(cls, data_fields=["vehicle"], meta_fields=meta)
+        PLANTS[name] = cls
+        return cls
+
+    return deco

@@ -1,0 +1,154 @@
+"""An exact rigid body as a plant: unit quaternion, body angular velocity, full Newton-Euler.
+
+Where the paper's model (eq. 29) takes the Euler rates for the body rates (eq. 9), this plant
+integrates the attitude exactly:
+
+.. math::
+
+    \\dot p = v,\\quad m \\dot v = R(q) (u_1, 0, u_2)^T - m g e_z - \\Gamma v,\\quad
+    \\dot q = \\tfrac12 q \\otimes (0, \\omega),
+
+    I \\dot\\omega = M - \\omega \\times (I \\omega + h) - \\gamma\\, \\omega |\\omega| + M_{tilt},
+
+with the full inertia of eq. (8) (``Ixz`` included), the rotor momentum
+``h = J_r (sigma_x, 0, sigma_z)`` of eq. (24)-(25), friction eq. (15) on the inertial velocity
+and eq. (26) on the body rates.  ``M_tilt`` (option ``tilt_rate_torque``, off by default as in
+the paper) is the reaction to turning a spinning rotor: rotor ``i``'s momentum
+``s_i J_r omega_i z_Ti`` (``s_1 = +1``, ``s_2 = -1``, :mod:`birotor.conventions`) changes at
+``s_i J_r omega_i tilt_i' (cos tilt_i, 0, -sin tilt_i)`` when the tilt moves, so
+
+.. math:: M_{tilt} = -\\sum_i s_i J_r \\omega_i \\dot{tilt}_i (\\cos tilt_i, 0, -\\sin tilt_i)^T .
+
+The tilts are held over a control period (zero-order hold), so ``tilt_i'`` is taken as the
+change of the commanded tilt over the period divided by ``dt`` (the angular impulse of the jump,
+spread over the period).  The rotor-acceleration reaction ``J_r omega_i'`` is left out, as in the
+paper and in the MuJoCo plant.  The controller sees the paper's 12 states: Euler angles from the
+quaternion and Euler rates from the body rates (:mod:`birotor.attitude`); at ``theta = +-pi/2``
+those are not defined and the run ends with a fault, not silently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+from birotor.attitude import (
+    body_rates,
+    euler_from_quat,
+    euler_rates,
+    gimbal_locked,
+    normalize,
+    quat_derivative,
+    quat_from_euler,
+    quat_to_matrix,
+    unwrap_yaw,
+)
+from birotor.conventions import Actuators, State
+from birotor.dynamics import actuator_wrench, euler_equation
+from birotor.integrate import rk4
+from birotor.plants.base import AbstractPlant, register_plant
+from birotor.vehicle import Vehicle
+
+#: Fault code: the pitch reached +-pi/2, where the paper's Euler angles are singular.
+GIMBAL_LOCK = 1
+
+
+class Body(NamedTuple):
+    """Rigid-body state: position and velocity (inertial, m, m/s), unit quaternion ``(w, x, y,
+    z)`` body to inertial, body angular velocity ``(p, q, r)`` (rad/s)."""
+
+    pos: Array
+    vel: Array
+    quat: Array
+    omega: Array
+
+
+class RigidState(NamedTuple):
+    """The plant state: the body, the continuous yaw (the quaternion's yaw is only known modulo
+    ``2 pi``) and the tilts of the last period (for the tilt-rate torque)."""
+
+    body: Body
+    psi: Array
+    tilt_prev: Array
+
+
+def body_from_paper_state(x: State) -> tuple[Body, Array]:
+    """The rigid body at the paper state ``x`` (Euler rates turned into body rates)."""
+    q = quat_from_euler(x.phi, x.theta, x.psi)
+    w = body_rates(x.phi, x.theta, jnp.stack([x.phi_dot, x.theta_dot, x.psi_dot], -1))
+    pos = jnp.stack([x.x, x.y, x.z], -1)
+    vel = jnp.stack([x.x_dot, x.y_dot, x.z_dot], -1)
+    return Body(pos, vel, q, w), x.psi
+
+
+def paper_state_from_body(b: Body, psi: Array) -> State:
+    """The paper's 12 states of a rigid body whose continuous yaw is ``psi`` (NaN rates at
+    gimbal lock, see :func:`birotor.attitude.euler_rates`)."""
+    phi, theta, _ = euler_from_quat(b.quat)
+    rates = euler_rates(phi, theta, b.omega)
+    return State(b.pos[..., 0], b.vel[..., 0], b.pos[..., 1], b.vel[..., 1], b.pos[..., 2],
+                 b.vel[..., 2], phi, rates[..., 0], theta, rates[..., 1], psi, rates[..., 2])
+
+
+@register_plant("rigid")
+@dataclasses.dataclass(frozen=True)
+class RigidPlant(AbstractPlant):
+    """Exact rigid-body Newton-Euler plant (quaternion attitude), see the module docstring.
+
+    Parameters
+    ----------
+    vehicle : the simulated vehicle.
+    tilt_rate_torque : include ``M_tilt``, the torque from tilting a spinning rotor (default
+        False, as in the paper and the MuJoCo plant).
+    """
+
+    vehicle: Vehicle
+    tilt_rate_torque: bool = False
+
+    def init(self, x0: State) -> RigidState:
+        b, psi = body_from_paper_state(x0)
+        return RigidState(b, psi, jnp.full(jnp.shape(x0.x) + (2,), jnp.nan))
+
+    def step(self, ps: RigidState, act: Actuators, t: Array, dt: float, substeps: int) -> RigidState:
+        v = self.vehicle
+        w = actuator_wrench(act, v)  # eq. (11)-(25), held over the period
+        tilt = jnp.stack([act.tilt1, act.tilt2], -1)
+        m_tilt = jnp.zeros(3)
+        if self.tilt_rate_torque:
+            prev = jnp.where(jnp.isnan(ps.tilt_prev), tilt, ps.tilt_prev)
+            rate = (tilt - prev) / dt
+            h1 = v.Jr * act.omega1 * rate[0]
+            h2 = -v.Jr * act.omega2 * rate[1]
+            m_tilt = -(h1 * jnp.stack([jnp.cos(act.tilt1), 0.0, -jnp.sin(act.tilt1)])
+                       + h2 * jnp.stack([jnp.cos(act.tilt2), 0.0, -jnp.sin(act.tilt2)]))
+        force_b = jnp.stack([w.u1, jnp.zeros_like(w.u1), w.u2])  # eq. (13): (u1, 0, u2) in B
+        gamma = jnp.stack([v.gamma_x, v.gamma_y, v.gamma_z])
+        e_z = jnp.array([0.0, 0.0, 1.0])
+
+        def f(b: Body) -> Body:
+            acc = (quat_to_matrix(b.quat) @ force_b - gamma * b.vel) / v.m - v.g * e_z  # eq. (17)
+            p, q, r = b.omega[0], b.omega[1], b.omega[2]
+            wd = euler_equation(p, q, r, w.Mx + m_tilt[0], w.My + m_tilt[1], w.Mz + m_tilt[2],
+                                w.sigma_x, w.sigma_z, v)  # eq. (27) with body rates
+            return Body(b.vel, acc, quat_derivative(b.quat, b.omega), jnp.stack(wd))
+
+        body = rk4(f, ps.body, dt / substeps, substeps,
+                   project=lambda b: b._replace(quat=normalize(b.quat)))
+        _, _, psi_raw = euler_from_quat(body.quat)
+        return RigidState(body, unwrap_yaw(psi_raw, ps.psi), tilt)
+
+    def observe(self, ps: RigidState) -> State:
+        return paper_state_from_body(ps.body, ps.psi)
+
+    def fault(self, ps: RigidState) -> Array:
+        _, theta, _ = euler_from_quat(ps.body.quat)
+        return jnp.where(gimbal_locked(theta), GIMBAL_LOCK, 0).astype(jnp.int32)
+
+    def fault_reason(self, code: int) -> str:
+        if code == GIMBAL_LOCK:
+            return ("pitch reached +-pi/2 (gimbal lock): the paper's Euler angles and rates, which "
+                    "the controller needs, are not defined there")
+        return super().fault_reason(code)
