@@ -89,6 +89,7 @@ _VALID_KEYS: dict[str, list[str]] = {
                    *sorted({f for c in REFERENCES.values() for f in c.__dataclass_fields__})],
     "sim": list(SimConfig.__dataclass_fields__),
     "initial": list(STATE_NAMES),
+    "plant": ["name", "tilt_rate_torque", "mujoco"],
 }
 
 _SPECIAL_FLOATS = [0.0, -0.0, 1e-300, -1e-300, 1e-9, 1e300, -1e300, math.inf, -math.inf, math.nan,
@@ -96,6 +97,7 @@ _SPECIAL_FLOATS = [0.0, -0.0, 1e-300, -1e-300, 1e-9, 1e300, -1e300, math.inf, -m
 _SPECIAL_INTS = [0, -1, 1, 7, 64, 65, 10**6, 10**9, 2**63, 10**30, 10**400, -(10**400)]
 _SPECIAL_STRINGS = ["", " ", "inf", "nan", "-inf", "cbfl", "bs", "fl", "circle", "paraboloid",
                     "hover", "figure8", "waypoints", "exact", "previous", "neglect", "filter",
+                    "paper", "rigid", "mujoco",
                     "\x00", "\ufeff", "<script>alert(1)</script>", "x" * 5000, "/nonexistent.csv",
                     "../../etc/passwd", "é"]
 
@@ -120,7 +122,7 @@ _PLAUSIBLE: dict[str, list[Any]] = {
     "duration": [0.01, 0.1, 1.0, 2.0], "dt": [1e-3, 2e-3, 1e-2], "log_every": [1, 2, 5],
     "substeps": [1, 2, 4], "unroll": [1, 4, 8], "loop": ["exact", "previous"],
     "cmd_derivatives": ["neglect", "filter"], "kp": [[2.0, 2.0, 2.0], [1.0, 1.0, 1.0]],
-    "seed": [0, 1, 2**63],
+    "seed": [0, 1, 2**63], "tilt_rate_torque": [True, False],
 }
 
 
@@ -356,6 +358,7 @@ def waypoint_texts(draw: Any) -> str:
 
 _FLAG_VALUES = {
     "--controller": st.sampled_from(["cbfl", "bs", "fl", "fll", "", "5", "[1]"]),
+    "--plant": st.sampled_from(["paper", "rigid", "mujoco", "mujco", "", "<x/>", "5"]),
     "--trajectory": st.sampled_from(["circle", "paraboloid", "hover", "figure8", "waypoints", "x", ""]),
     "--duration": st.sampled_from(["1", "50", "0", "-1", "nan", "inf", "1e300", "1e-300", "abc",
                                    "1" * 5000, "0.0005"]),

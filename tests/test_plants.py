@@ -197,19 +197,6 @@ def test_rigid_tilt_rate_torque_is_the_rotor_momentum_change(vehicle):
     np.testing.assert_allclose(impulse, expect, rtol=2e-2, atol=1e-2 * np.abs(expect).max())
 
 
-def test_rigid_plant_closed_loop_tracks_when_hover_is_level(vehicle):
-    """CBFL on eq. (89) flies the rigid body of a level-hovering vehicle as it flies the paper's
-    model (the paper's own vehicle is the subject of docs/validation.md)."""
-    v = dataclasses.replace(vehicle, xc=0.0)
-    c = birotor.make_controller("cbfl", v, dt=1e-3)
-    ref = make_reference("circle", {"height": 3.0})
-    cfg = SimConfig(duration=6.0, log_every=10)
-    a = simulate(c, ref, cfg, make_plant("paper", v))
-    b = simulate(c, ref, cfg, make_plant("rigid", v))
-    assert b.status_enum() == Status.OK, b.reason()
-    assert np.abs(a.state[:, [0, 2, 4]] - b.state[:, [0, 2, 4]]).max() < 0.2
-
-
 def test_rigid_plant_batch_equals_single_runs_to_round_off(vehicle):
     """Same code path; XLA vectorises the quaternion algebra of a batch differently from a
     single run, so they agree to round-off (the paper plant agrees bit for bit)."""

@@ -36,6 +36,7 @@ from birotor.config import (
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import STATE_NAMES
 from birotor.files import atomic_path, atomic_write_text
+from birotor.plants import AbstractPlant, PaperPlant, make_plant
 from birotor.recorder import csv_columns, csv_table, layout_for
 from birotor.references import Waypoints, check_reference_span, make_reference, reference_to_dict
 from birotor.sim import Result, SimConfig, check_initial_state, check_resources, simulate
@@ -47,7 +48,7 @@ from birotor.vehicle import (
     vehicle_to_dict,
 )
 
-SECTIONS = ("vehicle", "controller", "trajectory", "sim", "initial")
+SECTIONS = ("vehicle", "plant", "controller", "trajectory", "sim", "initial")
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
@@ -61,12 +62,18 @@ class RunSpec:
     sim: SimConfig
     x0: tuple[float, ...]
     seed: int = 0
+    plant: AbstractPlant | None = None  # default: the paper's model of ``vehicle``
+
+    @property
+    def the_plant(self) -> AbstractPlant:
+        return self.plant if self.plant is not None else PaperPlant(self.vehicle)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration (every default filled in), JSON-friendly."""
         sim = dataclasses.asdict(self.sim)
         return {
             "vehicle": {**vehicle_to_dict(self.vehicle), "file": self.vehicle_file},
+            "plant": {"name": self.the_plant.name, **self.the_plant.options()},
             "controller": {"name": self.controller_name, **gains_to_dict(self.controller.gains)},
             "trajectory": reference_to_dict(self.trajectory),
             "sim": sim,
@@ -134,12 +141,15 @@ def _name(section: dict[str, Any], key: str, default: str, where: str) -> str:
 def resolve(
     sections: dict[str, Any], controller: str | None = None, trajectory: str | None = None,
     vehicle_file: str | None = None, seed: int | None = None, source: str = "config",
+    plant: str | None = None,
 ) -> RunSpec:
     """Resolve a run from its sections; every key is checked strictly, before anything runs.
 
-    ``controller``, ``trajectory``, ``vehicle_file`` and ``seed``, when given, beat the
-    sections' ``controller.name``, ``trajectory.kind``, ``vehicle.file`` and ``seed``; without
-    either, the defaults are CBFL on the paraboloid of eq. (91), the Table 1 vehicle, seed 0.
+    ``controller``, ``trajectory``, ``vehicle_file``, ``seed`` and ``plant``, when given, beat
+    the sections' ``controller.name``, ``trajectory.kind``, ``vehicle.file``, ``seed`` and
+    ``plant.name``; without either, the defaults are CBFL on the paraboloid of eq. (91), the
+    Table 1 vehicle flown by the paper's model (plant ``paper``), seed 0.  The ``[plant]`` table
+    holds ``name`` and the plant's options (``tilt_rate_torque`` for ``rigid``).
     """
     if not isinstance(sections, dict):
         raise ConfigError(f"{source}: a run config must be a table, got {shorten(sections)}")
@@ -165,6 +175,13 @@ def resolve(
     else:
         vehicle = vehicle_from_mapping(base, base_name)
     sim = build(SimConfig, sections.get("sim", {}), f"{source} [sim]")
+    psec = dict(sections.get("plant", {}))
+    pname = plant if plant is not None else _name(psec, "name", "paper", f"{source} [plant]")
+    psec.pop("name", None)
+    if pname == "mujoco":
+        psec.pop("mujoco", None)  # the MuJoCo version a run.json records (not an option)
+    the_plant = make_plant(pname, vehicle, psec, f"{source} [plant]")
+    the_plant.check(sim.dt, sim.substeps, f"{source} [vehicle] {vfile or base_name}")
     tsec = dict(sections.get("trajectory", {}))
     kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",
                                                          f"{source} [trajectory]")
@@ -185,20 +202,20 @@ def resolve(
     check_initial_state(np.array(x0), sim, f"{source} [initial]")
     check_resources(ctrl, sim, 1, f"{source} [sim]")
     return RunSpec(vehicle, None if vfile is None else str(Path(vfile).resolve()), name, ctrl, ref,
-                   sim, tuple(x0), seed_v)
+                   sim, tuple(x0), seed_v, the_plant)
 
 
 def run(spec: RunSpec) -> tuple[Result, dict[str, float]]:
     """Simulate a resolved run; returns the result and timing (seconds)."""
     t0 = time.perf_counter()
-    res = simulate(spec.controller, spec.trajectory, spec.sim, spec.vehicle, np.array(spec.x0))
+    res = simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant, np.array(spec.x0))
     return res, {"simulate_s": time.perf_counter() - t0}
 
 
 def versions() -> dict[str, str]:
     """Versions of Python and the packages that determine the results."""
     out = {"python": platform.python_version()}
-    for pkg in ("birotor", "jax", "jaxlib", "numpy"):
+    for pkg in ("birotor", "jax", "jaxlib", "numpy", "mujoco"):
         try:
             out[pkg] = version(pkg)
         except PackageNotFoundError:

@@ -608,6 +608,7 @@ def simulate(
     if not plant.vehicle.is_single:
         raise ConfigError(f"plant must be one Vehicle of numbers (a stacked batch of vehicles goes "
                           f"to simulate_batch), got {shorten(plant.vehicle)}")
+    plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     with float64():
         out = _compiled(controller, reference, cfg, False)(plant, state_from_array(jnp.asarray(xs)))
         out = jax.device_get(out)
@@ -662,6 +663,7 @@ def simulate_batch(
     if n_plants != {nb}:
         raise ConfigError(f"simulate_batch: plants must hold {nb} vehicles (stack_vehicles), "
                           f"got leading sizes {sorted(map(str, n_plants))}")
+    plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     with float64():
         out = _run_batch(controller, reference, cfg, plant, state_from_array(jnp.asarray(xs)))
         out = jax.device_get(out)

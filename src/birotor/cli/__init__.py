@@ -52,6 +52,7 @@ def number(name: str, integer: bool = False, minimum: float = 0.0, below: int = 
 
 def build_parser() -> argparse.ArgumentParser:
     from birotor.controllers import CONTROLLERS
+    from birotor.plants import PLANT_NAMES
     from birotor.references import TRAJECTORY_NAMES
 
     p = _Parser(prog="birotor", description="Bi-rotor modelling, control and simulation.")
@@ -59,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulate one closed-loop flight and write its results")
     s._sub = "simulate"  # type: ignore[attr-defined]
     s.add_argument("--controller", help=f"one of {', '.join(sorted(CONTROLLERS))} (default cbfl)")
+    s.add_argument("--plant", help=f"what the controller flies: one of {', '.join(PLANT_NAMES)} "
+                   "(default paper: the paper's model; rigid: an exact rigid body; mujoco: MuJoCo)")
     s.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORY_NAMES)} (default paraboloid)")
     s.add_argument("--vehicle", metavar="FILE.toml", help="vehicle file (default: the paper's Table 1)")
     s.add_argument("--config", metavar="FILE", help="run config: a TOML file with [vehicle], "
@@ -83,6 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--only", action="append", metavar="ITEM",
                    help="reproduce only these items (e.g. table4, fig12 or 12; comma-separated)")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    from birotor.cli.animate import add_parser as add_animate
+    from birotor.cli.validate import add_parser as add_validate
+
+    add_validate(sub)
+    add_animate(sub)
     return p
 
 
@@ -101,6 +109,14 @@ def main(argv: list[str] | None = None) -> int:
             from birotor.cli.reproduce import cmd_reproduce
 
             return cmd_reproduce(args)
+        if args.command == "validate":
+            from birotor.cli.validate import cmd_validate
+
+            return cmd_validate(args)
+        if args.command == "animate":
+            from birotor.cli.animate import cmd_animate
+
+            return cmd_animate(args)
     except ConfigError as exc:
         print(f"birotor: error: {exc}", file=sys.stderr)
         return 2

@@ -2,7 +2,7 @@
 
 Precedence, lowest to highest: the defaults, the ``--config`` file (TOML, or a ``run.json`` whose
 ``config`` block repeats a run), the explicit flags (``--vehicle``, ``--controller``,
-``--trajectory``, ``--waypoints``, ``--duration``, ``--dt``, ``--substeps``, ``--log-every``,
+``--plant``, ``--trajectory``, ``--waypoints``, ``--duration``, ``--dt``, ``--substeps``, ``--log-every``,
 ``--seed``), then ``--set`` overrides.  A flag always beats the file.
 """
 
@@ -38,6 +38,8 @@ def flag_sections(args: argparse.Namespace, sections: dict) -> tuple[dict, list[
         out["vehicle"] = {"file": args.vehicle}
     if args.controller is not None:
         _name_flag(out, notes, "controller", "name", args.controller, "gains")
+    if args.plant is not None:
+        _name_flag(out, notes, "plant", "name", args.plant, "options")
     if args.waypoints is not None:
         check_path(args.waypoints, "--waypoints")
         if args.trajectory not in (None, "waypoints"):
@@ -72,7 +74,8 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
     sections, notes = flag_sections(args, sections)
     sections = merge(sections, parse_set(args.set))
-    flags = [f for f, v in (("--vehicle", args.vehicle), ("--controller", args.controller),
+    flags = [f for f, v in (("--vehicle", args.vehicle), ("--plant", args.plant),
+                            ("--controller", args.controller),
                             ("--trajectory", args.trajectory), ("--waypoints", args.waypoints),
                             ("--duration", args.duration), ("--dt", args.dt),
                             ("--substeps", args.substeps), ("--log-every", args.log_every),
@@ -97,7 +100,7 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
         m = res.metrics
         end = float(res.end_time)
         how = f"{st}: {res.reason()}" if st.failed else f"{st} at t={end:g} s ({res.reason()})"
-        print(f"{spec.controller_name} on {spec.trajectory.kind}: {how}; "
+        print(f"{spec.controller_name} on {spec.trajectory.kind} ({spec.the_plant.name} plant): {how}; "
               f"int_e_sq={float(m['int_e_sq']):.6g}, final error {float(m['final_position_error']):.3g} m "
               f"-> {out}",
               file=sys.stderr if st.failed else sys.stdout)

@@ -57,6 +57,10 @@ class AbstractPlant(abc.ABC):
     def observe(self, ps: Any) -> State:
         """The 12 states of eq. (36) that the controller sees."""
 
+    def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:  # noqa: B027
+        """Refuse, before anything is compiled, a plant that cannot fly at this step
+        (``dt / substeps``); raise :class:`~birotor.config.ConfigError` naming ``source``."""
+
     def fault(self, ps: Any) -> Array:
         """0, or a code the plant reports (ends the run with status ``fault``)."""
         return jnp.zeros((), dtype=jnp.int32)

@@ -33,10 +33,13 @@ from birotor.report.items import FIGURE_NOTES  # noqa: E402
 from birotor.sim import Result  # noqa: E402
 
 STYLE = {"cbfl": ("C0", "-"), "bs": ("C3", "--"), "fl": ("C2", "-."),
-         "bs (bounded)": ("C1", ":"), "fl (bounded)": ("C4", ":")}
+         "bs (bounded)": ("C1", ":"), "fl (bounded)": ("C4", ":"),
+         # the plants of birotor validate
+         "paper": ("C0", "-"), "rigid": ("C3", "--"), "mujoco": ("C2", ":")}
 NAMES = {"cbfl": "CBFL", "bs": "Backstepping", "fl": "Feedback linearization",
          "bs (bounded)": "Backstepping, bounded commands",
-         "fl (bounded)": "Feedback linearization, bounded commands"}
+         "fl (bounded)": "Feedback linearization, bounded commands",
+         "paper": "paper's model (eq. 29)", "rigid": "exact rigid body", "mujoco": "MuJoCo"}
 
 #: Resolution of the PNGs (the narrowest figure is 7.5 in wide: 1125 px).
 DPI = 150

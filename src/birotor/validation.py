@@ -1,0 +1,301 @@
+"""Validation of the paper's model against an exact rigid body and MuJoCo (``birotor validate``).
+
+The paper validated its model by co-simulating its controller with an ADAMS multibody model
+(section 5.1-5.2, eq. 89, Fig. 7-9).  Here the independent engines are the exact rigid-body
+plant (:class:`~birotor.plants.RigidPlant`, quaternion attitude, body rates) and MuJoCo
+(:class:`~birotor.plants.mujoco_plant.MujocoPlant`, a model generated from the vehicle):
+
+* :func:`cosim`: the co-simulation scenario of section 5.2, CBFL with the gains of Table 3 on
+  the circle of eq. (89), flown against each plant from rest at the origin;
+* :func:`agreement`: max and RMS difference of position and of each Euler angle, plant against
+  plant, over the time both runs flew;
+* :func:`open_loop`: the same input sequence from hover on the three plants, for manoeuvres of
+  growing amplitude; the paper's model takes the Euler rates for the body rates (eq. 9), so
+  its error grows with the attitude rates; :func:`threshold` finds the amplitude at which it
+  passes 1 cm and 1 degree;
+* :func:`validate`: all of it, with figures and tables, into an output folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from birotor.conventions import Actuators, StateIndex
+from birotor.plants import PLANT_NAMES, make_plant
+from birotor.vehicle import Vehicle
+
+#: Euler angle columns of the 12-state (eq. 36 order).
+EULER = (StateIndex.PHI, StateIndex.THETA, StateIndex.PSI)
+POSITION = (StateIndex.X, StateIndex.Y, StateIndex.Z)
+#: Pairs compared in the agreement table.
+PAIRS = (("paper", "rigid"), ("paper", "mujoco"), ("rigid", "mujoco"))
+#: Default amplitudes of the open-loop study (relative rotor-speed and absolute tilt, rad).
+AMPLITUDES = tuple(float(a) for a in np.geomspace(1e-4, 0.3, 13))
+#: Progress steps of :func:`validate`: per case, a run per plant and the figures; the open loop
+#: per plant.
+STEPS = 2 * (len(PLANT_NAMES) + 1) + len(PLANT_NAMES)
+#: Error limits whose crossing the open-loop study reports.
+LIMITS = {"position": 0.01, "angle": math.radians(1.0)}
+
+
+def cosim_spec(vehicle: Vehicle | None = None, plant: str = "paper", duration: float = 50.0,
+               log_every: int = 10, name: str = "validate") -> Any:
+    """The resolved run of the co-simulation scenario (section 5.2): CBFL, Table 3 gains (the
+    CBFL defaults), circle of eq. (89) at 3 m, from rest at the origin, 1 kHz."""
+    from birotor.experiment import resolve
+
+    sections: dict[str, Any] = {
+        "plant": {"name": plant}, "controller": {"name": "cbfl"},
+        "trajectory": {"kind": "circle", "height": 3.0},
+        "sim": {"duration": duration, "log_every": log_every},
+    }
+    spec = resolve(sections, source=name)
+    if vehicle is not None:
+        from birotor.controllers import make_controller
+
+        ctrl = make_controller("cbfl", vehicle, None, spec.sim.dt, name)
+        spec = dataclasses.replace(spec, vehicle=vehicle, controller=ctrl, vehicle_file=None,
+                                   plant=make_plant(plant, vehicle, None, name))
+        spec.the_plant.check(spec.sim.dt, spec.sim.substeps, name)
+    return spec
+
+
+def cosim(vehicle: Vehicle | None = None, plants: tuple[str, ...] = PLANT_NAMES,
+          duration: float = 50.0, log_every: int = 10,
+          tick: Callable[[str], None] | None = None) -> dict[str, tuple[Any, Any]]:
+    """Fly the co-simulation scenario against each plant: ``plant -> (RunSpec, Result)``."""
+    from birotor.experiment import run
+
+    out = {}
+    for p in plants:
+        spec = cosim_spec(vehicle, p, duration, log_every)
+        out[p] = (spec, run(spec)[0])
+        if tick:
+            tick(f"co-simulation on the {p} plant")
+    return out
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
+
+
+def agreement(runs: dict[str, Any]) -> list[dict[str, Any]]:
+    """Max and RMS difference, plant against plant, over the rows both runs flew (``runs``:
+    plant -> Result on the same time grid).  Position: the distance ``|p_a - p_b|`` (m);
+    angles: ``|phi_a - phi_b|`` etc. (rad)."""
+    rows = []
+    for a, b in PAIRS:
+        if a not in runs or b not in runs:
+            continue
+        ra, rb = runs[a], runs[b]
+        m = ra.valid & rb.valid
+        d = ra.state[m] - rb.state[m]
+        dist = np.sqrt(np.sum(d[:, list(POSITION)] ** 2, axis=1))
+        row: dict[str, Any] = {"pair": f"{a} vs {b}", "common_time_s": float(ra.t[m][-1]) if m.any() else 0.0,
+                               "position_max_m": float(dist.max()) if dist.size else math.nan,
+                               "position_rms_m": _rms(dist)}
+        for i, n in zip(EULER, ("phi", "theta", "psi"), strict=True):
+            row[f"{n}_max_rad"] = float(np.abs(d[:, i]).max()) if d.size else math.nan
+            row[f"{n}_rms_rad"] = _rms(d[:, i])
+        rows.append(row)
+    return rows
+
+
+# -- open loop ---------------------------------------------------------------------------------
+
+def manoeuvre(vehicle: Vehicle, amplitude: float, duration: float = 1.0, dt: float = 1e-3) -> np.ndarray:
+    """The open-loop input sequence ``(n, 4)`` from hover: rotor speeds
+    ``omega_0 (1 +- a sin 7t)`` (a roll and yaw torque), tilts ``tau_0 + a sin 3t`` and
+    ``tau_0 - a sin 5t`` (pitch, yaw and forward force), held per period ``dt``; ``omega_0`` and
+    ``tau_0`` are the hover speed and tilt (``Vehicle.hover_rotor_speed``, ``hover_tilt``)."""
+    t = np.arange(int(round(duration / dt))) * dt
+    w0, t0 = float(vehicle.hover_rotor_speed), float(vehicle.hover_tilt)
+    s7 = amplitude * np.sin(7.0 * t)
+    return np.stack([w0 * (1 + s7), w0 * (1 - s7), t0 + amplitude * np.sin(3.0 * t),
+                     t0 - amplitude * np.sin(5.0 * t)], -1)
+
+
+def hover_state(vehicle: Vehicle) -> np.ndarray:
+    """The hover of ``vehicle``: at rest at the origin, pitched by ``Vehicle.hover_pitch``."""
+    x0 = np.zeros(12)
+    x0[StateIndex.THETA] = float(vehicle.hover_pitch)
+    return x0
+
+
+def fly_open_loop(plant_name: str, vehicle: Vehicle, acts: np.ndarray, dt: float = 1e-3,
+                  x0: np.ndarray | None = None) -> np.ndarray:
+    """Fly ``acts`` (``(n, 4)``, or ``(k, n, 4)`` for ``k`` sequences) open loop from ``x0``
+    (default: hover) on a plant; the observed 12 states after each period, ``(..., n, 12)``."""
+    from birotor.conventions import state_from_array
+    from birotor.sim import float64
+
+    plant = make_plant(plant_name, vehicle)
+    plant.check(dt, 1, "open loop")
+    x0 = hover_state(vehicle) if x0 is None else np.asarray(x0, dtype=float)
+
+    def one(seq: jax.Array) -> jax.Array:
+        def body(ps: Any, a: jax.Array) -> tuple[Any, jax.Array]:
+            ps = plant.step(ps, Actuators(*(a[i] for i in range(4))), 0.0, dt, 1)
+            return ps, jnp.stack(plant.observe(ps))
+        return jax.lax.scan(body, plant.init(state_from_array(jnp.asarray(x0))), seq)[1]
+
+    with float64():
+        a = jnp.asarray(np.asarray(acts, dtype=float))
+        f = jax.jit(jax.vmap(one) if a.ndim == 3 else one)
+        return np.asarray(f(a))
+
+
+def open_loop(vehicle: Vehicle, amplitudes: tuple[float, ...] = AMPLITUDES, duration: float = 1.0,
+              dt: float = 1e-3, plants: tuple[str, ...] = PLANT_NAMES,
+              tick: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The open-loop study: each amplitude's manoeuvre (:func:`manoeuvre`) on each plant.
+
+    Returns per amplitude the largest body rate reached (rad/s, of the rigid body), and per pair
+    of plants the largest position distance (m) and Euler-angle difference (rad) over the
+    flight; plus the amplitudes at which the paper model's error passes :data:`LIMITS`."""
+    amps = np.asarray(amplitudes, dtype=float)
+    acts = np.stack([manoeuvre(vehicle, a, duration, dt) for a in amps])
+    states = {}
+    for p in plants:
+        states[p] = fly_open_loop(p, vehicle, acts, dt)
+        if tick:
+            tick(f"open loop on the {p} plant")
+    ref = "rigid" if "rigid" in states else plants[0]
+    rates = np.abs(states[ref][..., [StateIndex.PHI_DOT, StateIndex.THETA_DOT, StateIndex.PSI_DOT]])
+    out: dict[str, Any] = {"amplitude": amps, "max_euler_rate_rad_s": rates.max(axis=(1, 2)),
+                           "duration_s": duration, "dt_s": dt, "pairs": {}}
+    for a, b in PAIRS:
+        if a in states and b in states:
+            d = states[a] - states[b]
+            pos = np.sqrt(np.sum(d[..., list(POSITION)] ** 2, axis=-1)).max(axis=1)
+            ang = np.abs(d[..., list(EULER)]).max(axis=(1, 2))
+            out["pairs"][f"{a} vs {b}"] = {"position_m": pos, "angle_rad": ang}
+    model = out["pairs"].get("paper vs rigid")
+    if model is not None:
+        lim = {"position": threshold(amps, model["position_m"], LIMITS["position"]),
+               "angle": threshold(amps, model["angle_rad"], LIMITS["angle"])}
+        out["paper_model_limit"] = lim
+        # the attitude rate reached at those amplitudes (log-log interpolation)
+        out["paper_model_limit_rate_rad_s"] = {
+            k: (None if a is None else float(np.exp(np.interp(np.log(a), np.log(amps),
+                                                               np.log(out["max_euler_rate_rad_s"])))))
+            for k, a in lim.items()}
+    return out
+
+
+def threshold(amplitudes: np.ndarray, errors: np.ndarray, limit: float) -> float | None:
+    """The amplitude at which ``errors`` first passes ``limit`` (log-log interpolation between
+    the two amplitudes around the crossing), or ``None`` if it never does."""
+    a, e = np.asarray(amplitudes, dtype=float), np.asarray(errors, dtype=float)
+    above = np.flatnonzero(e >= limit)
+    if not above.size:
+        return None
+    i = int(above[0])
+    if i == 0:
+        return float(a[0])
+    la, le = np.log(a[i - 1:i + 1]), np.log(np.maximum(e[i - 1:i + 1], 1e-300))
+    return float(np.exp(la[0] + (math.log(limit) - le[0]) * (la[1] - la[0]) / (le[1] - le[0])))
+
+
+# -- the whole study ---------------------------------------------------------------------------
+
+def level_variant(vehicle: Vehicle) -> Vehicle:
+    """The vehicle with ``xc = 0``: it hovers level, where eq. (9) holds to first order."""
+    return dataclasses.replace(vehicle, xc=0.0, name=f"{vehicle.name} (xc = 0)")
+
+
+def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
+             progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the whole validation into ``out``: co-simulation figures and agreement table for the
+    vehicle and for its level-hover variant, the open-loop study, ``validation.json`` and
+    ``validation.md``.  Returns the summary (also in ``validation.json``)."""
+    from birotor.experiment import dump_json, write_outputs
+    from birotor.files import atomic_write_text
+    from birotor.report import validation_figures as vf
+    from birotor.vehicle import load_vehicle
+
+    t0 = time.perf_counter()
+    v = load_vehicle() if vehicle is None else vehicle
+    tick = progress or (lambda _msg: None)
+    cases = {"paper-vehicle": v, "level-hover": level_variant(v)}
+    summary: dict[str, Any] = {"vehicle": v.name, "duration_s": duration, "cases": {}}
+    for case, veh in cases.items():
+        runs = cosim(veh, duration=duration, tick=tick)
+        res = {p: r for p, (_, r) in runs.items()}
+        for p, (spec, r) in runs.items():
+            write_outputs(out / "runs" / f"{case}-{p}", spec, r, {}, ["birotor", "validate"])
+        summary["cases"][case] = {
+            "vehicle": veh.name,
+            "runs": {p: {"status": str(r.status_enum()), "reason": r.reason(),
+                         "end_time_s": float(r.end_time),
+                         "rms_position_error_m": float(r.metrics["rms_position_error"])}
+                     for p, r in res.items()},
+            "agreement": agreement(res),
+        }
+        vf.save_cosim_figures(res, out / "figures", case, veh.name)
+        tick(f"figures of {case}")
+    ol = open_loop(v, tick=tick)
+    vf.save_open_loop_figure(ol, out / "figures")
+    summary["open_loop"] = _jsonable(ol)
+    summary["elapsed_s"] = time.perf_counter() - t0
+    atomic_write_text(out / "validation.json", dump_json(summary))
+    atomic_write_text(out / "validation.md", markdown(summary))
+    return summary
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items()}
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return o
+
+
+def _fmt(x: Any, unit: str = "") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return f"{x:.3g}{unit}"
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """The validation summary as Markdown tables (``validation.md``)."""
+    lines = [f"# Validation of the model of {summary['vehicle']}", ""]
+    for c in summary["cases"].values():
+        lines += [f"## Co-simulation, eq. (89), CBFL: {c['vehicle']}", "",
+                  "| plant | status | ended at (s) | RMS tracking error (m) | reason |",
+                  "|---|---|---|---|---|"]
+        for p, r in c["runs"].items():
+            lines.append(f"| {p} | {r['status']} | {r['end_time_s']:.3f} | "
+                         f"{r['rms_position_error_m']:.4g} | {r['reason']} |")
+        lines += ["", "| pair | over (s) | position max (m) | position RMS (m) | phi max (rad) | "
+                  "theta max (rad) | psi max (rad) |", "|---|---|---|---|---|---|---|"]
+        for a in c["agreement"]:
+            lines.append(f"| {a['pair']} | {a['common_time_s']:.3f} | {_fmt(a['position_max_m'])} | "
+                         f"{_fmt(a['position_rms_m'])} | {_fmt(a['phi_max_rad'])} | "
+                         f"{_fmt(a['theta_max_rad'])} | {_fmt(a['psi_max_rad'])} |")
+        lines.append("")
+    ol = summary["open_loop"]
+    lines += [f"## Open loop from hover, {ol['duration_s']:g} s", "",
+              "| amplitude | max Euler rate (rad/s) | " + " | ".join(
+                  f"{k}: position (m) | {k}: angle (rad)" for k in ol["pairs"]) + " |",
+              "|---|---|" + "---|---|" * len(ol["pairs"])]
+    for i, a in enumerate(ol["amplitude"]):
+        cells = [f"{a:.3g}", f"{ol['max_euler_rate_rad_s'][i]:.3g}"]
+        for k in ol["pairs"]:
+            cells += [_fmt(ol["pairs"][k]["position_m"][i]), _fmt(ol["pairs"][k]["angle_rad"][i])]
+        lines.append("| " + " | ".join(cells) + " |")
+    lim = ol.get("paper_model_limit", {})
+    rate = ol.get("paper_model_limit_rate_rad_s", {})
+    lines += ["", f"The paper's model passes 1 cm at amplitude {_fmt(lim.get('position'))} (Euler rates up "
+              f"to {_fmt(rate.get('position'))} rad/s) and 1 degree at amplitude {_fmt(lim.get('angle'))} "
+              f"(rates up to {_fmt(rate.get('angle'))} rad/s).", ""]
+    return "\n".join(lines)

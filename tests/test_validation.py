@@ -1,0 +1,159 @@
+"""birotor validate: the paper's model against the exact rigid body and MuJoCo (the paper's
+ADAMS co-simulation, section 5.1-5.2, eq. 89), the MuJoCo plant in the closed loop, --plant."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+import birotor
+from birotor.cli import main
+from birotor.config import ConfigError
+from birotor.plants import make_plant
+from birotor.references import make_reference
+from birotor.sim import SimConfig, Status, simulate
+from birotor.validation import (
+    agreement,
+    cosim,
+    fly_open_loop,
+    level_variant,
+    manoeuvre,
+    open_loop,
+    threshold,
+)
+
+
+@pytest.fixture(scope="module")
+def level_runs(vehicle):
+    return {p: r for p, (_, r) in cosim(level_variant(vehicle), duration=10.0).items()}
+
+
+def test_eq89_cosim_cbfl_tracks_on_all_three_plants(level_runs):
+    """CBFL with Table 3's gains tracks eq. (89) on the paper's model, the exact rigid body and
+    MuJoCo, for the vehicle with a level hover (xc = 0): 10 m off at t = 0, within 5 cm at 10 s."""
+    for p, r in level_runs.items():
+        assert r.status_enum() == Status.OK, (p, r.reason())
+        assert float(r.metrics["final_position_error"]) < 0.05, p
+
+
+def test_eq89_cosim_rigid_and_mujoco_agree_within_1e4_m_over_10_s(level_runs):
+    """The issue's closed-loop figure: two independent implementations of the exact dynamics
+    (our quaternion RK4, MuJoCo's multibody RK4) within 1e-4 m over 10 s of CBFL."""
+    rows = {r["pair"]: r for r in agreement(level_runs)}
+    rm = rows["rigid vs mujoco"]
+    assert rm["common_time_s"] > 9.9
+    assert rm["position_max_m"] < 1e-4 and max(rm["phi_max_rad"], rm["theta_max_rad"],
+                                                 rm["psi_max_rad"]) < 1e-4
+    # the paper's model is close but measurably different (eq. 9)
+    assert 1e-3 < rows["paper vs rigid"]["position_max_m"] < 0.5
+
+
+def test_eq89_cosim_table1_vehicle_fails_on_the_exact_plants(vehicle):
+    """Table 1's vehicle hovers pitched by 14 deg (xc/zc): with the exact rigid body, CBFL's
+    outer loop demands a downward thrust at the same step on both exact plants (the finding of
+    docs/validation.md); on the paper's own model it flies."""
+    runs = {p: r for p, (_, r) in cosim(vehicle, duration=2.0).items()}
+    assert runs["paper"].status_enum() == Status.OK
+    for p in ("rigid", "mujoco"):
+        assert runs[p].status_enum() == Status.SINGULAR, runs[p].reason()
+        assert "u_z" in runs[p].reason()
+    assert float(runs["rigid"].end_time) == float(runs["mujoco"].end_time)
+
+
+def test_open_loop_rigid_and_mujoco_agree_within_1e6_m_over_1_s(vehicle):
+    """The same inputs from hover for 1 s: the rigid plant and MuJoCo within 1e-6 m and 1e-6 rad
+    (MuJoCo's RK4 integrates the quaternion on the manifold, ours renormalises: both 4th order,
+    the rest is round-off and the propellers' 1e-6 m of mass)."""
+    acts = np.stack([manoeuvre(vehicle, a) for a in (1e-3, 1e-2, 5e-2)])
+    a = fly_open_loop("rigid", vehicle, acts)
+    b = fly_open_loop("mujoco", vehicle, acts)
+    d = np.abs(a - b)
+    assert d[..., [0, 2, 4]].max() < 1e-6 and d[..., [6, 8, 10]].max() < 1e-6
+
+
+def test_open_loop_paper_model_error_grows_with_the_rates(vehicle):
+    """Near hover the paper's model agrees with the exact plants; its error grows with the
+    manoeuvre (eq. 9 takes Euler rates for body rates) and passes 1 cm and 1 degree."""
+    ol = open_loop(vehicle, amplitudes=(1e-4, 1e-3, 1e-2, 1e-1), plants=("paper", "rigid"))
+    e = ol["pairs"]["paper vs rigid"]["position_m"]
+    assert np.all(np.diff(e) > 0) and e[0] < 1e-3 and e[-1] > 0.1
+    assert np.all(np.diff(ol["max_euler_rate_rad_s"]) > 0)
+    lim = ol["paper_model_limit"]
+    assert 1e-3 < lim["position"] < 1e-2 and 1e-3 < lim["angle"] < 1e-1
+
+
+def test_threshold_interpolates_the_first_crossing():
+    a = np.array([1e-3, 1e-2, 1e-1])
+    assert threshold(a, np.array([1e-4, 1e-2, 1.0]), 1e-3) == pytest.approx(10 ** -2.5)
+    assert threshold(a, np.array([1e-4, 1e-3, 1e-2]), 1.0) is None
+    assert threshold(a, np.array([2.0, 3.0, 4.0]), 1.0) == 1e-3
+
+
+def test_mujoco_run_that_goes_unstable_reports_a_status(vehicle):
+    """A rate MuJoCo cannot integrate ends the run with status fault and MuJoCo's warning as its
+    reason, keeping what was computed; never a crash."""
+    c = birotor.make_controller("cbfl", vehicle, dt=1e-3)
+    x0 = np.zeros(12)
+    x0[11] = 5e8  # psi_dot
+    cfg = SimConfig(duration=0.05, max_rate=1e9, max_speed=1e9)
+    res = simulate(c, make_reference("hover", {"z": 1.0}), cfg, make_plant("mujoco", vehicle), x0)
+    assert res.status_enum().failed
+    assert res.status_enum() in (Status.FAULT, Status.NAN, Status.DIVERGED, Status.SINGULAR)
+    if res.status_enum() == Status.FAULT:
+        assert "MuJoCo" in res.reason()
+    assert np.all(np.isfinite(res.final_state))
+
+
+def test_mujoco_refuses_a_vehicle_it_cannot_build(tmp_path, capsys, vehicle):
+    """Jr so large that the airframe left after the two rotors breaks the triangle inequality:
+    one line naming the vehicle file and the values, exit 2, before anything is compiled."""
+    text = (birotor.vehicle.resources.files("birotor") / "data" / "paper_table1.toml").read_text()
+    bad = tmp_path / "heavy_rotors.toml"
+    bad.write_text(text.replace("Jr = 4.021e-4", "Jr = 3e-3"))
+    code = main(["simulate", "--plant", "mujoco", "--vehicle", str(bad), "--duration", "0.01",
+                 "--dry-run"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert "heavy_rotors.toml" in err and "Jr" in err
+    with pytest.raises(ConfigError):
+        simulate(birotor.make_controller("cbfl", vehicle), make_reference("hover", {}),
+                 SimConfig(duration=0.01), make_plant("mujoco", dataclasses.replace(vehicle, Jr=3e-3)))
+
+
+@pytest.mark.parametrize("plant", ["rigid", "mujoco"])
+def test_simulate_plant_flag_records_plant_and_reruns_bit_identical(tmp_path, plant):
+    out = tmp_path / "a"
+    assert main(["simulate", "--plant", plant, "--trajectory", "circle", "--duration", "0.3",
+                 "--out", str(out), "--quiet"]) == 0
+    info = json.loads((out / "run.json").read_text())
+    assert info["config"]["plant"]["name"] == plant
+    assert info["versions"]["mujoco"] == birotor.plants.mjcf.mujoco_version()
+    if plant == "mujoco":
+        assert info["config"]["plant"]["mujoco"] == info["versions"]["mujoco"]
+    assert main(["simulate", "--config", str(out / "run.json"), "--out", str(tmp_path / "b"),
+                 "--quiet"]) == 0
+    assert (out / "timeseries.csv").read_bytes() == (tmp_path / "b" / "timeseries.csv").read_bytes()
+
+
+def test_plant_errors_are_one_line(capsys):
+    assert main(["simulate", "--plant", "mujco", "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "did you mean 'mujoco'" in err
+    assert main(["simulate", "--set", "plant.tilt_rate_torque=1", "--plant", "rigid", "--dry-run"]) == 2
+    assert "true or false" in capsys.readouterr().err
+
+
+def test_validate_command_writes_figures_and_tables(tmp_path):
+    out = tmp_path / "val"
+    assert main(["validate", "--out", str(out), "--duration", "0.5", "--quiet"]) == 0
+    summary = json.loads((out / "validation.json").read_text())
+    assert set(summary["cases"]) == {"paper-vehicle", "level-hover"}
+    for stem in ("paper-vehicle-path3d", "level-hover-euler", "level-hover-errors", "open-loop"):
+        assert (out / "figures" / f"{stem}.png").stat().st_size > 10_000
+    md = (out / "validation.md").read_text()
+    assert "rigid vs mujoco" in md and "passes 1 cm" in md
+    assert math.isfinite(summary["open_loop"]["paper_model_limit"]["position"])
