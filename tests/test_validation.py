@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import birotor
 from birotor.cli import main
@@ -157,3 +159,31 @@ def test_validate_command_writes_figures_and_tables(tmp_path):
     md = (out / "validation.md").read_text()
     assert "rigid vs mujoco" in md and "passes 1 cm" in md
     assert math.isfinite(summary["open_loop"]["paper_model_limit"]["position"])
+
+
+@settings(max_examples=60, derandomize=True, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.one_of(
+    st.sampled_from([["--duration", "1"], ["--duration", "0"], ["--duration", "-1"], ["--duration", "nan"],
+                     ["--duration", "1e400"], ["--duration", "inf"], ["--duration", "4000"],
+                     ["--vehicle", "/nonexistent.toml"], ["--vehicle", "/"], ["--vehicle", ""],
+                     ["--out", ""], ["--out", "/dev/null/x"], ["--quiet"], ["--bogus"], ["--duration"]]),
+    st.lists(st.text(max_size=8), max_size=2)), max_size=4).map(lambda ps: [x for p in ps for x in p]))
+def test_fuzz_validate_argv_is_checked_before_anything_runs(capsys, monkeypatch, argv):
+    """Bad flags of birotor validate: exit 2 with one line, before any simulation (validate
+    itself is replaced by a sentinel, so a valid command line is only parsed and checked)."""
+    import birotor.validation
+
+    ran = []
+    monkeypatch.setattr(birotor.validation, "validate", lambda *a, **k: ran.append(a) or {
+        "vehicle": "v", "elapsed_s": 0.0, "cases": {}, "open_loop": {}})
+    try:
+        code = main(["validate", *argv, "--quiet"] if "--out" in argv else
+                    ["validate", *argv, "--out", "/tmp/birotor-fuzz-validate", "--quiet"])
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    err = capsys.readouterr().err.strip()
+    assert code in (0, 2), (argv, code, err)
+    if code == 2:
+        assert len(err.splitlines()) == 1 and err.startswith("birotor: error:"), err
+        assert not ran

@@ -8,6 +8,7 @@ from importlib.metadata import PackageNotFoundError, version
 from birotor.config import ConfigError
 from birotor.controllers import CONTROLLERS, AbstractController, make_controller, register
 from birotor.conventions import Actuators, Inputs, State, StateIndex
+from birotor.plants import PLANTS, AbstractPlant, make_plant, register_plant
 from birotor.references import (
     Circle,
     FigureEight,
@@ -27,9 +28,10 @@ except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0"
 
 __all__ = [
-    "Actuators", "AbstractController", "CONTROLLERS", "Circle", "ConfigError", "FigureEight",
+    "Actuators", "AbstractController", "AbstractPlant", "CONTROLLERS", "Circle", "ConfigError", "FigureEight",
     "Hover", "Inputs", "Paraboloid", "Result", "SimConfig", "State", "StateIndex", "Status",
     "Vehicle", "Waypoints", "load_vehicle", "load_waypoints", "make_controller",
-    "make_reference", "paper_vehicle", "register", "simulate", "simulate_batch",
+    "make_plant", "make_reference", "paper_vehicle", "PLANTS", "register", "register_plant",
+    "simulate", "simulate_batch",
     "stack_vehicles", "waypoints_from_arrays", "__version__",
 ]

@@ -16,6 +16,14 @@ Frames
   sign of the vertical offset that makes eq. 22 hold, see ``docs/errata.md``).  Rotor 1 spins
   about ``+z_T1``, rotor 2 about ``-z_T2``.
 
+Attitude of the exact plants
+----------------------------
+The plants ``rigid`` and ``mujoco`` carry the attitude as a unit quaternion ``(w, x, y, z)``
+(scalar first, as MuJoCo) rotating body vectors into G, ``R(q) = R_B^G`` above, and the body
+angular velocity ``(p, q, r)`` in B.  They hand the controller the 12 states below: the Z-Y-X
+Euler angles of ``q`` (with a continuous yaw) and the Euler rates from ``(p, q, r)``
+(:mod:`birotor.attitude`, which implements the conversions once).
+
 Model assumption (eq. 9)
 ------------------------
 The body angular velocity is taken equal to the Euler-angle rates,
