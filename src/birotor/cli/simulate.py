@@ -100,7 +100,8 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
         m = res.metrics
         end = float(res.end_time)
         how = f"{st}: {res.reason()}" if st.failed else f"{st} at t={end:g} s ({res.reason()})"
-        print(f"{spec.controller_name} on {spec.trajectory.kind} ({spec.the_plant.name} plant): {how}; "
+        plant = "" if spec.the_plant.name == "paper" else f" ({spec.the_plant.name} plant)"
+        print(f"{spec.controller_name} on {spec.trajectory.kind}{plant}: {how}; "
               f"int_e_sq={float(m['int_e_sq']):.6g}, final error {float(m['final_position_error']):.3g} m "
               f"-> {out}",
               file=sys.stderr if st.failed else sys.stdout)
