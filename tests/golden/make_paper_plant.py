@@ -3,7 +3,10 @@
 The file was written by the simulator of commit 1076c02 (before the plant interface existed);
 ``tests/test_plants.py::test_paper_plant_bit_identical_to_previous_simulator`` checks that the
 paper plant through :class:`~birotor.plants.AbstractPlant` still gives these bits.  Rerun only
-to move the reference deliberately:  ``python tests/golden/make_paper_plant.py``.
+to move the reference deliberately, with the source tree of the reference commit first on the
+path (``git worktree add /tmp/base 1076c02``)::
+
+    PYTHONPATH=/tmp/base/src python tests/golden/make_paper_plant.py
 """
 
 from __future__ import annotations
@@ -18,6 +21,25 @@ from birotor.references import make_reference
 from birotor.sim import SimConfig, simulate, simulate_batch, stack_vehicles
 
 CASES = ("single", "substeps", "batch", "failed")
+#: CPU features that change the code XLA generates (and so the last bits of results).
+CPU_FEATURES = ("fma", "avx", "avx2", "avx512f", "avx512dq", "avx512vl", "avx512bw")
+
+
+def cpu_signature() -> str:
+    """The XLA-relevant CPU features of this machine and the jaxlib version, as one string."""
+    import platform
+    from importlib.metadata import version
+
+    flags: set[str] = set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    have = [f for f in CPU_FEATURES if f in flags]
+    return f"{platform.machine()} {' '.join(have)} jaxlib {version('jaxlib')}"
 
 
 def cases():
@@ -54,6 +76,7 @@ def main() -> None:
     for name, fn in cases():
         for k, a in arrays(fn()).items():
             data[f"{name}/{k}"] = a
+    data["cpu_signature"] = np.asarray(cpu_signature())
     np.savez_compressed(Path(__file__).with_name("paper_plant.npz"), **data)
 
 
