@@ -242,3 +242,22 @@ def test_atomic_path_leaves_nothing_on_error(tmp_path):
         tmp.write_text("half")
         raise KeyboardInterrupt
     assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]
+
+
+def test_reproduce_validation_and_animation_items(short_flights, tmp_path):
+    """The validation (section 5.1-5.2 with MuJoCo instead of ADAMS) and the animation are items
+    of the reproduction: their files are in the manifest and the report embeds them."""
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--only", "validation,animation", "--out", str(out), "--quiet"]) == 0
+    man = _check_manifest(out, ["validation", "animation"])
+    assert {"animation.mp4", "validation/validation.json", "validation/figures/open-loop.png",
+            "validation/runs/paper-vehicle-mujoco/run.json", "runs/circle-strict-cbfl/run.json"} \
+        <= man["listed"]
+    html = (out / "report.html").read_text()
+    assert "id=validation" in html and "data:video/mp4;base64," in html
+    assert "rigid vs mujoco" in html and "passes 1 cm" in html
+    rep = json.loads((out / "reproduce.json").read_text())
+    assert rep["animation"]["frames"] == int(0.3 * 20 / 5) + 1
+    # a later generation without them removes them
+    assert main(["reproduce", "--only", "fig7", "--out", str(out), "--quiet"]) == 0
+    assert not (out / "validation").exists() and not (out / "animation.mp4").exists()

@@ -151,6 +151,71 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
     return par
 
 
+def _figure(png: Path, alt: str, caption: str) -> str:
+    data = base64.b64encode(png.read_bytes()).decode("ascii")
+    return (f'<figure><img alt="{_esc(alt)}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{_esc(caption)}</figcaption></figure>")
+
+
+def _validation_html(v: dict[str, Any], folder: Path) -> str:
+    """The validation section (``birotor validate``'s summary and figures from ``folder``)."""
+    parts = ["<h2 id=validation>Validation: the model against an exact rigid body and MuJoCo</h2>",
+             "<p>The paper validated its model by co-simulating CBFL with an ADAMS multibody model "
+             "(section 5.1-5.2, eq. 89, Fig. 7-9). Here the same scenario flies against three plants: "
+             "the paper's model (eq. 29, which takes Euler rates for body rates, eq. 9), an exact rigid "
+             "body (unit quaternion, body rates) and MuJoCo (a model generated from the vehicle, "
+             "rotors spinning as bodies). Details: <code>docs/validation.md</code>.</p>"]
+    for case, c in v["cases"].items():
+        parts.append(f"<h3>Co-simulation of eq. (89): {_esc(c['vehicle'])}</h3><table><tr><th>plant"
+                     "</th><th>status</th><th>ended at (s)</th><th>RMS error (m)</th><th>reason</th></tr>")
+        for p, r in c["runs"].items():
+            cls = "fail" if r["status"] not in ("ok", "saturated") else "ok"
+            parts.append(f"<tr><td>{_esc(p)}</td><td class={cls}>{_esc(r['status'])}</td>"
+                         f"<td>{_num(r['end_time_s'], '.3f')}</td>"
+                         f"<td>{_num(r['rms_position_error_m'], '.4g')}</td>"
+                         f"<td style='text-align:left'>{_esc(r['reason'])}</td></tr>")
+        parts.append("</table><table><tr><th>pair</th><th>over (s)</th><th>position max (m)</th>"
+                     "<th>position RMS (m)</th><th>φ max (rad)</th><th>θ max (rad)</th>"
+                     "<th>ψ max (rad)</th></tr>")
+        for a in c["agreement"]:
+            parts.append(f"<tr><td>{_esc(a['pair'])}</td><td>{_num(a['common_time_s'], '.3f')}</td>"
+                         + "".join(f"<td>{_num(a[k], '.3g')}</td>" for k in (
+                             "position_max_m", "position_rms_m", "phi_max_rad", "theta_max_rad",
+                             "psi_max_rad")) + "</tr>")
+        parts.append("</table>")
+        png = folder / "figures" / f"{case}-euler.png"
+        if png.is_file():
+            parts.append(_figure(png, f"Euler angles, {case}", f"Co-simulation of eq. (89), CBFL, "
+                                 f"{c['vehicle']}: Euler angles on the three plants (file "
+                                 f"validation/figures/{case}-euler.png; paths and errors beside it)."))
+    ol = v.get("open_loop", {})
+    lim, rate = ol.get("paper_model_limit", {}), ol.get("paper_model_limit_rate_rad_s", {})
+    if lim:
+        parts.append(f"<h3>Open loop: where eq. (9) stops holding</h3><p>The same inputs from hover "
+                     f"({_num(ol.get('duration_s'), 'g')} s) on the three plants, for manoeuvres of "
+                     f"growing amplitude. The paper's model passes 1 cm at amplitude "
+                     f"{_num(lim.get('position'), '.3g')} (Euler rates up to "
+                     f"{_num(rate.get('position'), '.3g')} "
+                     f"rad/s) and 1° at amplitude {_num(lim.get('angle'), '.3g')} (rates up to "
+                     f"{_num(rate.get('angle'), '.3g')} rad/s); the exact rigid body and MuJoCo agree to "
+                     "about 1e-6 m.</p>")
+        png = folder / "figures" / "open-loop.png"
+        if png.is_file():
+            parts.append(_figure(png, "open-loop study", "Largest position and Euler-angle difference "
+                                 "between the plants against the amplitude of the manoeuvre (file "
+                                 "validation/figures/open-loop.png)."))
+    return "".join(parts)
+
+
+def _animation_html(a: dict[str, Any], out: Path) -> str:
+    data = base64.b64encode((out / a["file"]).read_bytes()).decode("ascii")
+    return ("<h2 id=animation>Animation</h2><p>CBFL on the circle of eq. (90), run "
+            f"<code>{_esc(a['run'])}</code>, {a['frames']} frames at {_num(a['fps'], 'g')} fps, "
+            f"{_num(a['speed'], 'g')}× real time (<code>birotor animate</code>; file "
+            f"{_esc(a['file'])}).</p><video controls muted loop playsinline style='max-width:100%' "
+            f"src=\"data:video/mp4;base64,{data}\"></video>")
+
+
 def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]] | None,
                  fig_files: dict[str, list[Path]], results: dict[Any, Any]) -> Path:
     """Write the report page; figures are embedded as base64 PNG (no external URL)."""
@@ -169,6 +234,10 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
                      "roll/pitch commands within 0.5 rad and u_z ≥ 0.2 m g; <i>diff</i>: (ours − paper)/"
                      "paper for runs that completed.</p>" + _table4_html(rows))
     parts.append("<h2>Runs</h2>" + _runs_html(summary))
+    if "validation" in summary:
+        parts.append(_validation_html(summary["validation"], path.parent / "validation"))
+    if "animation" in summary:
+        parts.append(_animation_html(summary["animation"], path.parent))
     if fig_files:
         parts.append("<h2>Figures</h2>")
         for it, files in fig_files.items():

@@ -45,4 +45,10 @@ ITEMS: dict[str, str] = {
     **{k: v[2] for k, v in FIGURES.items()},
     "table4": "Table 4 - integrals over the eq. (91) flight, ours beside the paper's "
               "(also with bounded commands)",
+    "validation": "Section 5.1-5.2 - the model validated as the paper did with ADAMS: co-simulation "
+                  "of eq. (89) on the paper's model, an exact rigid body and MuJoCo, and an open-loop "
+                  "study of where eq. (9) stops holding",
+    "animation": "Animation of CBFL on the circle of eq. (90) (MP4, embedded in the report)",
 }
+#: The run the animation shows, and how: (scenario, controller, frames per second, speed).
+ANIMATION = ("circle", "cbfl", 20.0, 5.0)

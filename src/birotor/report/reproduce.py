@@ -2,7 +2,9 @@
 
 Runs the scenarios of section 5 (from rest at the origin, 50 s at 1 kHz, the paper's gains),
 writes the figures (Fig. 7, 10-19) as PNG and SVG, Table 4 as ``table4.md``/``table4.csv`` with
-our values beside the paper's, every run's own output folder (``runs/``), and one
+our values beside the paper's, every run's own output folder (``runs/``), the validation of
+section 5.1-5.2 against an exact rigid body and MuJoCo (``validation/``, see
+:mod:`birotor.validation`), an animation of CBFL on eq. (90) (``animation.mp4``), and one
 self-contained ``report.html``.
 
 The output folder holds one *generation* of results at a time, described by ``manifest.json``:
@@ -10,8 +12,9 @@ The output folder holds one *generation* of results at a time, described by ``ma
 * At the start, ``manifest.json`` is (atomically) rewritten with ``"status": "incomplete"``,
   then the files of the previous generation are **removed** (we remove, we do not move aside):
   every file listed by the previous manifest, and every name a reproduction can write
-  (``report.html``, ``reproduce.json``, ``table4.*``, ``figures/<item>.*``, the
-  ``runs/<scenario>-<variant>-<controller>/`` folders and leftover temporary files).  Other
+  (``report.html``, ``reproduce.json``, ``table4.*``, ``animation.mp4``, ``figures/<item>.*``,
+  the ``runs/<scenario>-<variant>-<controller>/`` folders, ``validation/`` and leftover
+  temporary files).  Other
   files in the folder are left alone (and are not in the manifest).
 * Each file is written under a temporary name in its own folder and moved onto its name with
   ``os.replace``, so no file is ever seen half written (the ``runs/`` folders are written by
@@ -40,14 +43,16 @@ from birotor.experiment import (
     write_outputs,
 )
 from birotor.files import atomic_path, atomic_write_text
-from birotor.report.items import BOUNDED, CONTROLLERS, FIGURES, ITEMS, SCENARIOS
+from birotor.report.items import ANIMATION, BOUNDED, CONTROLLERS, FIGURES, ITEMS, SCENARIOS
 from birotor.sim import Result, simulate
 
 #: Length of every flight [s] (the paper's 50 s; tests shorten it).
 DURATION = 50.0
 MANIFEST = "manifest.json"
 #: Files of the top folder a reproduction writes (besides ``figures/`` and ``runs/``).
-TOP_FILES = ("report.html", "reproduce.json", "table4.md", "table4.csv")
+TOP_FILES = ("report.html", "reproduce.json", "table4.md", "table4.csv", "animation.mp4")
+#: The folder of the validation item (``birotor validate``'s outputs).
+VALIDATION_DIR = "validation"
 FIGURE_EXTS = ("png", "svg")
 
 
@@ -106,6 +111,8 @@ def begin_generation(out: Path, items: list[str]) -> None:
     for name in run_names():
         if (out / "runs" / name).is_dir():
             shutil.rmtree(out / "runs" / name)
+    if (out / VALIDATION_DIR).is_dir():
+        shutil.rmtree(out / VALIDATION_DIR)
     # folders left empty by an older generation (a listed file in a subfolder, runs/, figures/)
     for d in sorted({p.parent for p in doomed} | {out / "runs"}, key=lambda q: -len(q.parts)):
         if d != out and d.is_dir() and not any(d.iterdir()):
@@ -155,6 +162,10 @@ def needed_runs(items: list[str]) -> list[tuple[str, str, str]]:
         if it == "table4":
             new = [("paraboloid", "strict", c) for c in CONTROLLERS]
             new += [("paraboloid", "bounded", c) for c in CONTROLLERS]
+        elif it == "animation":
+            new = [(ANIMATION[0], "strict", ANIMATION[1])]
+        elif it == "validation":
+            new = []  # its own runs, in validation/runs/
         else:
             sc = FIGURES[it][0]
             new = [(sc, "strict", c) for c in SCENARIOS[sc][1]]
@@ -214,7 +225,10 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
     written: list[Path] = []
     todo = needed_runs(items)
     n_fig = sum(1 for it in items if it in FIGURES)
-    bar = Progress(len(todo) + n_fig + 1, progress)
+    from birotor.validation import STEPS as VALIDATION_STEPS
+
+    n_extra = ("animation" in items) + VALIDATION_STEPS * ("validation" in items)
+    bar = Progress(len(todo) + n_fig + n_extra + 1, progress)
     results: dict[tuple[str, str, str], tuple[RunSpec, Result]] = {}
     for sc, var, c in todo:
         bar.step(f"simulating {c} on {sc} ({var})")
@@ -239,6 +253,25 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
         written += fig_files[it]
         bar.advance(f"{it}")
 
+    extra: dict[str, Any] = {}
+    if "animation" in items:
+        from birotor.animate import animate_run
+
+        sc, c, fps, speed = ANIMATION
+        bar.step("animation")
+        info = animate_run(out / "runs" / f"{sc}-strict-{c}", out / "animation.mp4", fps=fps, speed=speed)
+        written.append(info.path)
+        extra["animation"] = {"file": info.path.relative_to(out).as_posix(), "frames": info.n_frames,
+                              "fps": info.fps, "speed": info.speed, "run": f"{sc}-strict-{c}"}
+        bar.advance("animation")
+    if "validation" in items:
+        from birotor.validation import validate
+
+        vdir = out / VALIDATION_DIR
+        vdir.mkdir(parents=True, exist_ok=True)
+        extra["validation"] = validate(vdir, duration=DURATION, progress=bar.advance)
+        written.append(vdir)
+
     summary_runs = {
         f"{sc}-{var}-{c}": {**status_dict(res), "metrics": {k: float(v) for k, v in res.metrics.items()}}
         for (sc, var, c), (_, res) in results.items()
@@ -255,7 +288,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
         "items": items, "runs": summary_runs, "versions": versions(),
         "configs": {f"{sc}-{var}-{c}": spec.to_dict() for (sc, var, c), (spec, _) in results.items()},
         "figures": {k: [p.relative_to(out).as_posix() for p in v] for k, v in fig_files.items()},
-        "elapsed_s": time.perf_counter() - t_start,
+        "elapsed_s": time.perf_counter() - t_start, **extra,
     }
     written.append(write_report(out / "report.html", summary, rows, fig_files, results))
     summary["elapsed_s"] = time.perf_counter() - t_start
