@@ -13,6 +13,11 @@ the simulator can ``jit``, ``scan`` and ``vmap`` it like the controllers:
   warning, gimbal lock); the run then ends with :attr:`~birotor.sim.Status.FAULT` and
   ``fault_reason(code)`` says why in one line.
 
+A plant whose step is an engine on the host (MuJoCo) sets ``host_step = True`` and splits its
+``step`` into ``host_inputs`` (traced), ``host_stepper`` (numpy) and ``host_outputs`` (traced),
+so that ``step(ps, act) == host_outputs(ps, stepper(host_inputs(ps, act)))``: the simulator then
+runs its time loop in Python around the engine instead of calling it from inside ``lax.scan``.
+
 The plant's wrench is not part of the interface: the virtual inputs logged per step are the
 forward map eq. (22) of the plant's vehicle (:attr:`birotor.dynamics.Wrench.inputs`).  Actuator
 dynamics (motor and servo lags) will live inside a plant's state; wind and noise will enter as
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import jax
@@ -44,6 +50,8 @@ class AbstractPlant(abc.ABC):
     vehicle: Vehicle
     #: whether gradients flow through ``step`` (MuJoCo's C engine: no)
     differentiable: ClassVar[bool] = True
+    #: whether the simulator steps the plant on the host (:meth:`host_stepper`), not in the scan
+    host_step: ClassVar[bool] = False
 
     @abc.abstractmethod
     def init(self, x0: State) -> Any:
@@ -56,6 +64,21 @@ class AbstractPlant(abc.ABC):
     @abc.abstractmethod
     def observe(self, ps: Any) -> State:
         """The 12 states of eq. (36) that the controller sees."""
+
+    def host_inputs(self, ps: Any, act: Actuators) -> Array:
+        """What the host engine needs for one step of one run: a float64 vector (traced)."""
+        raise NotImplementedError(f"the {self.name} plant is not stepped on the host")
+
+    def host_outputs(self, ps: Any, out: Array) -> Any:
+        """The next plant state from ``ps`` and the host engine's float64 vector (traced)."""
+        raise NotImplementedError(f"the {self.name} plant is not stepped on the host")
+
+    def host_stepper(self, dt: float, substeps: int) -> Callable[[Any, Any], Any]:
+        """The host engine for this plant (one vehicle per run of a batch): a function
+        ``(inputs (n, I), alive (n,) bool) -> outputs (n, O)`` on numpy float64 arrays, one row
+        per run, over one control period ``dt`` in ``substeps`` steps; a run that is not alive
+        (it ended) need not be stepped (its output is discarded)."""
+        raise NotImplementedError(f"the {self.name} plant is not stepped on the host")
 
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:  # noqa: B027
         """Refuse, before anything is compiled, a plant that cannot fly at this step

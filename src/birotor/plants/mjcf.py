@@ -82,6 +82,7 @@ reset is disabled, so a divergence is seen and not silently restarted from ``qpo
 from __future__ import annotations
 
 import copy
+import ctypes
 import dataclasses
 import functools
 import math
@@ -459,6 +460,18 @@ class _Views:
             self.tau = d.qfrc_applied[spin]  # the motor torques
             self.qacc_smooth = d.qacc_smooth[spin]
             self.inv_ss = self.sol[:, spin]  # (M^-1)_SS after mj_solveM(sol, unit)
+        # the dofs the motor torques depend on: the free joint's angular dofs and the spin dofs
+        # (M couples the spin dofs to nothing else: the total centre of mass is the free joint's
+        # origin and each propeller's is on its axis)
+        self.cols = slice(j + 3, j + 8)
+        self.passive = d.qfrc_passive[self.cols]
+        self.bias = d.qfrc_bias[self.cols]
+        self.actuator = d.qfrc_actuator[self.cols]
+        self.sol_cols = self.sol[:, self.cols]
+        #: the motor torques' gains ``(g_1 (3), g_2 (3), c_1, c_2)`` (:func:`_hold`); ``None``
+        #: until computed at the first stage after the tilts (or the state) were loaded
+        self.gain: tuple[float, ...] | None = None
+        self.data_address = int(d._address)
 
 
 _ACTIVE: list[_Views | None] = [None]  # the views of the engine now stepping (under _LOCK)
@@ -500,14 +513,51 @@ def _passive(m: mujoco.MjModel, d: mujoco.MjData) -> None:
         _FAILURES[0] += 1
 
 
-def _control(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-    """The motor torques that hold the rotor speeds: ``tau = -[(M^-1)_SS]^-1 (M^-1 f)_S``.
+def _hold(a: _Views, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    """The motor torques that hold the rotor speeds (``mjcb_control`` of the model of ``a``).
 
-    ``f = qfrc_smooth`` (passive, bias, actuator and applied forces without ``tau``), computed
-    here by MuJoCo's own ``mj_fwdActuation`` and ``mj_fwdAcceleration`` (MuJoCo repeats both
-    after the callback, with ``tau`` in ``qfrc_applied``); the spin accelerations then vanish to
-    rounding.
+    With the spin dofs' accelerations zero, the airframe's rows of ``M q'' = f + tau`` give
+    ``M_BB q''_B = f_B`` and the spin rows give the torques:
+
+    .. math:: \\tau = M_{SB} M_{BB}^{-1} f_B - f_S = G f, \\qquad
+              G = -\\left[(M^{-1})_{SS}\\right]^{-1} (M^{-1})_{S,:} = [M_{SB} M_{BB}^{-1}, -I],
+
+    with ``f = qfrc_passive - qfrc_bias + qfrc_actuator`` (``qfrc_smooth`` without ``tau``;
+    nothing else is applied).  ``M`` does not change while the tilts are held (in the free
+    joint's coordinates, linear in the world frame and angular in the body frame, it depends on
+    neither the attitude nor the spin angles: the total centre of mass is the joint's origin,
+    each propeller's is on its axis and its inertia is isotropic), and ``M`` couples the spin
+    dofs to the angular dofs only; nor does the actuators' part of ``f`` on those dofs (thrusts
+    and drag torques fixed in the body frame).  So the rows ``g_i = (M_{SB} M_{BB}^{-1})_i``
+    (from MuJoCo's ``mj_solveM``: ``-[(M^{-1})_{SS}]^{-1} (M^{-1})_{SB}``) and the actuators'
+    part ``c_i = g_i qfrc_actuator_B - qfrc_actuator_{S_i}`` (MuJoCo's ``mj_fwdActuation``) are
+    computed at the first stage after :meth:`Engine._load_values`, and every stage costs
+    ``tau_i = g_i (qfrc_passive - qfrc_bias)_B - (qfrc_passive - qfrc_bias)_{S_i} + c_i``; the
+    spin accelerations vanish to rounding.
     """
+    g = a.gain
+    if g is None:
+        mujoco.mj_fwdActuation(m, d)  # qfrc_actuator
+        mujoco.mj_solveM(m, d, a.sol, a.unit)  # rows: M^-1 e_s1, M^-1 e_s2
+        (x1, y1, z1, a11, a21), (x2, y2, z2, a12, a22) = a.sol_cols.tolist()
+        det = a11 * a22 - a12 * a21
+        # g = -K (M^-1)_SB, K = [(M^-1)_SS]^-1 = [[a22, -a12], [-a21, a11]] / det
+        k11, k12, k21, k22 = -a22 / det, a12 / det, a21 / det, -a11 / det
+        g = (k11 * x1 + k12 * x2, k11 * y1 + k12 * y2, k11 * z1 + k12 * z2,
+             k21 * x1 + k22 * x2, k21 * y1 + k22 * y2, k21 * z1 + k22 * z2)
+        fx, fy, fz, f1, f2 = a.actuator.tolist()
+        g = a.gain = (*g, g[0] * fx + g[1] * fy + g[2] * fz - f1, g[3] * fx + g[4] * fy + g[5] * fz - f2)
+    g11, g12, g13, g21, g22, g23, c1, c2 = g
+    p1, p2, p3, p4, p5 = a.passive.tolist()
+    b1, b2, b3, b4, b5 = a.bias.tolist()
+    f1, f2, f3 = p1 - b1, p2 - b2, p3 - b3
+    a.tau[:] = (g11 * f1 + g12 * f2 + g13 * f3 - (p4 - b4) + c1,
+                g21 * f1 + g22 * f2 + g23 * f3 - (p5 - b5) + c2)
+
+
+def _control(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+    """``mjcb_control``: the motor torques of :func:`_hold` for a model of this module (other
+    models go to the callback installed before)."""
     try:
         a = _views(m, d)
         if a is None:
@@ -515,18 +565,36 @@ def _control(m: mujoco.MjModel, d: mujoco.MjData) -> None:
             if prev is not None:
                 prev(m, d)
             return
-        if a.s1 < 0:
-            return
-        a.tau.fill(0.0)
-        mujoco.mj_fwdActuation(m, d)
-        mujoco.mj_fwdAcceleration(m, d)  # qacc_smooth = M^-1 qfrc_smooth
-        b1, b2 = a.qacc_smooth.tolist()  # (M^-1 f)_S
-        mujoco.mj_solveM(m, d, a.sol, a.unit)  # rows: M^-1 e_s1, M^-1 e_s2
-        (a11, a21), (a12, a22) = a.inv_ss.tolist()
-        det = a11 * a22 - a12 * a21
-        a.tau[:] = (-(a22 * b1 - a12 * b2) / det, -(a11 * b2 - a21 * b1) / det)
+        if a.s1 >= 0:
+            _hold(a, m, d)
     except Exception:  # noqa: BLE001 - never raise into MuJoCo; reported as FAULT_CALLBACK
         _FAILURES[0] += 1
+
+
+# The same callbacks as C function pointers (ctypes), for the engine's own stepping when no other
+# callback is installed: MuJoCo then calls them with raw pointers (no Python model and data
+# objects to look up), which costs a fraction of a Python callable's call.  They act on the
+# engine now stepping (``_ACTIVE``, matched by the address of its data) and on nothing else.
+_RAW = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
+
+
+def _raw_passive(_m: int, d: int) -> None:
+    a = _ACTIVE[0]
+    if a is not None and d == a.data_address:
+        _passive(a.model, a.data)
+
+
+def _raw_control(_m: int, d: int) -> None:
+    try:
+        a = _ACTIVE[0]
+        if a is not None and d == a.data_address and a.s1 >= 0:
+            _hold(a, a.model, a.data)
+    except Exception:  # noqa: BLE001 - never raise into MuJoCo; reported as FAULT_CALLBACK
+        _FAILURES[0] += 1
+
+
+_RAW_PASSIVE = _RAW(_raw_passive)
+_RAW_CONTROL = _RAW(_raw_control)
 
 
 class _Installed:
@@ -543,17 +611,21 @@ class _Installed:
         try:
             old_p = mujoco.get_mjcb_passive()
             old_c = mujoco.get_mjcb_control()
+            other_p = old_p is not None and old_p is not _passive and old_p is not _RAW_PASSIVE
+            other_c = old_c is not None and old_c is not _control and old_c is not _RAW_CONTROL
             # ours where needed, and also where another callback is installed: ours passes other
             # models on to it and keeps it off the model being stepped
             self.saved = (old_p, old_c, _PREVIOUS["passive"], _PREVIOUS["control"], _ACTIVE[0],
-                          self.friction or old_p is not None, self.motors or old_c is not None)
+                          self.friction or other_p, self.motors or other_c)
             _ACTIVE[0] = self.views
+            # an engine stepping (views given) with no other callback: the C function pointers
+            raw = self.views is not None
             if self.saved[5]:
-                _PREVIOUS["passive"] = old_p
-                mujoco.set_mjcb_passive(_passive)
+                _PREVIOUS["passive"] = old_p if other_p else None
+                mujoco.set_mjcb_passive(_passive if other_p or not raw else _RAW_PASSIVE)
             if self.saved[6]:
-                _PREVIOUS["control"] = old_c
-                mujoco.set_mjcb_control(_control)
+                _PREVIOUS["control"] = old_c if other_c else None
+                mujoco.set_mjcb_control(_control if other_c or not raw else _RAW_CONTROL)
         except BaseException:
             self.__exit__(None, None, None)
             raise
@@ -641,9 +713,12 @@ class Engine:
                            quat[mujoco.mj_name2id(m, body, "tilt2")])  # views into the model
         q = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root")])
         j = int(m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root")])
+        if (q, j, m.nq, m.nv) not in ((0, 0, 9, 8), (0, 0, 7, 6)):  # _load_values writes them whole
+            raise ValueError("Engine: the model is not one of mjcf_from_vehicle")
         self._s1, self._s2 = self._views.s1, self._views.s2
         self._pose = d.qpos[q:q + 7]
         self._twist = d.qvel[j:j + 6]
+        self._qpos = d.qpos
         self._qvel = d.qvel
         self._qacc = d.qacc[j:j + 6]
         self._ctrl = d.ctrl
@@ -661,22 +736,37 @@ class Engine:
 
     def _load(self, x: np.ndarray, act: np.ndarray) -> int:
         """Check the inputs and write them into the model and data; 0 or a fault code."""
-        xs = x.tolist()
-        if not all(map(math.isfinite, xs)):
+        return self._load_values(x.tolist(), act.tolist())
+
+    def _load_values(self, xs: list[float], act: list[float]) -> int:
+        """:meth:`_load` on lists of floats (13 and 4).
+
+        The engine is stateless without ``mj_resetData``: ``mj_step`` recomputes everything from
+        ``qpos``, ``qvel``, ``ctrl`` and the model (no contacts or constraints, so no warm start;
+        no activations, no plugins), and everything else it reads (``qfrc_applied`` of the
+        airframe, ``xfrc_applied``) stays zero.  So the whole of ``qpos`` (the spin angles 0),
+        ``qvel`` (the spin velocities the rotor speeds), ``ctrl``, the time and the warning
+        counters are written here.
+        """
+        if not math.isfinite(sum(xs)) and not all(map(math.isfinite, xs)):
             return FAULT_NONFINITE_STATE
-        w1, w2, t1, t2 = act.tolist()
-        if not all(map(math.isfinite, (w1, w2, t1, t2))):
+        w1, w2, t1, t2 = act
+        if not math.isfinite(w1 + w2 + t1 + t2) and not all(map(math.isfinite, act)):
             return FAULT_NONFINITE_INPUT
         if not xs[3] ** 2 + xs[4] ** 2 + xs[5] ** 2 + xs[6] ** 2 > 1e-20:
             return FAULT_BAD_QUATERNION
-        c1, s1, c2, s2 = math.cos(0.5 * t1), math.sin(0.5 * t1), math.cos(0.5 * t2), math.sin(0.5 * t2)
-        self._tilt_quat[0][:] = (c1, 0.0, s1, 0.0)  # eq. (2): the tilt, held over the steps
-        self._tilt_quat[1][:] = (c2, 0.0, s2, 0.0)  # eq. (3); tilt_quat()
-        mujoco.mj_resetData(self.model, self.data)  # spin angles 0, nothing left from earlier calls
-        self._pose[:] = xs[:7]
-        self._twist[:] = xs[7:]
-        self._ctrl[0] = w1 * w1  # ctrl = omega^2: thrust eq. (11), drag torque eq. (18)
-        self._ctrl[1] = w2 * w2
+        h1, h2 = 0.5 * t1, 0.5 * t2
+        self._tilt_quat[0][:] = (math.cos(h1), 0.0, math.sin(h1), 0.0)  # eq. (2): the tilt, held
+        self._tilt_quat[1][:] = (math.cos(h2), 0.0, math.sin(h2), 0.0)  # eq. (3); tilt_quat()
+        if self._motors:
+            self._qpos[:] = (*xs[:7], 0.0, 0.0)  # spin angles 0: nothing left from earlier calls
+            self._qvel[:] = (*xs[7:], w1, w2)
+        else:
+            self._qpos[:] = xs[:7]
+            self._qvel[:] = xs[7:]
+        self._ctrl[:] = (w1 * w1, w2 * w2)  # ctrl = omega^2: thrust eq. (11), drag torque eq. (18)
+        self.data.time = 0.0
+        self._views.gain = None  # the motor torques' gains depend on the tilts (_control)
         # MuJoCo prints (and appends to MUJOCO_LOG.TXT) a warning the first time its counter
         # leaves 0: the counters start at 1, and a rise is the warning.
         self._warn[:] = 1
@@ -721,18 +811,27 @@ class Engine:
         n = int(n)
         if n < 0:
             raise ValueError(f"Engine.advance: n must be >= 0, got {n}")
+        out = np.empty(13)
+        code = self.advance_into(x.tolist(), act.tolist(), n, out)
+        return out, code
+
+    def advance_into(self, xs: list[float], act: list[float], n: int, out: np.ndarray) -> int:
+        """:meth:`advance` without the checks of the arguments' types and shapes: ``xs`` (13) and
+        ``act`` (4) are lists of floats, ``n >= 0``, and the new state is written into ``out``
+        (13 float64).  Returns the fault code."""
         with _LOCK:
-            code = self._load(x, act)
-            if code:
-                return x.copy(), code
+            code = self._load_values(xs, act)
+            if code or n == 0:
+                out[:] = xs
+                return code
             m, d, warn, qvel = self.model, self.data, self._warn, self._qvel
-            w1, w2 = float(act[0]), float(act[1])
+            w1, w2 = act[0], act[1]
             s1, s2 = self._s1, self._s2
             failures = _FAILURES[0]
             try:
                 with callbacks(self._friction, self._motors, self._views):
-                    for _ in range(n):
-                        if s1 >= 0:
+                    for i in range(n):
+                        if i and s1 >= 0:
                             qvel[s1] = w1
                             qvel[s2] = w2
                         mujoco.mj_step(m, d)
@@ -742,11 +841,12 @@ class Engine:
                 code |= FAULT_ENGINE
             if _FAILURES[0] != failures:
                 code |= FAULT_CALLBACK
-            out = np.concatenate((self._pose, self._twist))
+            out[:7] = self._pose
+            out[7:] = self._twist
             code |= self._fault()
-        if not np.isfinite(out).all():
+        if not math.isfinite(sum(out.tolist())) and not np.isfinite(out).all():
             code |= FAULT_NONFINITE_STATE
-        return out, code
+        return code
 
     def accelerations(self, x: np.ndarray, act: np.ndarray) -> np.ndarray:
         """MuJoCo's accelerations at ``(x, act)`` (``mj_forward``): ``(6,)``, the world-frame
@@ -775,6 +875,64 @@ def _vehicle_from_values(values: tuple[float, ...], name: str = "vehicle") -> Ve
 @functools.lru_cache(maxsize=64)
 def _engine(values: tuple[float, ...], h: float) -> Engine:
     return Engine(_vehicle_from_values(values), h)
+
+
+_BY_BYTES: dict[tuple[bytes, float], Engine] = {}
+
+
+def _engine_of_row(row: np.ndarray, h: float) -> Engine:
+    """:func:`_engine` of a parameter row (float64), looked up by its bytes first (cheaper than
+    a tuple of floats)."""
+    key = (row.tobytes(), h)
+    eng = _BY_BYTES.get(key)
+    if eng is None:
+        eng = _engine(tuple(map(float, row)), h)
+        if len(_BY_BYTES) >= 256:
+            _BY_BYTES.clear()
+        _BY_BYTES[key] = eng
+    return eng
+
+
+class Stepper:
+    """One control period of a batch of runs, each on the cached :class:`Engine` of its vehicle
+    (looked up once, here): the host engine of :class:`~birotor.plants.MujocoPlant`.
+
+    Parameters
+    ----------
+    params
+        ``(runs, P)`` vehicle values (:func:`vehicle_params`).
+    n, h
+        Steps per call and MuJoCo's timestep.
+
+    Calling it with ``inputs (k, 17)`` (``[x (13), act (4)]`` per run, ``k <= runs``: the first
+    ``k`` runs) and ``alive (k,)`` returns ``(k, 14)``: ``[x_new (13), fault]`` of
+    :meth:`Engine.advance` for every live run; a run that is not alive is not stepped (its
+    state comes back unchanged, fault 0).
+    """
+
+    def __init__(self, params: np.ndarray, n: int, h: float) -> None:
+        params = np.ascontiguousarray(params, dtype=np.float64).reshape(-1, len(PARAM_FIELDS))
+        self.n, self.h = int(n), _check_timestep(h, "Stepper")
+        if self.n < 0:
+            raise ValueError(f"Stepper: n must be >= 0, got {n}")
+        self.engines = [_engine_of_row(row, self.h) for row in params]
+
+    def __call__(self, inputs: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        inputs = np.asarray(inputs, dtype=np.float64)
+        if inputs.ndim != 2 or inputs.shape[1] != 17 or inputs.shape[0] > len(self.engines):
+            raise ValueError(f"Stepper: inputs must have shape (k <= {len(self.engines)}, 17), "
+                             f"got {inputs.shape}")
+        out = np.empty((inputs.shape[0], 14))
+        n = self.n
+        rows, live = inputs.tolist(), np.asarray(alive).reshape(-1).tolist()
+        for i, (eng, row, ok) in enumerate(zip(self.engines[:len(rows)], rows, live, strict=True)):
+            o = out[i]
+            if ok:
+                o[13] = eng.advance_into(row[:13], row[13:], n, o[:13])
+            else:
+                o[:13] = row[:13]
+                o[13] = 0.0
+        return out
 
 
 def engine_for(v: Vehicle, h: float, source: str = "vehicle") -> Engine:
@@ -824,6 +982,13 @@ def advance_batch(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int,
     act = np.asarray(act, dtype=np.float64)
     n = int(_scalar(n, "n"))
     h = float(_scalar(h, "h"))
+    if params.size == params.shape[-1] and x.size == 13 and act.size == 4 and n >= 0:
+        # one run (pure_callback passes size-1 leading dimensions): no broadcasting
+        out = np.empty(13)
+        code = _engine_of_row(params.reshape(-1), h).advance_into(x.reshape(-1).tolist(),
+                                                                   act.reshape(-1).tolist(), n, out)
+        batch = np.broadcast_shapes(params.shape[:-1], x.shape[:-1], act.shape[:-1])
+        return out.reshape(*batch, 13), np.full(batch, code, dtype=np.int32)
     batch = np.broadcast_shapes(params.shape[:-1], x.shape[:-1], act.shape[:-1])
     P = np.broadcast_to(params, (*batch, params.shape[-1])).reshape(-1, params.shape[-1])
     X = np.broadcast_to(x, (*batch, 13)).reshape(-1, 13)
@@ -831,6 +996,5 @@ def advance_batch(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int,
     out = np.empty((X.shape[0], 13))
     fault = np.zeros(X.shape[0], dtype=np.int32)
     for k in range(X.shape[0]):
-        eng = _engine(tuple(float(p) for p in P[k]), h)
-        out[k], fault[k] = eng.advance(X[k], A[k], n)
+        out[k], fault[k] = _engine_of_row(np.ascontiguousarray(P[k]), h).advance(X[k], A[k], n)
     return out.reshape(*batch, 13), fault.reshape(batch)

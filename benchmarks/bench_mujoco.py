@@ -1,0 +1,77 @@
+"""Time of a warm 50 s CBFL flight at 1 kHz on the MuJoCo plant, with the paper and rigid plants
+for reference, on one core.
+
+Usage::
+
+    python benchmarks/bench_mujoco.py [SRC] [--duration 50] [--repeat 2]
+
+``SRC`` (default: this checkout's ``src``) is put first on ``sys.path``, so a worktree of an
+older commit can be timed the same way (``git worktree add /tmp/base HEAD``; ``python
+benchmarks/bench_mujoco.py /tmp/base/src``).  The process pins itself to one CPU
+(``os.sched_setaffinity(0, {cpu})``, before JAX starts its threads: every thread of JAX, XLA
+and MuJoCo shares that core), so the figures are one core's.
+
+The flight is the default run of :func:`birotor.experiment.resolve` (CBFL, Table 1 vehicle, the
+paraboloid of eq. 91) with ``sim.duration`` and ``plant.name`` set: each plant is flown once to
+compile and then ``--repeat`` times; the best time is printed with the run's reason (a run that
+ends early, e.g. with status ``singular``, is flagged: its time does not cover the whole
+flight).  The last line is the ratio MuJoCo / paper.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+PLANTS = ("mujoco", "paper", "rigid")
+
+
+def pin_one_core() -> str:
+    """Pin this process (and the threads it starts later) to one CPU; say which."""
+    if not hasattr(os, "sched_setaffinity"):
+        return "not pinned (no sched_setaffinity on this platform)"
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    return f"pinned to CPU {cpu} (sched_setaffinity)"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("src", nargs="?", default=str(Path(__file__).resolve().parents[1] / "src"))
+    ap.add_argument("--duration", type=float, default=50.0)
+    ap.add_argument("--repeat", type=int, default=2)
+    args = ap.parse_args(argv)
+    pinned = pin_one_core()  # before jax is imported: its thread pools inherit the affinity
+    sys.path.insert(0, args.src)
+    import birotor
+    from birotor.experiment import resolve, run
+
+    print(f"birotor from {Path(birotor.__file__).parent}; {pinned}")
+    print(f"CBFL on eq. (91) (paraboloid), Table 1 vehicle, {args.duration:g} s at 1 kHz, "
+          f"best of {args.repeat} warm runs")
+    best: dict[str, float] = {}
+    for plant in PLANTS:
+        spec = resolve({"plant": {"name": plant}, "sim": {"duration": args.duration}})
+        t0 = time.perf_counter()
+        res, _ = run(spec)  # compile (and a first flight)
+        first = time.perf_counter() - t0
+        times = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            res, _ = run(spec)
+            times.append(time.perf_counter() - t0)
+        best[plant] = min(times)
+        end = float(res.end_time)
+        flag = "" if end >= args.duration - 1e-9 else f"  [ENDED EARLY at {end:g} s: not a full flight]"
+        print(f"{plant:>7}: {best[plant]:8.3f} s warm ({best[plant] / spec.sim.n_steps * 1e6:7.1f} us/step; "
+              f"first run {first:.2f} s); {res.status_enum()}: {res.reason()}{flag}")
+    print(f"ratio mujoco/paper: {best['mujoco'] / best['paper']:.1f}; "
+          f"rigid/paper: {best['rigid'] / best['paper']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
