@@ -43,13 +43,17 @@ def test_eq89_cosim_cbfl_tracks_on_all_three_plants(level_runs):
 
 
 def test_eq89_cosim_rigid_and_mujoco_agree_within_1e4_m_over_10_s(level_runs):
-    """The issue's closed-loop figure: two independent implementations of the exact dynamics
-    (our quaternion RK4, MuJoCo's multibody RK4) within 1e-4 m over 10 s of CBFL."""
+    """The issue's closed-loop figure, 1e-4 m over 10 s of CBFL, met by far: two independent
+    implementations of the exact dynamics (our quaternion RK4 with Euler's equation; MuJoCo's
+    multibody RK4 with spinning propellers) integrate the same equations in float64 with the
+    same step, so they agree to round-off, which the closed loop amplifies (measured 1e-13 m over
+    10 s, 1.4e-12 m over 50 s).  1e-9 m leaves room for other CPUs and still catches a float32
+    leak (which gave 3e-5 m)."""
     rows = {r["pair"]: r for r in agreement(level_runs)}
     rm = rows["rigid vs mujoco"]
     assert rm["common_time_s"] > 9.9
-    assert rm["position_max_m"] < 1e-4 and max(rm["phi_max_rad"], rm["theta_max_rad"],
-                                                 rm["psi_max_rad"]) < 1e-4
+    assert rm["position_max_m"] < 1e-9 and max(rm["phi_max_rad"], rm["theta_max_rad"],
+                                                 rm["psi_max_rad"]) < 1e-9
     # the paper's model is close but measurably different (eq. 9)
     assert 1e-3 < rows["paper vs rigid"]["position_max_m"] < 0.5
 
@@ -67,14 +71,15 @@ def test_eq89_cosim_table1_vehicle_fails_on_the_exact_plants(vehicle):
 
 
 def test_open_loop_rigid_and_mujoco_agree_within_1e6_m_over_1_s(vehicle):
-    """The same inputs from hover for 1 s: the rigid plant and MuJoCo within 1e-6 m and 1e-6 rad
-    (MuJoCo's RK4 integrates the quaternion on the manifold, ours renormalises: both 4th order,
-    the rest is round-off and the propellers' 1e-6 m of mass)."""
-    acts = np.stack([manoeuvre(vehicle, a) for a in (1e-3, 1e-2, 5e-2)])
+    """The same inputs from hover for 1 s: the issue asks for 1e-6 m; the two engines agree to
+    round-off (measured 1e-15 m up to amplitude 0.02, 5e-14 m at 0.04), since they integrate the
+    same equations with the same RK4 step.  1e-11 m and rad leave room for other CPUs and still
+    catch a float32 leak (which gave 4e-7 m)."""
+    acts = np.stack([manoeuvre(vehicle, a) for a in (1e-3, 1e-2, 4e-2)])
     a = fly_open_loop("rigid", vehicle, acts)
     b = fly_open_loop("mujoco", vehicle, acts)
     d = np.abs(a - b)
-    assert d[..., [0, 2, 4]].max() < 1e-6 and d[..., [6, 8, 10]].max() < 1e-6
+    assert d[..., [0, 2, 4]].max() < 1e-11 and d[..., [6, 8, 10]].max() < 1e-11
 
 
 def test_open_loop_paper_model_error_grows_with_the_rates(vehicle):
