@@ -1,6 +1,6 @@
 # Two commands for a fresh machine (see README):
 #   make reproduce   set everything up, then reproduce the paper into results/
-#   make test        set everything up (Chromium included), then run the whole test suite
+#   make test        set everything up (Chromium and EGL included), then run the whole test suite
 # Everything lives in a project-local virtual environment, .venv/, so a system Python that
 # refuses pip installs (PEP 668, "externally managed") is no obstacle.
 
@@ -10,7 +10,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.birotor-installed
 OUT    ?= results
 
-.PHONY: setup browser reproduce test test-slow lint bench clean
+.PHONY: setup browser render reproduce test test-slow lint bench clean
 
 setup: $(STAMP)
 
@@ -35,11 +35,25 @@ browser:
 	  echo "no chromium and no apt-get: install Chromium for the browser test" >&2; exit 1; \
 	fi
 
+# EGL with Mesa's software rasteriser, for MuJoCo's offscreen renderer (birotor animate); when
+# missing, animate falls back to matplotlib and its MuJoCo tests skip.
+render:
+	@if dpkg -s libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null 2>&1; then \
+	  :; \
+	elif command -v apt-get >/dev/null 2>&1; then \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  echo "installing Debian's EGL (libegl1 libegl-mesa0 libgl1-mesa-dri) for MuJoCo's renderer"; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq \
+	    --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null; \
+	else \
+	  echo "no EGL and no apt-get: birotor animate will draw with matplotlib" >&2; \
+	fi
+
 reproduce: setup
 	$(BIN)/birotor reproduce --out $(OUT)
 
 # The whole default suite, the browser test included (it fails, not skips, without Chromium).
-test: setup browser
+test: setup browser render
 	BIROTOR_REQUIRE_BROWSER=1 $(BIN)/python -m pytest
 
 test-slow: setup

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from birotor import animate
+from birotor import animate, animate_mujoco
 from birotor.animate import (
     AXIS_LENGTH,
     DISC_RADIUS,
@@ -223,7 +223,8 @@ def test_cli_gif(run_dir, tmp_path, capsys):
                                  "--out", str(out)], capsys)
     n = expected_frames(1.99, 5, 0.5, 1500)
     assert (code, stderr) == (0, "") and n == 20
-    assert stdout == f"wrote {out} ({n} frames)\n"
+    renderer = "mujoco" if animate_mujoco.probe().ok else "matplotlib"   # auto
+    assert stdout == f"wrote {out} ({n} frames, {renderer} renderer)\n"
     with Image.open(out) as im:
         assert im.format == "GIF" and im.n_frames == n and im.size == (480, 360)
     code, stdout, _ = _cli(["animate", str(run_dir), "--format", "gif", "--max-frames", "3",
@@ -277,6 +278,145 @@ def test_ffmpeg_missing_or_failing(run_dir, tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ffmpeg"]  # no partial file left
     code, _, stderr = _cli(["animate", str(run_dir), "--out", str(tmp_path / "a.mp4")], None)
     assert code == 1 and stderr.count("\n") == 1 and "Unknown encoder h264" in stderr
+
+
+# --------------------------------------------------------------------------------------------
+# The MuJoCo renderer (birotor.animate_mujoco) and the choice of renderer
+# --------------------------------------------------------------------------------------------
+
+
+def _needs_mujoco_gl() -> None:
+    found = animate_mujoco.probe()
+    if not found.ok:
+        pytest.skip(f"MuJoCo's offscreen renderer does not work here: {found.reason}")
+
+
+def _unavailable(monkeypatch) -> None:
+    gone = animate_mujoco.Probe(None, "egl: ImportError: Unable to load EGL library")
+    monkeypatch.setattr(animate_mujoco, "probe", lambda refresh=False: gone)
+
+
+def test_probe_is_cached_and_names_the_backend():
+    first = animate_mujoco.probe()
+    assert animate_mujoco.probe() is first
+    assert first.ok == (first.backend in animate_mujoco.KNOWN_BACKENDS)
+    assert first.ok or first.reason
+
+
+def test_mujoco_mp4_frames(run_dir, tmp_path):
+    _needs_mujoco_gl()
+    from birotor.plants.mjcf import build_model
+
+    out = tmp_path / "mj.mp4"
+    info = animate_run(run_dir, out, fps=10, renderer="mujoco")
+    assert info.renderer == "mujoco" and info.path == out and info.format == "mp4"
+    assert info.size == (800, 600) and info.n_frames == expected_frames(1.99, 10, 1.0, 1500) == 20
+    assert info.duration == pytest.approx(1.9) and info.vehicle_scale == 1.0
+    meta, frames = _read_mp4(out)
+    assert meta["size"] == (800, 600) and meta["fps"] == pytest.approx(10) and len(frames) == 20
+    for f in (frames[0], frames[10], frames[-1]):
+        assert f.astype(float).std() > 5   # not blank
+    # below the title and the clock, above the legend: the scene alone; the vehicle moves
+    scene = [f[90:560].astype(int) for f in frames]
+    assert np.abs(scene[0] - scene[-1]).max() > 100
+    assert (np.abs(scene[0] - scene[-1]).max(axis=2) > 40).mean() > 1e-3
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    # the tilts were set on a copy: the cached model is still untilted
+    cached = build_model(animate_mujoco.vehicle_of_run(run_dir), animate_mujoco._TIMESTEP)
+    assert np.array_equal(cached.body_quat[1:], np.tile([1.0, 0.0, 0.0, 0.0], (cached.nbody - 1, 1)))
+
+
+def test_mujoco_frames_show_the_tilts_and_the_clock(run_dir):
+    _needs_mujoco_gl()
+    track = load_run(run_dir)
+    plan = frame_plan(track, 5, 1.0, 1500)
+    vehicle = animate_mujoco.vehicle_of_run(run_dir)
+    with animate_mujoco.Frames(track, vehicle, plan, (320, 240), animate_mujoco.probe().backend) as fr:
+        first = fr.frame(0)
+        assert first.shape == (240, 320, 3) and first.dtype == np.uint8
+        k = len(plan.rows) - 1
+        fr.pose(k)
+        row = plan.rows[k]
+        tilt1 = fr.data.xquat[mujoco_body(fr.model, "tilt1")]
+        air = fr.data.xquat[mujoco_body(fr.model, "airframe")]
+        assert np.allclose(fr.data.xpos[mujoco_body(fr.model, "airframe")], track.position[row])
+        # the rotor 1 body is the airframe turned about y_B by tilt1
+        rel = quat_mul(quat_conj(air), tilt1)
+        half = track.tilt[row, 0] / 2
+        assert np.allclose(np.abs(rel), np.abs([np.cos(half), 0, np.sin(half), 0]), atol=1e-9)
+        last = fr.frame(k)
+    # the clock differs (top left), and the picture is not one colour
+    assert np.abs(first[:70, :160].astype(int) - last[:70, :160].astype(int)).max() > 100
+    assert first.astype(float).std() > 5 and last.astype(float).std() > 5
+
+
+def mujoco_body(model, name: str) -> int:
+    import mujoco
+
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
+
+
+def quat_conj(q):
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def test_auto_picks_mujoco_where_it_works(run_dir, tmp_path):
+    _needs_mujoco_gl()
+    info = animate_run(run_dir, tmp_path / "auto.gif", fps=5, max_frames=4)
+    assert info.renderer == "mujoco" and info.n_frames == 4 and info.size == (480, 360)
+    with Image.open(info.path) as im:
+        assert im.format == "GIF" and im.n_frames == 4 and im.size == (480, 360)
+
+
+def test_cli_renderer_matplotlib_and_mujoco(run_dir, tmp_path, capsys):
+    out = tmp_path / "mpl.gif"
+    code, stdout, stderr = _cli(["animate", str(run_dir), "--renderer", "matplotlib", "--fps", "5",
+                                 "--max-frames", "3", "--out", str(out)], capsys)
+    assert (code, stderr) == (0, "") and stdout == f"wrote {out} (3 frames, matplotlib renderer)\n"
+    with Image.open(out) as im:
+        assert im.n_frames == 3 and im.size == (480, 360)
+    if animate_mujoco.probe().ok:
+        out = tmp_path / "mj.mp4"
+        code, stdout, stderr = _cli(["animate", str(run_dir), "--renderer", "mujoco", "--max-frames", "3",
+                                     "--out", str(out)], capsys)
+        assert (code, stderr) == (0, "") and stdout == f"wrote {out} (3 frames, mujoco renderer)\n"
+        assert len(_read_mp4(out)[1]) == 3
+
+
+def test_mujoco_unavailable(run_dir, tmp_path, monkeypatch, capsys):
+    _unavailable(monkeypatch)
+    with pytest.raises(ConfigError) as exc:
+        animate_run(run_dir, tmp_path / "a.mp4", max_frames=2, renderer="mujoco")
+    msg = one_line(exc.value)
+    assert msg.startswith("--renderer mujoco: MuJoCo's offscreen renderer needs EGL (Debian: libegl1 "
+                          "libegl-mesa0) or OSMesa (libosmesa6); set MUJOCO_GL"), msg
+    assert "Unable to load EGL library" in msg and not (tmp_path / "a.mp4").exists()
+    info = animate_run(run_dir, tmp_path / "a.mp4", max_frames=2)          # auto: matplotlib
+    assert info.renderer == "matplotlib" and len(_read_mp4(info.path)[1]) == 2
+    code, stdout, stderr = _cli(["animate", str(run_dir), "--renderer", "mujoco", "--out",
+                                 str(tmp_path / "b.gif")], capsys)
+    assert code == 2 and stdout == "" and stderr.count("\n") == 1 and "needs EGL" in stderr
+
+
+def test_mujoco_needs_the_whole_vehicle(copy_run, tmp_path):
+    d = copy_run()
+    _edit_json(d, lambda i: i["config"]["vehicle"].pop("m"))
+    assert load_run(d).l > 0                                     # the matplotlib path needs xc, l, zc only
+    info = animate_run(d, tmp_path / "a.gif", max_frames=2)      # auto: falls back
+    assert info.renderer == "matplotlib"
+    if animate_mujoco.probe().ok:
+        match = r"--renderer mujoco: cannot rebuild the run's vehicle: .*run.json"
+        with pytest.raises(ConfigError, match=match) as exc:
+            animate_run(d, tmp_path / "b.gif", max_frames=2, renderer="mujoco")
+        one_line(exc.value)
+        assert not (tmp_path / "b.gif").exists()
 
 
 # --------------------------------------------------------------------------------------------
@@ -452,6 +592,8 @@ def test_bad_run_folder(copy_run, tmp_path):
     ({"max_frames": 2.5}, r"'max_frames' must be an integer .* got 2.5"),
     ({"max_frames": True}, r"'max_frames' must be an integer .* got True"),
     ({"fmt": "avi"}, r"'fmt' must be one of mp4, gif, got 'avi'"),
+    ({"renderer": "vtk"}, r"'renderer' must be one of auto, mujoco, matplotlib, got 'vtk'"),
+    ({"renderer": None}, r"'renderer' must be one of auto, mujoco, matplotlib, got None"),
 ])
 def test_bad_options(run_dir, kwargs, match):
     with pytest.raises(ConfigError, match=match) as exc:
@@ -540,6 +682,7 @@ def _cli(argv: list[str], capsys) -> tuple[int, str, str]:
     (["--format", "avi"], "invalid choice: 'avi'"),
     (["--out", "x.mp4", "--gif"], "x.mp4: a .mp4 file name, but the format asked is 'gif'"),
     (["--out", "/nonexistent-dir/x.mp4"], "folder /nonexistent-dir does not exist"),
+    (["--renderer", "vtk"], "invalid choice: 'vtk'"),
 ])
 def test_cli_errors_are_one_line(run_dir, args, match, capsys):
     code, stdout, stderr = _cli(["animate", str(run_dir), *args], capsys)

@@ -1,9 +1,13 @@
 """A 3-D animation of a run folder (``birotor simulate --out DIR``), as an MP4 or a GIF.
 
 :func:`load_run` reads and checks the folder (``timeseries.csv`` and ``run.json``) into a
-:class:`RunTrack`; :func:`animate_run` renders it with matplotlib (Agg canvas, a 3-D axes) and
-writes the frames with matplotlib's ``FFMpegWriter`` (the ``ffmpeg`` binary of
-``imageio-ffmpeg``) or, for a GIF, its ``PillowWriter``.
+:class:`RunTrack`; :func:`animate_run` renders it with MuJoCo's offscreen renderer on the run's
+vehicle model (:mod:`birotor.animate_mujoco`, where headless OpenGL -- EGL or OSMesa -- works
+and ``run.json`` holds the whole vehicle) or else with matplotlib (Agg canvas, a 3-D axes),
+and writes the frames with the ``ffmpeg`` binary of ``imageio-ffmpeg`` (matplotlib's
+``FFMpegWriter`` on the matplotlib path) or, for a GIF, with Pillow.  The rest of this
+docstring describes the matplotlib drawing; the frame rule and the vehicle scale are those of
+both renderers.
 
 Each frame draws the vehicle at the logged state: its two arms, from the centre of mass to the
 hubs at ``(x_c, +l, z_c)`` (rotor 1, red) and ``(x_c, -l, z_c)`` (rotor 2, green) of the body
@@ -88,6 +92,9 @@ SPEED_BOUND = Bound(gt=0, le=1000, why="simulated seconds per second of video")
 MAX_FRAMES_RANGE = (1, 100_000)
 DEFAULT_MAX_FRAMES = 1500
 FORMATS = ("mp4", "gif")
+#: Renderers of :func:`animate_run`: ``auto`` is MuJoCo where its offscreen renderer works,
+#: else matplotlib.
+RENDERERS = ("auto", "mujoco", "matplotlib")
 #: Figure size (inches) and resolution (dots per inch) of each format: 800 x 600 px for MP4,
 #: 480 x 360 px for GIF (every frame of a GIF is held in memory until it is written).
 FIGSIZE = (8.0, 6.0)
@@ -181,6 +188,7 @@ class AnimationInfo:
         applied, see the module docstring).
     vehicle_scale : factor the vehicle is drawn at (1: real size).
     size : frame size in pixels, ``(width, height)``.
+    renderer : the renderer that drew the frames, ``"mujoco"`` or ``"matplotlib"``.
     """
 
     path: Path
@@ -191,6 +199,7 @@ class AnimationInfo:
     speed: float
     vehicle_scale: float
     size: tuple[int, int]
+    renderer: str = "matplotlib"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -569,6 +578,13 @@ def _decimate(n: int, limit: int) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
+def _check_renderer(renderer: Any) -> str:
+    if not isinstance(renderer, str) or renderer.lower() not in RENDERERS:
+        raise ConfigError(f"animate_run: 'renderer' must be one of {', '.join(RENDERERS)}, got "
+                          f"{shorten(renderer)}")
+    return renderer.lower()
+
+
 def _check_options(fps: Any, speed: Any, max_frames: Any, fmt: Any) -> tuple[float, float, int, str | None]:
     src = "animate_run"
     fps_v = check_float("fps", fps, src, FPS_BOUND)
@@ -783,6 +799,7 @@ def animate_run(
     fmt: str | None = None,
     max_frames: int = DEFAULT_MAX_FRAMES,
     progress: bool = False,
+    renderer: str = "auto",
 ) -> AnimationInfo:
     """Render a run folder to an MP4 (default) or a GIF animation.
 
@@ -806,6 +823,12 @@ def animate_run(
         docstring (past the cap the frames still span the whole flight).
     progress
         Print the frame count on stderr while rendering.
+    renderer
+        ``"auto"`` (default): MuJoCo's offscreen renderer (:mod:`birotor.animate_mujoco`) where
+        it works here (:func:`birotor.animate_mujoco.probe`) and the run's vehicle can be
+        rebuilt from ``run.json``, else matplotlib; ``"mujoco"``: MuJoCo or an error;
+        ``"matplotlib"``: the matplotlib 3-D axes.  :attr:`AnimationInfo.renderer` says which
+        drew the frames.
 
     Returns
     -------
@@ -814,21 +837,29 @@ def animate_run(
     Raises
     ------
     ConfigError
-        Invalid options, run folder or output path (checked before anything is rendered), or no
-        ffmpeg for an MP4.  One line.
+        Invalid options, run folder or output path (checked before anything is rendered), no
+        ffmpeg for an MP4, or (``renderer="mujoco"``) no working offscreen OpenGL or a vehicle
+        that cannot be rebuilt.  One line.
     RenderError
         ffmpeg or the GIF writer failed while writing.  One line.
     """
     fps_v, speed_v, max_frames_v, fmt_v = _check_options(fps, speed, max_frames, fmt)
+    renderer_v = _check_renderer(renderer)
     track = load_run(run_dir)
     path, fmt_v = _output(track.run_dir, out, fmt_v)
     exe = _ffmpeg() if fmt_v == "mp4" else None
-
-    import matplotlib
-
     plan = frame_plan(track, fps_v, speed_v, max_frames_v)
     scale = vehicle_scale(track)
     n = int(plan.rows.shape[0])
+    if renderer_v != "matplotlib":
+        size = _mujoco_render(track, plan, path, fmt_v, fps_v, exe, progress, forced=renderer_v == "mujoco")
+        if size is not None:
+            return AnimationInfo(path=path, n_frames=n, fps=fps_v, format=fmt_v,
+                                 duration=float(plan.times[-1] - plan.times[0]), speed=plan.speed,
+                                 vehicle_scale=scale, size=size, renderer="mujoco")
+
+    import matplotlib
+
     with matplotlib.rc_context({"animation.ffmpeg_path": exe} if exe else {}):
         scene = _Scene(track, fmt_v, plan, scale)
         writer = _writer(fmt_v, fps_v, scene)
@@ -856,4 +887,35 @@ def animate_run(
                 print(file=sys.stderr)
     return AnimationInfo(path=path, n_frames=n, fps=fps_v, format=fmt_v,
                          duration=float(plan.times[-1] - plan.times[0]), speed=plan.speed,
-                         vehicle_scale=scale, size=scene.size)
+                         vehicle_scale=scale, size=scene.size, renderer="matplotlib")
+
+
+def _mujoco_render(track: RunTrack, plan: FramePlan, path: Path, fmt: str, fps: float, exe: str | None,
+                   progress: bool, forced: bool) -> tuple[int, int] | None:
+    """Render with MuJoCo; the frame size, or None where it cannot and ``forced`` is False."""
+    from birotor import animate_mujoco as am
+
+    found = am.probe()
+    if not found.ok:
+        if forced:
+            raise ConfigError(f"--renderer mujoco: {am.unavailable_message(found)}")
+        return None
+    try:
+        vehicle = am.vehicle_of_run(track.run_dir)
+    except ConfigError as exc:
+        if forced:
+            raise ConfigError(f"--renderer mujoco: cannot rebuild the run's vehicle: {exc}") from None
+        return None
+    try:
+        return am.render_run(track, vehicle, plan, path, fmt, fps, str(found.backend), exe, progress)
+    except ConfigError as exc:  # MuJoCo cannot build this vehicle
+        if forced:
+            raise ConfigError(f"--renderer mujoco: {exc}") from None
+        return None
+    except (RuntimeError, ImportError, OSError) as exc:  # the OpenGL context; RenderError is not one
+        if isinstance(exc, RenderError):
+            raise
+        if forced:
+            raise ConfigError(f"--renderer mujoco: the {found.backend} OpenGL context failed: "
+                              f"{' '.join(str(exc).split())[:200]}; {am.MISSING_HINT}") from None
+        return None

@@ -29,7 +29,14 @@ def _bounded(name: str, high: float):
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``animate`` sub-command to the argparse sub-parsers object ``sub``."""
-    from birotor.animate import DEFAULT_MAX_FRAMES, FORMATS, FPS_BOUND, MAX_FRAMES_RANGE, SPEED_BOUND
+    from birotor.animate import (
+        DEFAULT_MAX_FRAMES,
+        FORMATS,
+        FPS_BOUND,
+        MAX_FRAMES_RANGE,
+        RENDERERS,
+        SPEED_BOUND,
+    )
     from birotor.cli import number
 
     a = sub.add_parser("animate", help="render a run folder to a 3-D animation (MP4 or GIF)",
@@ -52,6 +59,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     a.add_argument("--max-frames", type=number("--max-frames", True, lo, hi + 1), default=DEFAULT_MAX_FRAMES,
                    help=f"most frames written, {lo} to {hi} ({DEFAULT_MAX_FRAMES}); a longer flight is "
                    "then shown faster, its frames still spanning the whole flight")
+    a.add_argument("--renderer", choices=RENDERERS, default="auto",
+                   help="auto (default): MuJoCo's offscreen renderer where it works headless here (EGL or "
+                   "OSMesa), else matplotlib; mujoco: MuJoCo or an error; matplotlib: a matplotlib 3-D plot")
     a.add_argument("--quiet", action="store_true", help="print nothing on success")
     return a
 
@@ -62,10 +72,11 @@ def cmd_animate(args: argparse.Namespace) -> int:
 
     try:
         info = animate_run(args.run_dir, args.out, fps=args.fps, speed=args.speed, fmt=args.format,
-                           max_frames=args.max_frames, progress=not args.quiet and sys.stderr.isatty())
+                           max_frames=args.max_frames, progress=not args.quiet and sys.stderr.isatty(),
+                           renderer=args.renderer)
     except RenderError as exc:
         print(f"birotor: error: {exc}", file=sys.stderr)
         return 1
     if not args.quiet:
-        print(f"wrote {info.path} ({info.n_frames} frames)")
+        print(f"wrote {info.path} ({info.n_frames} frames, {info.renderer} renderer)")
     return 0
