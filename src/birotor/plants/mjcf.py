@@ -363,7 +363,7 @@ def _values(v: Vehicle) -> tuple[float, ...]:
 
 @functools.lru_cache(maxsize=32)
 def _compile(values: tuple[float, ...], name: str, h: float) -> mujoco.MjModel:
-    xml = mjcf_from_vehicle(_vehicle_from_values(values, name), h)
+    xml = mjcf_from_vehicle(vehicle_from_values(values, name), h)
     # MuJoCo's compiler runs the forward dynamics (mj_setConst) on a model that has no Python
     # object: a Python mjcb_passive or mjcb_control installed then fails the compilation
     # ("engine error: Python exception raised"), so none is installed while compiling.
@@ -868,13 +868,14 @@ class Engine:
             return self._qacc.copy()
 
 
-def _vehicle_from_values(values: tuple[float, ...], name: str = "vehicle") -> Vehicle:
+def vehicle_from_values(values: tuple[float, ...], name: str = "vehicle") -> Vehicle:
+    """The vehicle of a row of :func:`vehicle_params` (the inverse map)."""
     return Vehicle(**dict(zip(PARAM_FIELDS, values, strict=True)), name=name)
 
 
 @functools.lru_cache(maxsize=64)
 def _engine(values: tuple[float, ...], h: float) -> Engine:
-    return Engine(_vehicle_from_values(values), h)
+    return Engine(vehicle_from_values(values), h)
 
 
 _BY_BYTES: dict[tuple[bytes, float], Engine] = {}

@@ -68,7 +68,7 @@ class MujocoPlant(AbstractPlant):
         cols = np.broadcast_arrays(*(np.atleast_1d(np.asarray(getattr(self.vehicle, f), dtype=float))
                                      for f in mjcf.PARAM_FIELDS))
         for key in sorted({tuple(map(float, row)) for row in zip(*(c.ravel() for c in cols), strict=True)}):
-            mjcf.build_model(mjcf._vehicle_from_values(key, str(self.vehicle.name)), dt / substeps,
+            mjcf.build_model(mjcf.vehicle_from_values(key, str(self.vehicle.name)), dt / substeps,
                              source)
 
     def init(self, x0: State) -> MujocoState:
