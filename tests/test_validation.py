@@ -108,11 +108,9 @@ def test_mujoco_run_that_goes_unstable_reports_a_status(vehicle):
     x0[11] = 5e8  # psi_dot
     cfg = SimConfig(duration=0.05, max_rate=1e9, max_speed=1e9)
     res = simulate(c, make_reference("hover", {"z": 1.0}), cfg, make_plant("mujoco", vehicle), x0)
-    assert res.status_enum().failed
-    assert res.status_enum() in (Status.FAULT, Status.NAN, Status.DIVERGED, Status.SINGULAR)
-    if res.status_enum() == Status.FAULT:
-        assert "MuJoCo" in res.reason()
-    assert np.all(np.isfinite(res.final_state))
+    assert res.status_enum() == Status.FAULT, res.reason()
+    assert "mjWARN_BADQACC" in res.reason() and "t = 0 s" in res.reason()
+    assert np.all(np.isfinite(res.final_state)) and res.final_state[11] == 5e8  # the state kept
 
 
 def test_mujoco_refuses_a_vehicle_it_cannot_build(tmp_path, capsys, vehicle):

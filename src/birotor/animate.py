@@ -63,6 +63,7 @@ from birotor.config import (
     ConfigError,
     check_float,
     check_path,
+    decode_text,
     file_label,
     load_json,
     parse_number,
@@ -222,13 +223,7 @@ def _parse_header(raw: bytes, where: str) -> tuple[str, ...]:
         raise ConfigError(f"{where}: empty file, expected a header line ({', '.join(REQUIRED_COLUMNS)}, ...)")
     if len(raw) > MAX_HEADER_BYTES:
         raise ConfigError(f"{where}: header line longer than {MAX_HEADER_BYTES} bytes")
-    if b"\x00" in raw:
-        raise ConfigError(f"{where}: a binary file, not text (NUL byte in the header line)")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{where}: not a text (UTF-8) file: invalid byte at offset {exc.start}") from None
-    text = text.removeprefix("\ufeff").rstrip("\r\n")
+    text = decode_text(raw, where, " in the header line").rstrip("\r\n")
     names = tuple(n.strip() for n in text.split(","))
     missing = [c for c in REQUIRED_COLUMNS if c not in names]
     if missing:

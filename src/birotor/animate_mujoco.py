@@ -29,6 +29,7 @@ one tiny frame in a child process (with a timeout) and remembers the answer for 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import math
@@ -496,10 +497,8 @@ class _Mp4:
     def finish(self) -> None:
         try:
             if self.proc.stdin is not None and not self.proc.stdin.closed:
-                try:
+                with contextlib.suppress(BrokenPipeError):  # ffmpeg already gone: its code says why
                     self.proc.stdin.close()
-                except BrokenPipeError:
-                    pass
             code = self.proc.wait()
             if code != 0:
                 self.err.seek(0)

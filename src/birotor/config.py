@@ -377,8 +377,15 @@ def read_text(path: str | Path, what: str | None = None, max_bytes: int = MAX_CO
         raise ConfigError(f"{where}: cannot read: {exc.strerror or exc}") from None
     if len(data) > max_bytes:
         raise ConfigError(f"{where}: larger than {max_bytes} bytes")
+    return decode_text(data, where)
+
+
+def decode_text(data: bytes, where: str, what: str = "") -> str:
+    """``data`` as UTF-8 text without a leading byte-order mark; binary data (a NUL byte) or
+    invalid UTF-8 raises :class:`ConfigError` naming ``where`` (``what``: the part read, e.g.
+    ``" in the header line"``)."""
     if b"\x00" in data:
-        raise ConfigError(f"{where}: a binary file, not text")
+        raise ConfigError(f"{where}: a binary file, not text" + (f" (NUL byte{what})" if what else ""))
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -303,7 +303,7 @@ def _make_step(controller: AbstractController, cfg: SimConfig):
     ``decide(plant, carry, k, ref) -> Pending``: observe, controller, allocation, saturation.
     ``settle(plant, carry, k, ref, pending, ps_new) -> (carry, row)``: status, integrals, row.
     The scan's body is ``settle(..., decide(...), plant.step(...))``; a plant stepped on the host
-    (:attr:`AbstractPlant.host_step <birotor.plants.AbstractPlant.host_step>`) runs the same two
+    (a :class:`~birotor.plants.HostPlant`) runs the same two
     halves with its engine in between (:func:`_run_host`).
     """
     dt = cfg.dt
@@ -588,8 +588,8 @@ def _run_host(controller: AbstractController, reference: Any, cfg: SimConfig, pl
               xs: State, batched: bool, n_real: int | None = None) -> dict[str, Any]:
     """A run (or a batch, ``batched``) of a plant stepped on the host: a Python loop over the
     control steps, one jitted call per step (``settle`` of step ``k`` fused with ``decide`` of
-    step ``k + 1``) and the plant's engine in between (:meth:`AbstractPlant.host_stepper
-    <birotor.plants.AbstractPlant.host_stepper>`).
+    step ``k + 1``) and the plant's engine in between (:meth:`HostPlant.host_stepper
+    <birotor.plants.HostPlant.host_stepper>`).
 
     The results are those of the scan (same two halves, same plant step): once every run has
     ended, the rest of the rows are the controller's steps on the frozen state, computed at once.

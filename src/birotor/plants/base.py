@@ -13,7 +13,7 @@ the simulator can ``jit``, ``scan`` and ``vmap`` it like the controllers:
   warning, gimbal lock); the run then ends with :attr:`~birotor.sim.Status.FAULT` and
   ``fault_reason(code)`` says why in one line.
 
-A plant whose step is an engine on the host (MuJoCo) sets ``host_step = True`` and splits its
+A plant whose step is an engine on the host (MuJoCo) is a :class:`HostPlant`: it splits its
 ``step`` into ``host_inputs`` (traced), ``host_stepper`` (numpy) and ``host_outputs`` (traced),
 so that ``step(ps, act) == host_outputs(ps, stepper(host_inputs(ps, act)))``: the simulator then
 runs its time loop in Python around the engine instead of calling it from inside ``lax.scan``.
@@ -50,7 +50,7 @@ class AbstractPlant(abc.ABC):
     vehicle: Vehicle
     #: whether gradients flow through ``step`` (MuJoCo's C engine: no)
     differentiable: ClassVar[bool] = True
-    #: whether the simulator steps the plant on the host (:meth:`host_stepper`), not in the scan
+    #: whether the simulator steps the plant on the host (a :class:`HostPlant`), not in the scan
     host_step: ClassVar[bool] = False
 
     @abc.abstractmethod
@@ -64,21 +64,6 @@ class AbstractPlant(abc.ABC):
     @abc.abstractmethod
     def observe(self, ps: Any) -> State:
         """The 12 states of eq. (36) that the controller sees."""
-
-    def host_inputs(self, ps: Any, act: Actuators) -> Array:
-        """What the host engine needs for one step of one run: a float64 vector (traced)."""
-        raise NotImplementedError(f"the {self.name} plant is not stepped on the host")
-
-    def host_outputs(self, ps: Any, out: Array) -> Any:
-        """The next plant state from ``ps`` and the host engine's float64 vector (traced)."""
-        raise NotImplementedError(f"the {self.name} plant is not stepped on the host")
-
-    def host_stepper(self, dt: float, substeps: int) -> Callable[[Any, Any], Any]:
-        """The host engine for this plant (one vehicle per run of a batch): a function
-        ``(inputs (n, I), alive (n,) bool) -> outputs (n, O)`` on numpy float64 arrays, one row
-        per run, over one control period ``dt`` in ``substeps`` steps; a run that is not alive
-        (it ended) need not be stepped (its output is discarded)."""
-        raise NotImplementedError(f"the {self.name} plant is not stepped on the host")
 
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:  # noqa: B027
         """Refuse, before anything is compiled, a plant that cannot fly at this step
@@ -100,6 +85,30 @@ class AbstractPlant(abc.ABC):
     def replace_vehicle(self, vehicle: Vehicle) -> AbstractPlant:
         """The same plant with another (e.g. stacked) vehicle."""
         return dataclasses.replace(self, vehicle=vehicle)  # type: ignore[type-var]
+
+
+class HostPlant(AbstractPlant):
+    """A plant whose step is an engine on the host (MuJoCo): ``step(ps, act) ==
+    host_outputs(ps, stepper(host_inputs(ps, act)))`` with ``stepper = host_stepper(dt,
+    substeps)``, so that the simulator can run its time loop in Python around the engine
+    (:func:`birotor.sim._run_host`) instead of calling it from inside ``lax.scan``."""
+
+    host_step: ClassVar[bool] = True
+
+    @abc.abstractmethod
+    def host_inputs(self, ps: Any, act: Actuators) -> Array:
+        """What the host engine needs for one step of one run: a float64 vector (traced)."""
+
+    @abc.abstractmethod
+    def host_outputs(self, ps: Any, out: Array) -> Any:
+        """The next plant state from ``ps`` and the host engine's float64 vector (traced)."""
+
+    @abc.abstractmethod
+    def host_stepper(self, dt: float, substeps: int) -> Callable[[Any, Any], Any]:
+        """The host engine for this plant (one vehicle per run of a batch): a function
+        ``(inputs (n, I), alive (n,) bool) -> outputs (n, O)`` on numpy float64 arrays, one row
+        per run, over one control period ``dt`` in ``substeps`` steps; a run that is not alive
+        (it ended) need not be stepped (its output is discarded)."""
 
 
 PLANTS: dict[str, type[AbstractPlant]] = {}

@@ -486,6 +486,17 @@ def _views(m: mujoco.MjModel, d: mujoco.MjData) -> _Views | None:
     return _Views(m, d)  # a model of this module stepped by someone else: the slow path
 
 
+def _ours(m: mujoco.MjModel, d: mujoco.MjData, kind: str) -> _Views | None:
+    """The views of a model of this module, or ``None`` after handing another model to the
+    ``kind`` callback (``"passive"`` or ``"control"``) that was installed before ours."""
+    a = _views(m, d)
+    if a is None:
+        prev = _PREVIOUS[kind]
+        if prev is not None:
+            prev(m, d)
+    return a
+
+
 def _passive(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     """Aerodynamic friction, added to ``qfrc_passive`` at every stage of the integrator.
 
@@ -496,13 +507,8 @@ def _passive(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     of mass) and its angular dofs the body-frame rates, so these are its generalized forces.
     """
     try:
-        a = _views(m, d)
-        if a is None:
-            prev = _PREVIOUS["passive"]
-            if prev is not None:
-                prev(m, d)
-            return
-        if not a.friction:
+        a = _ours(m, d, "passive")
+        if a is None or not a.friction:
             return
         gx, gy, gz, gp, gq, gr = a.gamma.tolist()
         vx, vy, vz, p, q, r = a.twist.tolist()
@@ -559,13 +565,8 @@ def _control(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     """``mjcb_control``: the motor torques of :func:`_hold` for a model of this module (other
     models go to the callback installed before)."""
     try:
-        a = _views(m, d)
-        if a is None:
-            prev = _PREVIOUS["control"]
-            if prev is not None:
-                prev(m, d)
-            return
-        if a.s1 >= 0:
+        a = _ours(m, d, "control")
+        if a is not None and a.s1 >= 0:
             _hold(a, m, d)
     except Exception:  # noqa: BLE001 - never raise into MuJoCo; reported as FAULT_CALLBACK
         _FAILURES[0] += 1

@@ -32,7 +32,7 @@ from jax import Array
 from birotor.attitude import euler_from_quat, gimbal_locked, unwrap_yaw
 from birotor.conventions import Actuators, State
 from birotor.plants import mjcf
-from birotor.plants.base import AbstractPlant, register_plant
+from birotor.plants.base import HostPlant, register_plant
 from birotor.plants.rigid import Body, body_from_paper_state, paper_state_from_body
 from birotor.vehicle import Vehicle
 
@@ -54,14 +54,13 @@ def _body(x: Array) -> Body:
 
 @register_plant("mujoco")
 @dataclasses.dataclass(frozen=True)
-class MujocoPlant(AbstractPlant):
+class MujocoPlant(HostPlant):
     """The vehicle in MuJoCo (free airframe, ideal tilts, propellers spinning on hinges with
     ``Jr``, thrust and drag torque as site actuators, friction at every RK4 stage); see
     ``docs/validation.md`` for the options and why."""
 
     vehicle: Vehicle
     differentiable: ClassVar[bool] = False
-    host_step: ClassVar[bool] = True
 
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
         """Refuse a vehicle MuJoCo cannot build (one line naming ``source`` and the values)."""
