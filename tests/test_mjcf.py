@@ -25,6 +25,7 @@ from birotor import dynamics
 from birotor.config import ConfigError
 from birotor.conventions import Actuators, State
 from birotor.plants import mjcf
+from birotor.sim import stack_vehicles
 from birotor.vehicle import load_vehicle
 
 EXAMPLE = Path(birotor.__file__).parent / "data" / "example_vehicle.toml"
@@ -411,20 +412,35 @@ def test_advance_batch(paper, rng):
     assert fault[0] == 0 and fault[1] == mjcf.FAULT_NONFINITE_STATE
 
 
-def test_advance_batch_through_pure_callback(paper, rng):
-    params = jnp.asarray(mjcf.vehicle_params(paper))
-    xs = jnp.asarray(np.stack([random_state(rng) for _ in range(3)]))
-    act = jnp.asarray(random_act(rng))
-    shapes = (jax.ShapeDtypeStruct((13,), jnp.float64), jax.ShapeDtypeStruct((), jnp.int32))
+def test_mujoco_plant_step_is_the_engine_through_jit_and_vmap(paper, rng):
+    """The plant's step (an XLA FFI call) gives the engine's bits, single and batched, under
+    ``jit`` and ``vmap``, and an inactive run keeps its state (not stepped: a NaN state comes
+    back as it went, with no fault)."""
+    from birotor.plants.mujoco_plant import MujocoPlant, MujocoState
 
-    def step(x):
-        return jax.pure_callback(lambda p, x_, a: mjcf.advance_batch(p, x_, a, 2, 1e-3), shapes,
-                                 params, x, act, vmap_method="expand_dims")
-
-    out, fault = jax.jit(jax.vmap(step))(xs)
-    assert out.shape == (3, 13) and np.all(np.asarray(fault) == 0)
-    ref = mjcf.advance_batch(np.asarray(params), np.asarray(xs), np.asarray(act), 2, 1e-3)[0]
-    assert np.asarray(out).tobytes() == ref.tobytes()
+    heavy = dataclasses.replace(paper, m=6.0, gamma_z=0.4)
+    xs = np.stack([random_state(rng) for _ in range(3)])
+    act = random_act(rng)
+    acts = Actuators(*(jnp.full(3, a) for a in act))
+    with jax.enable_x64(True):
+        plants = MujocoPlant(stack_vehicles([paper, heavy, paper]))
+        ps = MujocoState(jnp.asarray(xs), jnp.zeros(3), jnp.zeros(3, dtype=jnp.int32))
+        step = lambda pl, p_, a_: pl.step(p_, a_, 0.0, 2e-3, 2)
+        out = jax.jit(jax.vmap(step))(plants, ps, acts)
+        one = jax.jit(step)(MujocoPlant(heavy), jax.tree_util.tree_map(lambda a: a[1], ps),
+                            Actuators(*(jnp.asarray(a) for a in act)))
+        bad = xs.copy()
+        bad[1, 3:7] = np.nan
+        active = jnp.asarray([True, False, True])
+        part = jax.jit(jax.vmap(lambda pl, p_, a_, on: pl.step_active(p_, a_, 0.0, 2e-3, 2, on)))(
+            plants, ps._replace(x=jnp.asarray(bad)), acts, active)
+    params = np.stack([mjcf.vehicle_params(v) for v in (paper, heavy, paper)])
+    ref, code = mjcf.advance_batch(params, xs, act, 2, 1e-3)
+    assert np.asarray(out.x).tobytes() == ref.tobytes() and np.all(np.asarray(out.fault) == 0)
+    assert np.asarray(one.x).tobytes() == ref[1].tobytes()
+    got = np.asarray(part.x)
+    assert got[[0, 2]].tobytes() == ref[[0, 2]].tobytes()
+    assert np.isnan(got[1, 3:7]).all() and np.asarray(part.fault)[1] == 0
 
 
 def test_mujoco_version():

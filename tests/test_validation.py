@@ -113,6 +113,29 @@ def test_mujoco_run_that_goes_unstable_reports_a_status(vehicle):
     assert np.all(np.isfinite(res.final_state)) and res.final_state[11] == 5e8  # the state kept
 
 
+def test_mujoco_runs_that_ended_are_not_stepped_again(vehicle, monkeypatch):
+    """In the loop MuJoCo steps only the runs still flying (``step_active``): a run that ends
+    at its first step costs one engine step, not one per remaining step."""
+    from birotor.plants import mjcf
+
+    stepped = []
+    real = mjcf.advance_rows
+
+    def counting(params, x, act, n, h, active, x_out, fault_out):
+        stepped.append(int(np.count_nonzero(active)))
+        real(params, x, act, n, h, active, x_out, fault_out)
+
+    monkeypatch.setattr(mjcf, "advance_rows", counting)
+    c = birotor.make_controller("cbfl", vehicle, dt=1e-3)
+    x0 = np.zeros(12)
+    x0[11] = 5e8  # psi_dot: MuJoCo's warning at the first step
+    cfg = SimConfig(duration=0.05, max_rate=1e9, max_speed=1e9)
+    res = simulate(c, make_reference("hover", {"z": 1.0}), cfg, make_plant("mujoco", vehicle), x0)
+    assert res.status_enum() == Status.FAULT
+    loop = stepped[:cfg.n_steps]  # then the replay of the failed step, if any
+    assert len(loop) == cfg.n_steps and loop[0] == 1 and sum(loop) == 1
+
+
 def test_mujoco_refuses_a_vehicle_it_cannot_build(tmp_path, capsys, vehicle):
     """Jr so large that the airframe left after the two rotors breaks the triangle inequality:
     one line naming the vehicle file and the values, exit 2, before anything is compiled."""

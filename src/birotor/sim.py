@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from birotor import xla_ffi
 from birotor.allocation import actuators_from_inputs, saturate
 from birotor.config import ConfigError, Validated, param, shorten
 from birotor.controllers.base import AbstractController
@@ -302,9 +303,8 @@ def _make_step(controller: AbstractController, cfg: SimConfig):
 
     ``decide(plant, carry, k, ref) -> Pending``: observe, controller, allocation, saturation.
     ``settle(plant, carry, k, ref, pending, ps_new) -> (carry, row)``: status, integrals, row.
-    The scan's body is ``settle(..., decide(...), plant.step(...))``; a plant stepped on the host
-    (a :class:`~birotor.plants.HostPlant`) runs the same two
-    halves with its engine in between (:func:`_run_host`).
+    The scan's body is ``settle(..., decide(...), plant.step_active(...))``; the replay of a
+    failed step (:func:`control_step`) runs the same two pieces.
     """
     dt = cfg.dt
     layout = layout_for(controller)
@@ -409,7 +409,8 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
     def step(plant: AbstractPlant, carry: Carry, xs: tuple[Array, RefSample]) -> tuple[Carry, Array]:
         k, ref = xs
         p = decide(plant, carry, k, ref)
-        ps_new = plant.step(carry.plant_state, p.act, k * dt, cfg.dt, cfg.substeps)
+        ps_new = plant.step_active(carry.plant_state, p.act, k * dt, cfg.dt, cfg.substeps,
+                                   carry.status <= Status.SATURATED)
         return settle(plant, carry, k, ref, p, ps_new)
 
     def run(plant: AbstractPlant, x0: State) -> dict[str, Any]:
@@ -432,213 +433,6 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
         return finish(plant, carry, rows, refs)
 
     return run
-
-
-# --------------------------------------------------------------------------------------------
-# Plants stepped on the host (MuJoCo): a Python loop over the same two halves of a step
-# --------------------------------------------------------------------------------------------
-
-
-#: Largest array (float64 values) a jitted call of the host loop takes or returns.  XLA:CPU runs
-#: a program whose buffers are all at most 512 bytes thunk after thunk on the calling thread;
-#: with a larger one it hands its ~100 small kernels to a thread pool, ~1 us each (measured:
-#: 35 us against 78 us for 50 scalar kernels, 150 us against ~45 us for a CBFL step).
-_CHUNK = 64
-
-
-@dataclasses.dataclass(frozen=True)
-class _Packer:
-    """Packs a pytree of arrays into float64 chunks of at most :data:`_CHUNK` values and back
-    (static: hashable).
-
-    A jitted call costs microseconds per array it takes or returns, so the host loop's state
-    (plant, carry, pending step) travels as a few vectors.  Every int32 and bool is exact in
-    float64.
-    """
-
-    treedef: Any
-    shapes: tuple[tuple[int, ...], ...]
-    dtypes: tuple[Any, ...]
-
-    @staticmethod
-    def of(tree: Any) -> _Packer:
-        leaves, treedef = jax.tree_util.tree_flatten(tree)
-        return _Packer(treedef, tuple(tuple(np.shape(a)) for a in leaves),
-                       tuple(np.dtype(a.dtype) for a in leaves))
-
-    @property
-    def size(self) -> int:
-        return sum(math.prod(s) for s in self.shapes)
-
-    @functools.cached_property
-    def places(self) -> tuple[tuple[int, int], ...]:
-        """``(chunk, offset)`` of every leaf: leaves are not split (one larger than a chunk
-        gets a chunk of its own)."""
-        out, chunk, used = [], 0, 0
-        for shape in self.shapes:
-            n = math.prod(shape)
-            if used and used + n > _CHUNK:
-                chunk, used = chunk + 1, 0
-            out.append((chunk, used))
-            used += n
-        return tuple(out)
-
-    def flat(self, tree: Any) -> Array:
-        """One vector of every value (the leaves in order)."""
-        leaves = jax.tree_util.tree_leaves(tree)
-        return jnp.concatenate([jnp.ravel(a).astype(jnp.float64) for a in leaves] or [jnp.zeros(0)])
-
-    def pack(self, tree: Any) -> tuple[Array, ...]:
-        """The chunks (no buffer larger than a chunk is formed)."""
-        groups: list[list[Array]] = []
-        for a, (chunk, _) in zip(jax.tree_util.tree_leaves(tree), self.places, strict=True):
-            if chunk == len(groups):
-                groups.append([])
-            groups[chunk].append(jnp.ravel(a).astype(jnp.float64))
-        return tuple(jnp.concatenate(g) for g in groups)
-
-    def unpack(self, v: Any) -> Any:
-        """The tree from :meth:`pack`'s chunks, or from one vector of :meth:`flat`."""
-        out, i = [], 0
-        for shape, dtype, (chunk, off) in zip(self.shapes, self.dtypes, self.places, strict=True):
-            n = math.prod(shape)
-            a = (v[chunk][off:off + n] if isinstance(v, tuple) else v[i:i + n]).reshape(shape)
-            out.append(a != 0 if dtype == np.bool_ else a.astype(dtype))
-            i += n
-        return jax.tree_util.tree_unflatten(self.treedef, out)
-
-
-def _chunks(v: Array) -> tuple[Array, ...]:
-    return tuple(v[i:i + _CHUNK] for i in range(0, max(v.shape[0], 1), _CHUNK))
-
-
-def _host_fns(controller: AbstractController, reference: Any, cfg: SimConfig):
-    """The single-run pieces of the host loop (pure; :func:`_compiled_host` jits them).
-
-    ``middle(state, inp)`` is one jitted call per control step: ``inp`` holds the host engine's
-    output for step ``k`` and the reference at ``t_k`` and ``t_{k+1}``; it settles step ``k``
-    and decides step ``k + 1``, returning the new state and ``[row k, engine input for step
-    k + 1, status]``.
-    """
-    dt = cfg.dt
-    n_steps = cfg.n_steps
-    decide, settle = _make_step(controller, cfg)
-    start = _make_start(controller, reference)
-    finish = _make_finish(controller, reference, cfg)
-    layout = layout_for(controller)
-    n_cols = layout.n_columns
-
-    def state(plant: AbstractPlant, x0: State, ref0: RefSample):
-        c = start(plant, x0)
-        k = jnp.asarray(0, dtype=jnp.int32)
-        return plant, c, decide(plant, c, k, ref0), k
-
-    def out_vector(plant: AbstractPlant, row: Array, c: Carry, p: Pending) -> tuple[Array, ...]:
-        host_in = jnp.ravel(plant.host_inputs(c.plant_state, p.act)).astype(jnp.float64)
-        status = jnp.ravel(c.status).astype(jnp.float64)
-        if row.shape[0] + host_in.shape[0] < _CHUNK:
-            return (jnp.concatenate([row, host_in, status]),)
-        return (*_chunks(row), jnp.concatenate([host_in, status]))
-
-    def first(plant: AbstractPlant, x0: State, ref0: Array, sp: _Packer, rp: _Packer):
-        st = state(plant, x0, rp.unpack(ref0))
-        return sp.pack(st), out_vector(plant, jnp.zeros(n_cols), st[1], st[2])
-
-    def middle(packed: tuple[Array, ...], inp: Array, sp: _Packer, rp: _Packer, n_out: int):
-        plant, c, p, k = sp.unpack(packed)
-        ps_new = plant.host_outputs(c.plant_state, inp[:n_out])
-        c, row = settle(plant, c, k, rp.unpack(inp[n_out:n_out + rp.size]), p, ps_new)
-        p = decide(plant, c, k + 1, rp.unpack(inp[n_out + rp.size:]))
-        return sp.pack((plant, c, p, k + 1)), out_vector(plant, row, c, p)
-
-    def tail(packed: tuple[Array, ...], refs: Array, sp: _Packer, rp: _Packer) -> Array:
-        """The logged rows of a run whose state is frozen (it ended): the controller's steps
-        on its last state, as the scan computes them (the plant's result is not kept)."""
-        plant, c, _, _ = sp.unpack(packed)
-
-        def row(k: Array) -> Array:
-            p = decide(plant, c, k, rp.unpack(refs[k]))
-            return layout.row(p.s, p.u, p.act, p.info)
-        return jax.vmap(row)(jnp.arange(0, n_steps, cfg.log_every))
-
-    def done(packed: tuple[Array, ...], rows: Array, refs: RefSample, sp: _Packer) -> dict[str, Any]:
-        plant, c, _, _ = sp.unpack(packed)
-        return finish(plant, c, rows, refs)
-
-    def sample(_: Array) -> RefSample:
-        return reference.sample(jnp.arange(n_steps) * dt)
-
-    return state, first, middle, tail, done, sample
-
-
-@functools.lru_cache(maxsize=32)
-def _compiled_host(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool):
-    """The jitted pieces of the host loop (``vmap``-ed over runs when ``batched``)."""
-    state, first, middle, tail, done, sample = _host_fns(controller, reference, cfg)
-    if batched:
-        first = jax.vmap(first, in_axes=(0, 0, None, None, None))
-        middle = jax.vmap(middle, in_axes=(0, 0, None, None, None))
-        tail = jax.vmap(tail, in_axes=(0, None, None, None))
-        done = jax.vmap(done, in_axes=(0, 0, None, None))
-    return (state, jax.jit(first, static_argnums=(3, 4)), jax.jit(middle, static_argnums=(2, 3, 4)),
-            jax.jit(tail, static_argnums=(2, 3)), jax.jit(done, static_argnums=3), jax.jit(sample))
-
-
-def _run_host(controller: AbstractController, reference: Any, cfg: SimConfig, plant: AbstractPlant,
-              xs: State, batched: bool, n_real: int | None = None) -> dict[str, Any]:
-    """A run (or a batch, ``batched``) of a plant stepped on the host: a Python loop over the
-    control steps, one jitted call per step (``settle`` of step ``k`` fused with ``decide`` of
-    step ``k + 1``) and the plant's engine in between (:meth:`HostPlant.host_stepper
-    <birotor.plants.HostPlant.host_stepper>`).
-
-    The results are those of the scan (same two halves, same plant step): once every run has
-    ended, the rest of the rows are the controller's steps on the frozen state, computed at once.
-    ``n_real`` runs of a padded batch are stepped; the padding repeats the last one's result.
-    """
-    state, first, middle, tail, done, sample = _compiled_host(controller, reference, cfg, batched)
-    n_steps, le = cfg.n_steps, cfg.log_every
-    n_cols = layout_for(controller).n_columns
-    refs = sample(jnp.zeros(()))
-    rp = _Packer.of(jax.tree_util.tree_map(lambda a: a[0], refs))
-    ref_table = jax.vmap(rp.flat)(refs)
-    ref_np = np.asarray(ref_table)
-    ref_np = np.concatenate([ref_np, ref_np[-1:]])  # step n decides nothing; any reference will do
-    one = (lambda a: a[0]) if batched else (lambda a: a)
-    run0 = jax.tree_util.tree_map(one, plant), jax.tree_util.tree_map(one, xs)
-    sp = _Packer.of(jax.eval_shape(state, *run0, jax.tree_util.tree_map(lambda a: a[0], refs)))
-    packed, out = first(plant, xs, ref_np[0], sp, rp)
-    stepper = plant.host_stepper(cfg.dt, cfg.substeps)
-    o = np.concatenate([np.asarray(c) for c in out], axis=-1)
-    n_b = o.shape[0] if batched else 1
-    n_real = n_b if n_real is None else n_real
-    n_in = o.shape[-1] - n_cols - 1
-    o = o.reshape(n_b, -1)
-    n_out = None
-    rows = np.empty((n_b, n_steps // le, n_cols))
-    k = 0
-    while True:
-        alive = o[:, -1] <= Status.SATURATED
-        if k == n_steps or not alive.any():
-            break
-        host_out = stepper(o[:n_real, n_cols:n_cols + n_in], alive[:n_real])
-        if n_real < n_b:
-            host_out = np.concatenate([host_out, np.repeat(host_out[-1:], n_b - n_real, axis=0)])
-        n_out = host_out.shape[-1]
-        refs_k = ref_np[k:k + 2].reshape(-1)
-        if batched:
-            inp = np.concatenate([host_out, np.broadcast_to(refs_k, (n_b, refs_k.size))], axis=-1)
-        else:
-            inp = np.concatenate([host_out[0], refs_k])
-        packed, out = middle(packed, inp, sp, rp, n_out)
-        o = np.concatenate([np.asarray(c) for c in out], axis=-1) if len(out) > 1 else np.asarray(out[0])
-        o = o.reshape(n_b, -1)
-        if k % le == 0:
-            rows[:, k // le] = o[:, :n_cols]
-        k += 1
-    if k < n_steps:  # every run ended at step k - 1: the rest is the frozen state's rows
-        r0 = -(-k // le)
-        rows[:, r0:] = np.asarray(tail(packed, ref_table, sp, rp)).reshape(n_b, -1, n_cols)[:, r0:]
-    return done(packed, jnp.asarray(rows if batched else rows[0]), refs, sp)
 
 
 #: Batches are padded to a multiple of this many runs (see :func:`_run_batch`).
@@ -669,10 +463,7 @@ def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
         rep = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)], axis=0)
         xs = jax.tree_util.tree_map(rep, xs)
         plant = jax.tree_util.tree_map(rep, plant)
-    if plant.host_step:
-        out = _run_host(controller, reference, cfg, plant, xs, True, n)
-    else:
-        out = _compiled(controller, reference, cfg, True)(plant, xs)
+    out = xla_ffi.call(_compiled(controller, reference, cfg, True), plant, xs)
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
@@ -888,11 +679,7 @@ def simulate(
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     with float64():
         x0 = state_from_array(jnp.asarray(xs))
-        if plant.host_step:
-            out = _run_host(controller, reference, cfg, plant, x0, False)
-        else:
-            out = _compiled(controller, reference, cfg, False)(plant, x0)
-        out = jax.device_get(out)
+        out = jax.device_get(xla_ffi.call(_compiled(controller, reference, cfg, False), plant, x0))
         one = jax.tree_util.tree_map(lambda a: np.asarray(a)[None], out)
         reasons = _reasons(one, controller, reference, cfg, plant)
     return _to_result(out, np.asarray(reasons[0], dtype=object))

@@ -13,10 +13,9 @@ the simulator can ``jit``, ``scan`` and ``vmap`` it like the controllers:
   warning, gimbal lock); the run then ends with :attr:`~birotor.sim.Status.FAULT` and
   ``fault_reason(code)`` says why in one line.
 
-A plant whose step is an engine on the host (MuJoCo) is a :class:`HostPlant`: it splits its
-``step`` into ``host_inputs`` (traced), ``host_stepper`` (numpy) and ``host_outputs`` (traced),
-so that ``step(ps, act) == host_outputs(ps, stepper(host_inputs(ps, act)))``: the simulator then
-runs its time loop in Python around the engine instead of calling it from inside ``lax.scan``.
+Inside its loop the simulator calls ``step_active(..., active)``, which is ``step`` unless a
+plant says otherwise: a plant on an external engine (MuJoCo, called from the loop through
+XLA's FFI) skips the runs that have ended, whose result is discarded.
 
 The plant's wrench is not part of the interface: the virtual inputs logged per step are the
 forward map eq. (22) of the plant's vehicle (:attr:`birotor.dynamics.Wrench.inputs`).  Actuator
@@ -28,7 +27,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from collections.abc import Callable
 from typing import Any, ClassVar
 
 import jax
@@ -50,8 +48,6 @@ class AbstractPlant(abc.ABC):
     vehicle: Vehicle
     #: whether gradients flow through ``step`` (MuJoCo's C engine: no)
     differentiable: ClassVar[bool] = True
-    #: whether the simulator steps the plant on the host (a :class:`HostPlant`), not in the scan
-    host_step: ClassVar[bool] = False
 
     @abc.abstractmethod
     def init(self, x0: State) -> Any:
@@ -60,6 +56,14 @@ class AbstractPlant(abc.ABC):
     @abc.abstractmethod
     def step(self, ps: Any, act: Actuators, t: Array, dt: float, substeps: int) -> Any:
         """Advance one control period ``dt`` with ``act`` held, in ``substeps`` steps."""
+
+    def step_active(self, ps: Any, act: Actuators, t: Array, dt: float, substeps: int,
+                    active: Array) -> Any:
+        """:meth:`step` as the simulator's loop calls it: ``active`` (bool, one per run) is false
+        for a run that has ended, whose result the loop discards.  The default steps every run
+        (a JAX plant costs the same either way, and ``vmap`` computes every run); a plant whose
+        step is an external engine skips the others."""
+        return self.step(ps, act, t, dt, substeps)
 
     @abc.abstractmethod
     def observe(self, ps: Any) -> State:
@@ -85,30 +89,6 @@ class AbstractPlant(abc.ABC):
     def replace_vehicle(self, vehicle: Vehicle) -> AbstractPlant:
         """The same plant with another (e.g. stacked) vehicle."""
         return dataclasses.replace(self, vehicle=vehicle)  # type: ignore[type-var]
-
-
-class HostPlant(AbstractPlant):
-    """A plant whose step is an engine on the host (MuJoCo): ``step(ps, act) ==
-    host_outputs(ps, stepper(host_inputs(ps, act)))`` with ``stepper = host_stepper(dt,
-    substeps)``, so that the simulator can run its time loop in Python around the engine
-    (:func:`birotor.sim._run_host`) instead of calling it from inside ``lax.scan``."""
-
-    host_step: ClassVar[bool] = True
-
-    @abc.abstractmethod
-    def host_inputs(self, ps: Any, act: Actuators) -> Array:
-        """What the host engine needs for one step of one run: a float64 vector (traced)."""
-
-    @abc.abstractmethod
-    def host_outputs(self, ps: Any, out: Array) -> Any:
-        """The next plant state from ``ps`` and the host engine's float64 vector (traced)."""
-
-    @abc.abstractmethod
-    def host_stepper(self, dt: float, substeps: int) -> Callable[[Any, Any], Any]:
-        """The host engine for this plant (one vehicle per run of a batch): a function
-        ``(inputs (n, I), alive (n,) bool) -> outputs (n, O)`` on numpy float64 arrays, one row
-        per run, over one control period ``dt`` in ``substeps`` steps; a run that is not alive
-        (it ended) need not be stepped (its output is discarded)."""
 
 
 PLANTS: dict[str, type[AbstractPlant]] = {}

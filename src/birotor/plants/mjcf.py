@@ -895,46 +895,31 @@ def _engine_of_row(row: np.ndarray, h: float) -> Engine:
     return eng
 
 
-class Stepper:
-    """One control period of a batch of runs, each on the cached :class:`Engine` of its vehicle
-    (looked up once, here): the host engine of :class:`~birotor.plants.MujocoPlant`.
+def advance_rows(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int, h: float,
+                 active: np.ndarray, x_out: np.ndarray, fault_out: np.ndarray) -> None:
+    """:meth:`Engine.advance` of every row, in place: the loop of :func:`advance_batch` and of
+    the MuJoCo plant's FFI handler (no checks: the caller gives contiguous rows).
 
     Parameters
     ----------
-    params
-        ``(runs, P)`` vehicle values (:func:`vehicle_params`).
+    params, x, act
+        ``(k, P)``, ``(k, 13)`` and ``(k, 4)`` float64: vehicle values (:data:`PARAM_FIELDS`),
+        states and held actuators, one row per run.
     n, h
-        Steps per call and MuJoCo's timestep.
-
-    Calling it with ``inputs (k, 17)`` (``[x (13), act (4)]`` per run, ``k <= runs``: the first
-    ``k`` runs) and ``alive (k,)`` returns ``(k, 14)``: ``[x_new (13), fault]`` of
-    :meth:`Engine.advance` for every live run; a run that is not alive is not stepped (its
-    state comes back unchanged, fault 0).
+        Steps and MuJoCo's timestep, for every run.
+    active
+        ``(k,)``: a run that is not active (it ended) is not stepped: its state is copied,
+        fault 0.
+    x_out, fault_out
+        ``(k, 13)`` float64 and ``(k,)`` integers, written.
     """
-
-    def __init__(self, params: np.ndarray, n: int, h: float) -> None:
-        params = np.ascontiguousarray(params, dtype=np.float64).reshape(-1, len(PARAM_FIELDS))
-        self.n, self.h = int(n), _check_timestep(h, "Stepper")
-        if self.n < 0:
-            raise ValueError(f"Stepper: n must be >= 0, got {n}")
-        self.engines = [_engine_of_row(row, self.h) for row in params]
-
-    def __call__(self, inputs: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        inputs = np.asarray(inputs, dtype=np.float64)
-        if inputs.ndim != 2 or inputs.shape[1] != 17 or inputs.shape[0] > len(self.engines):
-            raise ValueError(f"Stepper: inputs must have shape (k <= {len(self.engines)}, 17), "
-                             f"got {inputs.shape}")
-        out = np.empty((inputs.shape[0], 14))
-        n = self.n
-        rows, live = inputs.tolist(), np.asarray(alive).reshape(-1).tolist()
-        for i, (eng, row, ok) in enumerate(zip(self.engines[:len(rows)], rows, live, strict=True)):
-            o = out[i]
-            if ok:
-                o[13] = eng.advance_into(row[:13], row[13:], n, o[:13])
-            else:
-                o[:13] = row[:13]
-                o[13] = 0.0
-        return out
+    rows, acts, live = x.tolist(), act.tolist(), active.tolist()
+    for i, ok in enumerate(live):
+        if ok:
+            fault_out[i] = _engine_of_row(params[i], h).advance_into(rows[i], acts[i], n, x_out[i])
+        else:
+            x_out[i] = rows[i]
+            fault_out[i] = 0
 
 
 def engine_for(v: Vehicle, h: float, source: str = "vehicle") -> Engine:
@@ -967,9 +952,8 @@ def advance_batch(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int,
     params
         ``(..., P)``: vehicle values in the order of :data:`PARAM_FIELDS` (:func:`vehicle_params`).
     x, act
-        ``(..., 13)`` states and ``(..., 4)`` actuators.  The leading dimensions of the three
-        broadcast (``jax.pure_callback`` with ``vmap_method="expand_dims"`` passes size-1
-        dimensions for unbatched arguments; ``"sequential"`` passes no batch dimension).
+        ``(..., 13)`` states and ``(..., 4)`` actuators; the leading dimensions of the three
+        broadcast.
     n, h
         Number of steps and timestep, one value for the whole batch.
 
@@ -984,19 +968,17 @@ def advance_batch(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int,
     act = np.asarray(act, dtype=np.float64)
     n = int(_scalar(n, "n"))
     h = float(_scalar(h, "h"))
-    if params.size == params.shape[-1] and x.size == 13 and act.size == 4 and n >= 0:
-        # one run (pure_callback passes size-1 leading dimensions): no broadcasting
-        out = np.empty(13)
-        code = _engine_of_row(params.reshape(-1), h).advance_into(x.reshape(-1).tolist(),
-                                                                   act.reshape(-1).tolist(), n, out)
-        batch = np.broadcast_shapes(params.shape[:-1], x.shape[:-1], act.shape[:-1])
-        return out.reshape(*batch, 13), np.full(batch, code, dtype=np.int32)
+    if x.shape[-1:] != (13,) or act.shape[-1:] != (4,) or params.shape[-1:] != (len(PARAM_FIELDS),):
+        raise ValueError(f"advance_batch: params, x and act must end in {len(PARAM_FIELDS)}, 13 "
+                         f"and 4; got {params.shape}, {x.shape} and {act.shape}")
+    if n < 0:
+        raise ValueError(f"advance_batch: n must be >= 0, got {n}")
     batch = np.broadcast_shapes(params.shape[:-1], x.shape[:-1], act.shape[:-1])
-    P = np.broadcast_to(params, (*batch, params.shape[-1])).reshape(-1, params.shape[-1])
+    n_p = params.shape[-1]
+    P = np.ascontiguousarray(np.broadcast_to(params, (*batch, n_p)).reshape(-1, n_p))
     X = np.broadcast_to(x, (*batch, 13)).reshape(-1, 13)
     A = np.broadcast_to(act, (*batch, 4)).reshape(-1, 4)
     out = np.empty((X.shape[0], 13))
     fault = np.zeros(X.shape[0], dtype=np.int32)
-    for k in range(X.shape[0]):
-        out[k], fault[k] = _engine_of_row(np.ascontiguousarray(P[k]), h).advance(X[k], A[k], n)
+    advance_rows(P, X, A, n, h, np.ones(X.shape[0], dtype=bool), out, fault)
     return out.reshape(*batch, 13), fault.reshape(batch)

@@ -1,27 +1,22 @@
 """MuJoCo as a plant: the vehicle's generated MJCF (:mod:`birotor.plants.mjcf`) stepped by
 MuJoCo's own C engine inside the simulator's loop.
 
-:meth:`MujocoPlant.step` hands the state and the held actuators to MuJoCo through
-``jax.pure_callback`` (``mj_step`` with MuJoCo's RK4 at ``dt / substeps``): traced code (the
-replay of a failed step, a user's own ``jit``) takes that path.  The simulator's time loop does
-not: a ``pure_callback`` inside ``lax.scan`` costs about 0.2 ms per call on a CPU, more than the
-step itself, so the plant is stepped on the host (``host_step``): the simulator runs the same
-two halves of each control step (:func:`birotor.sim._make_step`) as jitted calls around
-:meth:`MujocoPlant.host_stepper`, which calls the same engine (:meth:`Engine.advance
-<birotor.plants.mjcf.Engine.advance>`) with the same inputs, so both paths give the same bits.
-The plant state is the rigid body ``[p, q, v, w]`` (13 values,
-:func:`~birotor.plants.mjcf.advance_batch`), the continuous yaw and the fault code of the last
-step (a MuJoCo warning, a non-finite state).
+:meth:`MujocoPlant.step` is an XLA FFI call (:mod:`birotor.xla_ffi`) to a handler that runs
+``mj_step`` with MuJoCo's RK4 at ``dt / substeps`` (:func:`~birotor.plants.mjcf.advance_rows`),
+one run after another: the simulator's ``lax.scan``, ``vmap``, a user's own ``jit`` and the
+replay of a failed step all take that one path.  (``jax.pure_callback`` costs about 0.2 ms per
+call inside a scan on a CPU, more than MuJoCo's step; the FFI call about 15 us.)  The plant state
+is the rigid body ``[p, q, v, w]`` (13 values), the continuous yaw and the fault code of the
+last step (a MuJoCo warning, a non-finite state).  In the loop (:meth:`MujocoPlant.step_active`)
+a run that has ended is not stepped.
 
-MuJoCo is not differentiable here (a C engine behind a callback): gradients need the paper's or
+MuJoCo is not differentiable here (a C engine behind an FFI call): gradients need the paper's or
 the rigid plant.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-from collections.abc import Callable
 from typing import Any, ClassVar, NamedTuple
 
 import jax
@@ -29,10 +24,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from birotor import xla_ffi
 from birotor.attitude import euler_from_quat, gimbal_locked, unwrap_yaw
 from birotor.conventions import Actuators, State
 from birotor.plants import mjcf
-from birotor.plants.base import HostPlant, register_plant
+from birotor.plants.base import AbstractPlant, register_plant
 from birotor.plants.rigid import Body, body_from_paper_state, paper_state_from_body
 from birotor.vehicle import Vehicle
 
@@ -54,7 +50,7 @@ def _body(x: Array) -> Body:
 
 @register_plant("mujoco")
 @dataclasses.dataclass(frozen=True)
-class MujocoPlant(HostPlant):
+class MujocoPlant(AbstractPlant):
     """The vehicle in MuJoCo (free airframe, ideal tilts, propellers spinning on hinges with
     ``Jr``, thrust and drag torque as site actuators, friction at every RK4 stage); see
     ``docs/validation.md`` for the options and why."""
@@ -76,35 +72,22 @@ class MujocoPlant(HostPlant):
         return MujocoState(x, psi, jnp.zeros(jnp.shape(psi), dtype=jnp.int32))
 
     def step(self, ps: MujocoState, act: Actuators, t: Array, dt: float, substeps: int) -> MujocoState:
-        params = jnp.stack([jnp.asarray(getattr(self.vehicle, f), dtype=jnp.float64)
-                            for f in mjcf.PARAM_FIELDS], axis=-1)
-        a = _act_vector(act)
-        # the inputs go and the state comes back as the bits of float64 in uint32 pairs: JAX's
-        # float64 context is thread-local, and the thread that runs the callback would otherwise
-        # see float32 (the inputs rounded) and cast the result to float32
-        shapes = (jax.ShapeDtypeStruct((*ps.x.shape, 2), jnp.uint32),
-                  jax.ShapeDtypeStruct(ps.psi.shape, jnp.int32))
-        cb = functools.partial(_advance, n=int(substeps), h=float(dt) / int(substeps))
-        to_bits = functools.partial(jax.lax.bitcast_convert_type, new_dtype=jnp.uint32)
-        bits, code = jax.pure_callback(cb, shapes, to_bits(params), to_bits(ps.x), to_bits(a),
-                                       vmap_method="expand_dims")
-        return _next_state(ps, jax.lax.bitcast_convert_type(bits, jnp.float64), code)
+        return self.step_active(ps, act, t, dt, substeps, jnp.ones(jnp.shape(ps.psi), dtype=bool))
 
-    def host_inputs(self, ps: MujocoState, act: Actuators) -> Array:
-        """``[x (13), omega1, omega2, tilt1, tilt2]`` of one run."""
-        return jnp.concatenate([ps.x, _act_vector(act)], axis=-1)
-
-    def host_outputs(self, ps: MujocoState, out: Array) -> MujocoState:
-        """The state from ``[x_new (13), fault]`` of :meth:`host_stepper` (as :meth:`step`)."""
-        return _next_state(ps, out[..., :13], out[..., 13].astype(jnp.int32))
-
-    def host_stepper(self, dt: float, substeps: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """One control period of every run: ``(inputs (n, 17), alive (n,)) -> (n, 14)``, each
-        run on the cached :class:`~birotor.plants.mjcf.Engine` of its vehicle (resolved once
-        here, not at every step)."""
-        params = mjcf.vehicle_params(self.vehicle).reshape(-1, len(mjcf.PARAM_FIELDS))
+    def step_active(self, ps: MujocoState, act: Actuators, t: Array, dt: float, substeps: int,
+                    active: Array) -> MujocoState:
+        """One control period in MuJoCo (:func:`~birotor.plants.mjcf.advance_rows` through the
+        FFI target :data:`TARGET`); a run that is not ``active`` keeps its state."""
         n = int(substeps)
-        return mjcf.Stepper(params, n, float(dt) / n)
+        parts = [*(getattr(self.vehicle, f) for f in mjcf.PARAM_FIELDS), *ps.x.T, *act,
+                 active, n, float(dt) / n]  # n exact in float64
+        # one operand and one result: the FFI handler costs about 2 us per buffer it sees
+        batch = jnp.shape(ps.psi)
+        inp = jnp.stack([jnp.broadcast_to(jnp.asarray(v, dtype=jnp.float64), batch) for v in parts], -1)
+        out = jax.ffi.ffi_call(TARGET, jax.ShapeDtypeStruct((*batch, 14), jnp.float64),
+                               vmap_method="broadcast_all")(inp)
+        x_new, code = out[..., :13], out[..., 13].astype(jnp.int32)
+        return _next_state(ps, x_new, code)
 
     def observe(self, ps: MujocoState) -> State:
         return paper_state_from_body(_body(ps.x), ps.psi)
@@ -124,24 +107,32 @@ class MujocoPlant(HostPlant):
         return {"mujoco": mjcf.mujoco_version()}
 
 
-def _act_vector(act: Actuators) -> Array:
-    return jnp.stack([jnp.asarray(c, dtype=jnp.float64) for c in act], axis=-1)
-
-
 def _next_state(ps: MujocoState, x_new: Array, code: Array) -> MujocoState:
     _, _, psi_raw = euler_from_quat(x_new[..., 3:7])
     return MujocoState(x_new, unwrap_yaw(psi_raw, ps.psi), code)
 
 
-def _from_bits(bits: np.ndarray) -> np.ndarray:
-    """float64 from the uint32 pairs of ``jax.lax.bitcast_convert_type`` (last axis)."""
-    return np.ascontiguousarray(bits, dtype=np.uint32).view(np.float64)[..., 0]
+#: Operand layout of :data:`TARGET`: ``[params (P), x (13), act (4), active, n, h]``.
+_N_PARAMS = len(mjcf.PARAM_FIELDS)
+_X, _ACT = _N_PARAMS, _N_PARAMS + 13
+_ACTIVE = _ACT + 4
 
 
-def _advance(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int, h: float):
-    x_new, code = mjcf.advance_batch(_from_bits(params), _from_bits(x), _from_bits(act), n, h)
-    bits = np.ascontiguousarray(x_new, dtype=np.float64).view(np.uint32)
-    return bits.reshape(*x_new.shape, 2), np.asarray(code, dtype=np.int32)
+def _advance(ins: list[np.ndarray], outs: list[np.ndarray]) -> None:
+    """The FFI handler of :data:`TARGET`: ``(.., P + 20) -> (.., 14)``, one row per run:
+    ``[params (P), x (13), act (4), active, n, h] -> [x_new (13), fault]``."""
+    inp = ins[0].reshape(-1, ins[0].shape[-1])
+    out = outs[0].reshape(-1, 14)
+    if not out.shape[0]:
+        return
+    n, h = float(inp[0, _ACTIVE + 1]), float(inp[0, _ACTIVE + 2])
+    mjcf.advance_rows(inp[:, :_X], inp[:, _X:_ACT], inp[:, _ACT:_ACTIVE], int(n), h,
+                      inp[:, _ACTIVE] != 0, out[:, :13], out[:, 13])
 
 
-__all__ = ["GIMBAL_LOCK", "MujocoPlant", "MujocoState"]
+#: The FFI target of :meth:`MujocoPlant.step` (registered when this module is imported).
+TARGET = "birotor_mujoco_advance"
+xla_ffi.register(TARGET, _advance)
+
+
+__all__ = ["GIMBAL_LOCK", "TARGET", "MujocoPlant", "MujocoState"]
