@@ -392,6 +392,97 @@ argvs = st.lists(
 ).map(lambda parts: [x for p in parts for x in p])
 
 
+# ---- Monte-Carlo: uncertainty files and the montecarlo command line ------------------------
+
+_UNC_KEYS = ["dist", "mean", "std", "rel_std", "min", "max", "low", "high", "rel", "median", "sigma",
+             "stdev", "lo"]
+_UNC_PARAMS = ["m", "Ix", "Iy", "Iz", "Ixz", "xc", "l", "zc", "b", "d", "Jr", "gamma_x", "omega_max",
+               "tilt_max", "mass", "name", ""]
+
+
+@st.composite
+def uncertainty_tables(draw: Any) -> dict[str, Any]:
+    """Plausible distributions with keys and values perturbed, dropped, misspelt or added."""
+    params: dict[str, Any] = {}
+    for _ in range(draw(st.integers(0, 4))):
+        name = draw(st.sampled_from(_UNC_PARAMS))
+        dist = draw(st.sampled_from(["normal", "uniform", "lognormal", "gauss", ""]))
+        table: dict[str, Any] = {"dist": dist}
+        for key in draw(st.lists(st.sampled_from(_UNC_KEYS), max_size=4)):
+            table[key] = draw(st.one_of(st.sampled_from([0.0, 0.01, 0.1, 1.0, -1.0, 5.0, 1e300, -1e300,
+                                                         math.inf, math.nan, 1e-300]),
+                                        st.floats(-10, 10), values))
+        if draw(st.integers(0, 5)) == 0:
+            table = draw(values)
+        params[name] = table
+    out: dict[str, Any] = {"parameters": params}
+    if draw(st.integers(0, 6)) == 0:
+        out[draw(st.sampled_from(["param", "wind", ""]))] = draw(values)
+    return out
+
+
+def prop_uncertainty_file(table: dict[str, Any], data: st.DataObject) -> None:
+    """An uncertainty file is either refused with one line, or every draw is a number within
+    its bounds (or NaN: bounds that keep almost nothing), reproducibly."""
+    from birotor.montecarlo import load_uncertainty
+
+    try:
+        text = to_toml(table)
+    except TypeError:
+        return
+    path = _file(data.draw(mutated(text)), ".toml")
+    with _boundary():
+        unc = load_uncertainty(path, birotor.paper_vehicle())
+        seed = data.draw(st.sampled_from([0, 1, 2**63]))
+        for i in (0, 1, 10**6):
+            drawn = unc.draw(seed, i)
+            assert drawn == unc.draw(seed, i)
+            for d in unc.dists:
+                x = drawn[d.param]
+                assert math.isnan(x) or d.lo <= x <= d.hi
+            v, why = unc.vehicle(birotor.paper_vehicle(), drawn)
+            assert (v is None) == bool(why) and "\n" not in why
+
+
+_MC_FLAGS = {
+    "--n": st.sampled_from(["1", "10", "0", "-1", "1e3", "10000001", "9" * 50, ""]),
+    "--uncertainty": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", "/etc/passwd"]),
+    "--chunk": st.sampled_from(["1", "256", "0", "100001", "abc"]),
+    "--keep-series": st.sampled_from(["0", "20", "-1", "1e9", "x"]),
+    "--workers": st.sampled_from(["1", "2", "0", "257", "two"]),
+    "--scheduler": st.sampled_from(["tcp://127.0.0.1:8786", "localhost:8786", "", "bad address",
+                                    "http://x", "tcp://" + "a" * 400, "<b>"]),
+    **{f: _FLAG_VALUES[f] for f in ("--controller", "--plant", "--trajectory", "--duration", "--dt",
+                                     "--seed", "--vehicle", "--config", "--set", "--log-every")},
+}
+mc_argvs = st.lists(
+    st.one_of(
+        st.sampled_from(sorted(_MC_FLAGS)).flatmap(lambda f: _MC_FLAGS[f].map(lambda v, f=f: [f, v])),
+        st.sampled_from([["--resume"], ["--quiet"], ["--unknown"], ["--n"], ["--workers", "2", "--scheduler",
+                                                                           "tcp://x:1"]]),
+    ),
+    max_size=6,
+).map(lambda parts: ["--n", "2", *[x for p in parts for x in p]])
+
+
+def prop_montecarlo_cli(argv: list[str]) -> None:
+    """``birotor montecarlo``: everything is checked before anything flies (``--dry-run``)."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(["montecarlo", *argv, "--dry-run", "--out", str(_TMP / "mc-never-written")])
+        except SystemExit as exc:
+            code = exc.code
+    text = err.getvalue()
+    assert code in (0, 2), (code, text[-500:])
+    event(f"exit {code}")
+    assert "Traceback" not in text
+    if code == 2:
+        lines = [ln for ln in text.splitlines() if ln.strip()]
+        assert lines and lines[-1].startswith("birotor: error:"), text[-500:]
+        assert len(lines[-1]) <= MAX_MESSAGE + 100, lines[-1][:200]
+
+
 # ---- the tests ------------------------------------------------------------------------------
 
 def _make(prop: Any, n: int, *strategies: Any, slow: bool = False):
@@ -415,6 +506,8 @@ _only = st.lists(st.one_of(st.text(max_size=12), st.sampled_from(
     ["12", "fig12", "table4", "19,20", ",", "", " FIG 15 ", "fig7,table4", "0", "-1", "1e3"])),
     max_size=4)
 test_fuzz_reproduce_only = _make(prop_reproduce_only, 200, _only)
+test_fuzz_uncertainty_files = _make(prop_uncertainty_file, 300, uncertainty_tables(), st.data())
+test_fuzz_montecarlo_argv = _make(prop_montecarlo_cli, 200, mc_argvs)
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -426,16 +519,21 @@ test_fuzz_waypoint_files_slow = _make(prop_waypoints, 3000, waypoint_texts(), st
 test_fuzz_cli_argv_slow = _make(prop_cli, 3000, argvs, slow=True)
 test_fuzz_waypoint_arrays_slow = _make(prop_waypoint_arrays, 3000, _gaps, _coords, _start, slow=True)
 test_fuzz_reproduce_only_slow = _make(prop_reproduce_only, 2000, _only, slow=True)
+test_fuzz_uncertainty_files_slow = _make(prop_uncertainty_file, 3000, uncertainty_tables(), st.data(),
+                                         slow=True)
+test_fuzz_montecarlo_argv_slow = _make(prop_montecarlo_cli, 2000, mc_argvs, slow=True)
 
 
 def test_fuzz_counts_meet_the_issue():
     """At least 2,000 examples by default and 20,000 under -m slow (the issue's figures)."""
     fast = [test_fuzz_resolve_tables, test_fuzz_config_files, test_fuzz_set_items,
             test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
-            test_fuzz_waypoint_arrays, test_fuzz_reproduce_only]
+            test_fuzz_waypoint_arrays, test_fuzz_reproduce_only, test_fuzz_uncertainty_files,
+            test_fuzz_montecarlo_argv]
     slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
             test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
-            test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow]
+            test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow,
+            test_fuzz_uncertainty_files_slow, test_fuzz_montecarlo_argv_slow]
     count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
                            for t in ts)
     assert count(fast) >= 2000 and count(slow) >= 20000

@@ -87,10 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reproduce only these items (e.g. table4, fig12 or 12; comma-separated)")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     from birotor.cli.animate import add_parser as add_animate
+    from birotor.cli.montecarlo import add_parser as add_montecarlo
     from birotor.cli.validate import add_parser as add_validate
 
     add_validate(sub)
     add_animate(sub)
+    add_montecarlo(sub)
     return p
 
 
@@ -113,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
             from birotor.cli.validate import cmd_validate
 
             return cmd_validate(args)
+        if args.command == "montecarlo":
+            from birotor.cli.montecarlo import cmd_montecarlo
+
+            return cmd_montecarlo(args, argv)
         if args.command == "animate":
             from birotor.cli.animate import cmd_animate
 

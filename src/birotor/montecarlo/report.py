@@ -1,0 +1,49 @@
+"""What a Monte-Carlo study writes beside ``runs.parquet``: ``summary.json``, ``summary.md``,
+the figures and ``run.json`` (the resolved study, seed, versions, status, timing)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from birotor.experiment import dump_json, versions
+from birotor.files import atomic_write_text
+from birotor.montecarlo.runner import Study
+from birotor.report.mcstats import summarize, summary_markdown
+from birotor.report.montecarlo_figures import save_envelope, save_histograms
+
+
+def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str] | None,
+                 elapsed_s: float, where: str, metrics: tuple[str, ...]) -> dict[str, Any]:
+    """Write the summary, figures and ``run.json`` of a finished study; returns the summary."""
+    cols, series = result["columns"], result["series"]
+    spec = study.spec
+    summary = summarize(cols, list(metrics), seed=study.seed)
+    title = (f"Monte-Carlo: {spec.controller_name} on {spec.trajectory.kind}, {study.n} runs, "
+             f"{spec.the_plant.name} plant, seed {study.seed}")
+    unc = ", ".join(study.uncertainty.names) or "none (every run nominal)"
+    md = summary_markdown(summary, title)
+    md += (f"\nUncertain parameters: {unc}. Metrics over the runs that completed; quantiles with "
+           "95 % percentile-bootstrap intervals; the success rate with its 95 % Wilson interval.\n")
+    figs = save_histograms(cols, list(metrics), out, title)
+    figs += save_envelope(series["t"], series["error"], out,
+                          f"Position error of runs 0-{len(series['run']) - 1}: median and 5-95 %")
+    summary = {**summary, "figures": [p.name for p in figs]}
+    atomic_write_text(out / "summary.json", dump_json(summary))
+    atomic_write_text(out / "summary.md", md)
+    counts = summary["counts"]
+    run_info = {
+        "config": study.to_dict(), "seed": study.seed, "versions": versions(),
+        "status": "completed", "counts": counts,
+        "timing": {**result["timing"], "total_s": elapsed_s, "where": where},
+        "argv": argv if argv is not None else sys.argv,
+    }
+    atomic_write_text(out / "run.json", dump_json(run_info))
+    np.savez(out / "series.npz", **series)
+    return summary
+
+
+__all__ = ["write_report"]

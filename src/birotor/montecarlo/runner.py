@@ -1,0 +1,356 @@
+"""Monte-Carlo studies: many closed-loop flights of drawn vehicles, in chunks, on one process or
+on a Dask cluster, with the same answer either way.
+
+A study is a resolved run (controller with its *nominal* vehicle, path, settings, plant kind,
+initial state), a number of runs ``n``, a seed and an :class:`~birotor.montecarlo.uncertainty.
+Uncertainty`.  Run ``i`` flies the plant of the vehicle drawn for ``i``
+(:meth:`Uncertainty.draw`); the controller keeps the nominal vehicle.
+
+**Chunks.** Runs ``[c k, (c + 1) k)`` form chunk ``c`` (``k`` the chunk size), flown as one
+batch (:func:`birotor.sim.simulate_batch`) of exactly ``k`` runs: a last, short chunk and the
+runs whose draw is not a valid vehicle are filled with the nominal vehicle (flown, then
+dropped), so every chunk reuses one compiled batch.  A batch equals a loop of single runs bit for
+bit, so a run's row does not depend on the chunk size or on which worker flew it.  Each finished
+chunk is written at once (``chunks/chunk-<c>.parquet``, atomically) with the study's fingerprint
+(the SHA-256 of its resolved configuration); ``--resume`` flies only the chunks that are missing,
+and the assembled ``runs.parquet`` is the same as that of an uninterrupted study.
+
+**Dask.** With a cluster, each chunk is one task (:func:`chunk_task`: the study travels as its
+JSON-friendly configuration and is resolved again in the worker); results are written by chunk
+index, never by completion order.  :func:`local_cluster` starts worker processes (``spawn``,
+one thread each, XLA limited to one thread each).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from birotor.config import ConfigError
+from birotor.experiment import RunSpec, dump_json, resolve
+from birotor.files import atomic_path
+from birotor.metrics import METRIC_KEYS, POSITION
+from birotor.montecarlo.uncertainty import Uncertainty, uncertainty_from_mapping
+from birotor.sim import SimConfig, simulate_batch, stack_vehicles
+from birotor.vehicle import Vehicle
+
+#: Most runs of a study (a sanity bound: 1e7 runs of the paper's 50 s is a month on one core).
+MAX_RUNS = 10_000_000
+#: Default runs per chunk (a batch of this many flights: about 60 MB of logged rows).
+CHUNK = 256
+#: Most logged rows per run in a study (the logging interval is chosen to keep at most this).
+MAX_ROWS = 1000
+#: Columns of ``runs.parquet`` besides the drawn parameters (``p_<name>``) and the metrics.
+BASE_COLUMNS = ("run", "status", "reason", "end_time", "saturated_fraction")
+
+
+def study_log_every(cfg: SimConfig) -> int:
+    """The smallest logging interval that keeps at most :data:`MAX_ROWS` rows per run (a divisor
+    of the number of steps)."""
+    n = cfg.n_steps
+    d = max(1, math.ceil(n / MAX_ROWS))
+    while n % d:
+        d += 1
+    return d
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    """A resolved Monte-Carlo study (see the module's docstring)."""
+
+    spec: RunSpec
+    n: int
+    uncertainty: Uncertainty
+    chunk: int = CHUNK
+    keep_series: int = 0  # runs 0 .. keep_series-1 keep their time series
+
+    def __post_init__(self) -> None:
+        for name, v, lo, hi in (("n", self.n, 1, MAX_RUNS), ("chunk", self.chunk, 1, 100_000),
+                                ("keep_series", self.keep_series, 0, MAX_RUNS)):
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ConfigError(f"Monte-Carlo study: '{name}' must be an integer in [{lo}, {hi}], "
+                                  f"got {v!r}")
+        if self.keep_series > self.n:
+            raise ConfigError(f"Monte-Carlo study: 'keep_series' ({self.keep_series}) exceeds the "
+                              f"number of runs ({self.n})")
+
+    @property
+    def seed(self) -> int:
+        return self.spec.seed
+
+    @property
+    def n_chunks(self) -> int:
+        return -(-self.n // self.chunk)
+
+    def chunk_runs(self, c: int) -> range:
+        return range(c * self.chunk, min(self.n, (c + 1) * self.chunk))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved study, JSON-friendly (its run, the draws, the chunking)."""
+        return {"run": self.spec.to_dict(), "n": self.n, "seed": self.seed, "chunk": self.chunk,
+                "keep_series": self.keep_series, "uncertainty": self.uncertainty.to_dict()}
+
+    def payload(self) -> dict[str, Any]:
+        """:meth:`to_dict` as a worker resolves it: the vehicle by its values (a worker need
+        not see the vehicle file)."""
+        d = self.to_dict()
+        d["run"]["vehicle"].pop("file", None)
+        return d
+
+    @property
+    def fingerprint(self) -> str:
+        """SHA-256 of what determines the runs' results (not the chunk size, which does not)."""
+        d = self.payload()
+        d.pop("chunk")
+        d["uncertainty"].pop("source", None)
+        return hashlib.sha256(dump_json(d).encode()).hexdigest()
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return (*BASE_COLUMNS[:1], *(f"p_{k}" for k in self.uncertainty.names), *BASE_COLUMNS[1:],
+                *METRIC_KEYS)
+
+
+def study_from_dict(d: dict[str, Any]) -> Study:
+    """The study of :meth:`Study.payload` (how a Dask worker gets it)."""
+    spec = resolve(d["run"], source="Monte-Carlo study")
+    unc = d["uncertainty"]
+    params = unc.get("parameters", {})
+    uncertainty = uncertainty_from_mapping({"parameters": params} if params else {}, spec.vehicle,
+                                           unc.get("source", "uncertainty"))
+    return Study(spec, int(d["n"]), uncertainty, int(d["chunk"]), int(d["keep_series"]))
+
+
+def _vehicles(study: Study, runs: range) -> tuple[list[Vehicle], list[dict[str, float]], list[str]]:
+    """The vehicle of each run (the nominal one where a draw is invalid), the drawn values and
+    the reason a draw is invalid (``""`` if valid)."""
+    nominal = study.spec.vehicle
+    vehicles, values, why = [], [], []
+    for i in runs:
+        vals = study.uncertainty.draw(study.seed, i)
+        v, reason = study.uncertainty.vehicle(nominal, vals)
+        vehicles.append(nominal if v is None else v)
+        values.append(vals)
+        why.append(reason)
+    return vehicles, values, why
+
+
+def run_chunk(study: Study, c: int) -> dict[str, Any]:
+    """Fly chunk ``c``: its rows (one per run, the columns of :attr:`Study.columns`) and the time
+    series of its kept runs (``series_run``, ``series_t``, ``series_error``)."""
+    runs = study.chunk_runs(c)
+    if not len(runs):
+        raise ValueError(f"chunk {c} of a study of {study.n} runs in chunks of {study.chunk} is empty")
+    vehicles, values, why = _vehicles(study, runs)
+    k = study.chunk
+    vehicles = vehicles + [study.spec.vehicle] * (k - len(vehicles))  # one compiled batch shape
+    spec = study.spec
+    plant = spec.the_plant.replace_vehicle(stack_vehicles(vehicles))
+    x0 = np.tile(np.asarray(spec.x0, dtype=float), (k, 1))
+    res = simulate_batch(spec.controller, spec.trajectory, spec.sim, plant, x0)
+    m = len(runs)
+    statuses = res.statuses()
+    rows: dict[str, Any] = {"run": np.asarray(list(runs), dtype=np.int64)}
+    for name in study.uncertainty.names:
+        rows[f"p_{name}"] = np.asarray([v[name] for v in values], dtype=float)
+    invalid = np.asarray([bool(w) for w in why])
+    rows["status"] = np.asarray(["invalid" if bad else str(statuses[j]) for j, bad in enumerate(invalid)],
+                                dtype=object)
+    rows["reason"] = np.asarray([w if w else res.reason(j) for j, w in enumerate(why)], dtype=object)
+    nan = lambda a: np.where(invalid, np.nan, np.asarray(a, dtype=float)[:m])
+    rows["end_time"] = nan(res.end_time)
+    rows["saturated_fraction"] = nan(np.asarray(res.saturated_steps, dtype=float) / spec.sim.n_steps)
+    for key in METRIC_KEYS:
+        rows[key] = nan(res.metrics[key])
+    keep = [j for j, i in enumerate(runs) if i < study.keep_series and not invalid[j]]
+    t = np.asarray(res.t, dtype=float)[0]  # the same logged times in every run
+    if keep:
+        pos = np.asarray(res.state)[keep][..., list(POSITION)]
+        err = np.linalg.norm(pos - np.asarray(res.ref)[keep][..., 0:3], axis=-1)
+        err = np.where(np.asarray(res.valid)[keep], err, np.nan)
+    else:
+        err = np.zeros((0, t.shape[-1]))
+    return {"rows": rows, "series_run": np.asarray([runs[j] for j in keep], dtype=np.int64),
+            "series_t": t, "series_error": err}
+
+
+def chunk_task(study_dict: dict[str, Any], c: int) -> dict[str, Any]:
+    """:func:`run_chunk` from the study's :meth:`~Study.payload` (a Dask task; resolved in the
+    worker)."""
+    return run_chunk(study_from_dict(study_dict), c)
+
+
+# --------------------------------------------------------------------------------------------
+# Files: chunks, resume, assembly
+# --------------------------------------------------------------------------------------------
+
+
+def _pa():
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    return pa, pq
+
+
+def chunk_path(out: Path, c: int) -> Path:
+    return out / "chunks" / f"chunk-{c:06d}.parquet"
+
+
+def series_path(out: Path, c: int) -> Path:
+    return out / "chunks" / f"series-{c:06d}.npz"
+
+
+def _table(rows: dict[str, Any], columns: tuple[str, ...], fingerprint: str):
+    pa, _ = _pa()
+    arrays = []
+    for name in columns:
+        v = rows[name]
+        arrays.append(pa.array(list(v), type=pa.string()) if v.dtype == object else pa.array(v))
+    return pa.table(arrays, names=list(columns), metadata={"birotor_study": fingerprint})
+
+
+def write_chunk(out: Path, study: Study, c: int, result: dict[str, Any]) -> None:
+    """Write chunk ``c``'s rows and kept series, each atomically (series first: a chunk file on
+    disk means its series are too)."""
+    _, pq = _pa()
+    (out / "chunks").mkdir(parents=True, exist_ok=True)
+    with atomic_path(series_path(out, c)) as tmp, open(tmp, "wb") as f:
+        np.savez(f, run=result["series_run"], t=result["series_t"], error=result["series_error"])
+    with atomic_path(chunk_path(out, c)) as tmp:
+        pq.write_table(_table(result["rows"], study.columns, study.fingerprint), tmp)
+
+
+def done_chunks(out: Path, study: Study) -> set[int]:
+    """The chunks of this study already on disk (``--resume``); a chunk of another study is an
+    error naming the folder."""
+    _, pq = _pa()
+    done = set()
+    for c in range(study.n_chunks):
+        p = chunk_path(out, c)
+        if not p.exists():
+            continue
+        try:
+            meta = pq.read_schema(p).metadata or {}
+        except Exception as exc:  # noqa: BLE001 - a torn or foreign file: fly the chunk again
+            del exc
+            continue
+        fp = meta.get(b"birotor_study", b"").decode()
+        if fp != study.fingerprint:
+            raise ConfigError(f"--resume: {out} holds chunks of another study (its configuration, "
+                              "seed, number of runs or uncertainty differ); use another --out, or "
+                              "run without --resume to start again")
+        if pq.read_metadata(p).num_rows != len(study.chunk_runs(c)) or not series_path(out, c).exists():
+            continue
+        done.add(c)
+    return done
+
+
+def clear_chunks(out: Path) -> None:
+    """Remove the chunks of an earlier study in ``out`` (a study started again)."""
+    d = out / "chunks"
+    if d.is_dir():
+        for p in d.iterdir():
+            if p.name.startswith(("chunk-", "series-")):
+                p.unlink()
+
+
+def assemble(out: Path, study: Study) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Read every chunk in run order: the columns of ``runs.parquet`` and the kept series."""
+    pa, pq = _pa()
+    tables = [pq.read_table(chunk_path(out, c)) for c in range(study.n_chunks)]
+    table = pa.concat_tables(tables).replace_schema_metadata({"birotor_study": study.fingerprint})
+    with atomic_path(out / "runs.parquet") as tmp:
+        pq.write_table(table, tmp)
+    cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
+    runs, errs, t = [], [], np.zeros(0)
+    for c in range(study.n_chunks):
+        with np.load(series_path(out, c)) as z:
+            if z["run"].size:
+                runs.append(z["run"])
+                errs.append(z["error"])
+                t = z["t"]
+    series = {"run": np.concatenate(runs) if runs else np.zeros(0, dtype=np.int64), "t": t,
+              "error": np.concatenate(errs) if errs else np.zeros((0, t.size))}
+    return cols, series
+
+
+# --------------------------------------------------------------------------------------------
+# Running
+# --------------------------------------------------------------------------------------------
+
+
+def local_cluster(workers: int):
+    """A local Dask cluster of ``workers`` processes (``spawn``: JAX and ``fork`` do not mix), one
+    thread each, XLA limited to one thread in each (``XLA_FLAGS``, set before JAX is imported in
+    the worker)."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None,
+                            env={"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false "
+                                              "intra_op_parallelism_threads=1",
+                                 "OMP_NUM_THREADS": "1"})
+
+
+def _results(study: Study, todo: list[int], client: Any) -> Iterator[tuple[int, dict[str, Any]]]:
+    """``(chunk, result)`` as chunks finish: in this process, or as Dask tasks."""
+    if client is None:
+        for c in todo:
+            yield c, run_chunk(study, c)
+        return
+    from dask.distributed import as_completed
+
+    payload = client.scatter(study.payload(), broadcast=True)
+    futures = {client.submit(chunk_task, payload, c, key=f"birotor-chunk-{study.fingerprint[:12]}-{c}",
+                             pure=False): c for c in todo}
+    try:
+        for fut in as_completed(futures):
+            yield futures[fut], fut.result()
+    finally:
+        for fut in futures:
+            fut.cancel()
+
+
+def run_study(study: Study, out: Path, resume: bool = False, client: Any = None,
+              progress: Callable[[int, int, int], None] | None = None) -> dict[str, Any]:
+    """Fly every chunk not yet on disk, then assemble ``runs.parquet``.
+
+    ``progress(runs_done, runs_total, runs_flown_now)`` is called after each chunk.  Returns the
+    columns, the kept series, and the timing.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    if resume:
+        done = done_chunks(out, study)
+    else:
+        clear_chunks(out)
+        done = set()
+    todo = [c for c in range(study.n_chunks) if c not in done]
+    n_done = sum(len(study.chunk_runs(c)) for c in done)
+    t0 = time.perf_counter()
+    flown = 0
+    if progress:
+        progress(n_done, study.n, 0)
+    for c, result in _results(study, todo, client):
+        write_chunk(out, study, c, result)
+        n_done += len(study.chunk_runs(c))
+        flown += len(study.chunk_runs(c))
+        if progress:
+            progress(n_done, study.n, flown)
+    fly_s = time.perf_counter() - t0
+    cols, series = assemble(out, study)
+    return {"columns": cols, "series": series, "timing": {"fly_s": fly_s, "runs_flown": flown,
+                                                          "chunks_resumed": len(done)}}
+
+
+__all__ = ["BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "Study", "assemble", "chunk_task",
+           "done_chunks", "local_cluster", "run_chunk", "run_study", "study_from_dict",
+           "study_log_every", "write_chunk"]

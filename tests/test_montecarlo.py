@@ -1,0 +1,206 @@
+"""Monte-Carlo studies (birotor.montecarlo): draws, uncertainty files, chunks, resume, Dask, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import birotor
+from birotor.cli import main
+from birotor.config import ConfigError
+from birotor.experiment import resolve
+from birotor.montecarlo import NONE, Study, load_uncertainty, run_study
+from birotor.montecarlo.runner import done_chunks, run_chunk
+from birotor.montecarlo.uncertainty import uncertainty_from_mapping
+from birotor.sim import simulate_batch, stack_vehicles
+
+UNC = """
+[parameters.m]
+dist = "normal"
+rel_std = 0.02
+min = 5.0
+
+[parameters.b]
+dist = "lognormal"
+sigma = 0.02
+
+[parameters.zc]
+dist = "uniform"
+rel = 0.1
+"""
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return resolve({"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"}})
+
+
+@pytest.fixture(scope="module")
+def unc(spec, tmp_path_factory):
+    p = tmp_path_factory.mktemp("unc") / "u.toml"
+    p.write_text(UNC)
+    return load_uncertainty(p, spec.vehicle)
+
+
+def _table(out: Path) -> dict:
+    t = pq.read_table(out / "runs.parquet")
+    return {name: t.column(name).to_pylist() for name in t.column_names}
+
+
+def test_draw_of_run_i_is_spawn_i_and_independent_of_n(unc):
+    """Run i draws from SeedSequence(seed).spawn(n)[i], for any n."""
+    seed = 12345
+    children = np.random.SeedSequence(seed).spawn(7)
+    for i in (0, 3, 6):
+        rng = np.random.default_rng(children[i])
+        ref = {d.param: d.draw(rng) for d in unc.dists}
+        assert unc.draw(seed, i) == ref
+    assert unc.draw(seed, 5) != unc.draw(seed, 6) and unc.draw(seed, 5) == unc.draw(seed, 5)
+
+
+def test_draws_follow_the_distributions_and_bounds(unc, spec):
+    v0 = spec.vehicle
+    draws = [unc.draw(3, i) for i in range(2000)]
+    m = np.array([d["m"] for d in draws])
+    b = np.array([d["b"] for d in draws])
+    zc = np.array([d["zc"] for d in draws])
+    assert m.min() >= 5.0  # the truncation
+    assert abs(np.median(m) - v0.m) < 0.01 * v0.m and abs(m.std() / v0.m - 0.02) < 0.004
+    assert abs(np.median(np.log(b / v0.b))) < 0.003 and abs(np.log(b / v0.b).std() - 0.02) < 0.002
+    lo, hi = sorted((v0.zc * 0.9, v0.zc * 1.1))
+    assert lo <= zc.min() and zc.max() <= hi and zc.std() > 0.5 * (hi - lo) / math.sqrt(12)
+
+
+@pytest.mark.parametrize("text, why", [
+    ("[parameters.mass]\ndist='normal'\nstd=1", "unknown vehicle parameter 'mass' (did you mean 'm'?)"),
+    ("[parameters.m]\ndist='normal'\nstd=-1", "[parameters.m]: 'std' must be >= 0, got -1"),
+    ("[parameters.m]\ndist='normal'\nstd=0.1\nmin=3\nmax=2", "'min' (3) must be below 'max' (2)"),
+    ("[parameters.m]\ndist='uniform'\nlow=2\nhigh=1", "'low' (2) must not exceed 'high' (1)"),
+    ("[parameters.m]\ndist='normal'\nstd=0.1\nmax=1", "the bounds [-inf, 1] exclude the distribution"),
+    ("[parameters.m]\ndist='gauss'\nstd=0.1", "'dist' must be one of normal, uniform, lognormal"),
+    ("[parameters.m]\ndist='normal'\nstdev=0.1", "unknown key 'stdev' for a normal distribution"),
+    ("[parameters.m]\ndist='normal'", "give one of 'std' and 'rel_std'"),
+    ("[parameters.m]\ndist='lognormal'\nsigma=0.1\nmedian=-1", "needs a positive 'median'"),
+    ("[parameters.omega_max]\ndist='normal'\nstd=1", "an unlimited parameter cannot be drawn"),
+    ("[param.m]\ndist='normal'\nstd=1", "unknown table 'param'"),
+    ("[parameters.m]\ndist='normal'\nstd=nan", "'std' must be finite"),
+])
+def test_bad_uncertainty_file_is_one_line_naming_file_and_key(tmp_path, spec, text, why):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_uncertainty(p, spec.vehicle)
+    msg = str(e.value)
+    assert "\n" not in msg and "bad.toml" in msg and why in msg, msg
+
+
+def test_invalid_draw_is_recorded_and_the_batch_goes_on(spec):
+    """A draw that is no vehicle (an inertia no rigid body has) is status 'invalid' with the
+    reason; the others fly."""
+    unc = uncertainty_from_mapping({"parameters": {"Iy": {"dist": "uniform", "low": 0.001, "high": 0.06}}},
+                                   spec.vehicle, "u.toml")  # Iy < 0.026: no rigid body (Table 1)
+    study = Study(spec, 8, unc, chunk=8)
+    rows = run_chunk(study, 0)["rows"]
+    st = list(rows["status"])
+    assert "invalid" in st and "ok" in st
+    j = st.index("invalid")
+    assert "not valid" in rows["reason"][j] and "triangle inequality" in rows["reason"][j]
+    assert rows["p_Iy"][j] < 0.026 < rows["p_Iy"][st.index("ok")]
+    assert math.isnan(rows["int_e_sq"][j]) and np.isfinite(rows["int_e_sq"][st.index("ok")])
+
+
+def test_no_uncertainty_equals_todays_batch_of_the_nominal_vehicle_bit_for_bit(spec, tmp_path):
+    """Without uncertainty every run is today's batch run of the nominal vehicle, bit for bit
+    (and the single run to round-off: on a hover at the origin the lateral channel is pure
+    round-off, about 1e-20 m, whose last bits differ between the batch's vector code and the
+    single run's scalar code)."""
+    batch = simulate_batch(spec.controller, spec.trajectory, spec.sim,
+                           stack_vehicles([spec.vehicle] * 3), np.zeros((3, 12)))
+    single = birotor.simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant,
+                              np.array(spec.x0))
+    out = run_study(Study(spec, 3, NONE, chunk=2), tmp_path / "mc")
+    c = out["columns"]
+    for key, v in batch.metrics.items():
+        assert np.asarray(c[key]).tobytes() == np.asarray(v).tobytes(), key
+        np.testing.assert_allclose(c[key], float(single.metrics[key]), rtol=1e-12, atol=1e-30)
+    assert list(c["status"]) == ["ok"] * 3
+
+
+def test_results_do_not_depend_on_chunk_size(spec, unc, tmp_path):
+    a = run_study(Study(spec, 10, unc, chunk=3, keep_series=4), tmp_path / "a")
+    b = run_study(Study(spec, 10, unc, chunk=8, keep_series=4), tmp_path / "b")
+    assert _table(tmp_path / "a") == _table(tmp_path / "b")
+    assert np.array_equal(a["series"]["error"], b["series"]["error"], equal_nan=True)
+    assert a["series"]["run"].tolist() == [0, 1, 2, 3]
+    # the kept series are the runs' position errors: their largest is the run's max_position_error
+    np.testing.assert_allclose(np.nanmax(a["series"]["error"], axis=1),
+                               a["columns"]["max_position_error"][:4], rtol=1e-14)
+
+
+def test_interrupted_study_resumes_to_the_same_runs_parquet(spec, unc, tmp_path):
+    full = tmp_path / "full"
+    run_study(Study(spec, 9, unc, chunk=3), full)
+    part = tmp_path / "part"
+    seen = []
+
+    def stop_after_one(done, total, flown):
+        seen.append(done)
+        if flown >= 3:
+            raise KeyboardInterrupt
+
+    study = Study(spec, 9, unc, chunk=3)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(study, part, progress=stop_after_one)
+    assert done_chunks(part, study) == {0} and not (part / "runs.parquet").exists()
+    flown = []
+    run_study(study, part, resume=True, progress=lambda d, n, f: flown.append(f))
+    assert flown[-1] == 6  # only the two missing chunks
+    assert _table(full) == _table(part)
+
+
+def test_resume_refuses_another_studys_chunks(spec, unc, tmp_path):
+    out = tmp_path / "mc"
+    run_study(Study(spec, 4, unc, chunk=2), out)
+    other = Study(resolve({"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"},
+                           "seed": 1}), 4, unc, chunk=2)
+    with pytest.raises(ConfigError, match="holds chunks of another study"):
+        done_chunks(out, other)
+
+
+def test_dask_local_cluster_gives_the_same_runs_parquet(spec, unc, tmp_path):
+    """Two worker processes (spawn) fly the chunks; runs.parquet equals the single process's."""
+    from dask.distributed import Client
+
+    from birotor.montecarlo.runner import local_cluster
+
+    study = Study(spec, 6, unc, chunk=2, keep_series=2)
+    run_study(study, tmp_path / "one")
+    with local_cluster(2) as cluster, Client(cluster) as client:
+        run_study(study, tmp_path / "dask", client=client)
+    assert _table(tmp_path / "one") == _table(tmp_path / "dask")
+
+
+def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
+    u = tmp_path / "u.toml"
+    u.write_text(UNC)
+    out = tmp_path / "mc"
+    code = main(["montecarlo", "--n", "5", "--trajectory", "hover", "--duration", "0.3",
+                 "--uncertainty", str(u), "--chunk", "4", "--keep-series", "2", "--seed", "7",
+                 "--out", str(out), "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    for f in ("runs.parquet", "summary.json", "summary.md", "run.json", "mc-histograms.png",
+              "mc-envelope.png", "series.npz"):
+        assert (out / f).exists(), f
+    info = json.loads((out / "run.json").read_text())
+    assert info["seed"] == 7 and info["config"]["n"] == 5 and info["status"] == "completed"
+    assert info["config"]["uncertainty"]["parameters"]["m"]["dist"] == "normal"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_runs"] == 5 and summary["success"]["n"] == 5
+    t = pq.read_table(out / "runs.parquet")
+    assert t.column("run").to_pylist() == [0, 1, 2, 3, 4]
+    assert {"p_m", "p_b", "p_zc", "status", "reason", "int_e_sq", "saturated_fraction"} <= set(t.column_names)
