@@ -90,6 +90,7 @@ _VALID_KEYS: dict[str, list[str]] = {
     "sim": list(SimConfig.__dataclass_fields__),
     "initial": list(STATE_NAMES),
     "plant": ["name", "tilt_rate_torque", "mujoco"],
+    "actuators": ["motor_tau", "servo", "servo_tau", "servo_wn", "servo_zeta", "tilt_rate_max"],
 }
 
 _SPECIAL_FLOATS = [0.0, -0.0, 1e-300, -1e-300, 1e-9, 1e300, -1e300, math.inf, -math.inf, math.nan,
@@ -97,7 +98,7 @@ _SPECIAL_FLOATS = [0.0, -0.0, 1e-300, -1e-300, 1e-9, 1e300, -1e300, math.inf, -m
 _SPECIAL_INTS = [0, -1, 1, 7, 64, 65, 10**6, 10**9, 2**63, 10**30, 10**400, -(10**400)]
 _SPECIAL_STRINGS = ["", " ", "inf", "nan", "-inf", "cbfl", "bs", "fl", "circle", "paraboloid",
                     "hover", "figure8", "waypoints", "exact", "previous", "neglect", "filter",
-                    "paper", "rigid", "mujoco",
+                    "paper", "rigid", "mujoco", "ideal", "first", "second",
                     "\x00", "\ufeff", "<script>alert(1)</script>", "x" * 5000, "/nonexistent.csv",
                     "../../etc/passwd", "é"]
 
@@ -122,7 +123,8 @@ _PLAUSIBLE: dict[str, list[Any]] = {
     "duration": [0.01, 0.1, 1.0, 2.0], "dt": [1e-3, 2e-3, 1e-2], "log_every": [1, 2, 5],
     "substeps": [1, 2, 4], "unroll": [1, 4, 8], "loop": ["exact", "previous"],
     "cmd_derivatives": ["neglect", "filter"], "kp": [[2.0, 2.0, 2.0], [1.0, 1.0, 1.0]],
-    "seed": [0, 1, 2**63], "tilt_rate_torque": [True, False],
+    "seed": [0, 1, 2**63], "tilt_rate_torque": [True, False], "motor_tau": [0.0, 0.02],
+    "servo": ["ideal", "first", "second"], "servo_tau": [0.0, 0.05], "tilt_rate_max": [3.0, "inf"],
 }
 
 

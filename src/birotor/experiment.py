@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from birotor.actuators import ActuatorModel, actuator_model, with_actuators
 from birotor.config import (
     ConfigError,
     build,
@@ -48,7 +49,7 @@ from birotor.vehicle import (
     vehicle_to_dict,
 )
 
-SECTIONS = ("vehicle", "plant", "controller", "trajectory", "sim", "initial")
+SECTIONS = ("vehicle", "plant", "actuators", "controller", "trajectory", "sim", "initial")
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
@@ -74,6 +75,7 @@ class RunSpec:
         return {
             "vehicle": {**vehicle_to_dict(self.vehicle), "file": self.vehicle_file},
             "plant": {"name": self.the_plant.name, **self.the_plant.options()},
+            "actuators": dataclasses.asdict(actuator_model(self.the_plant)),
             "controller": {"name": self.controller_name, **gains_to_dict(self.controller.gains)},
             "trajectory": reference_to_dict(self.trajectory),
             "sim": sim,
@@ -181,6 +183,8 @@ def resolve(
     if pname == "mujoco":
         psec.pop("mujoco", None)  # the MuJoCo version a run.json records (not an option)
     the_plant = make_plant(pname, vehicle, psec, f"{source} [plant]")
+    model = build(ActuatorModel, sections.get("actuators", {}), f"{source} [actuators]")
+    the_plant = with_actuators(the_plant, model)
     the_plant.check(sim.dt, sim.substeps, f"{source} [vehicle] {vfile or base_name}")
     tsec = dict(sections.get("trajectory", {}))
     kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",

@@ -64,8 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default paper: the paper's model; rigid: an exact rigid body; mujoco: MuJoCo)")
     s.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORY_NAMES)} (default paraboloid)")
     s.add_argument("--vehicle", metavar="FILE.toml", help="vehicle file (default: the paper's Table 1)")
-    s.add_argument("--config", metavar="FILE", help="run config: a TOML file with [vehicle], "
-                   "[controller], [trajectory], [sim], [initial] tables, or a run.json to repeat a run")
+    s.add_argument("--config", metavar="FILE", help="run config: a TOML file with [vehicle], [plant], "
+                   "[actuators], [controller], [trajectory], [sim], [initial] tables, or a run.json "
+                   "to repeat a run")
     s.add_argument("--duration", type=number("--duration"), help="simulated time, s (50)")
     s.add_argument("--dt", type=number("--dt"), help="control period, s (0.001)")
     s.add_argument("--substeps", type=number("--substeps", True, 1), help="RK4 steps per period (1)")

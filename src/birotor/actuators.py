@@ -1,0 +1,249 @@
+"""Actuator dynamics: rotor motors and tilt servos that do not follow their commands at once.
+
+The paper's actuators are ideal: the rotor speeds and tilts are what the allocation asks for
+(eq. 32-35).  An :class:`ActuatorModel` (the ``[actuators]`` table of a run config; ideal by
+default, and then nothing changes) puts dynamics between the command ``c`` (held over the
+control period, already clipped to the vehicle's ``omega_min``, ``omega_max`` and ``tilt_max``)
+and the plant:
+
+* **motor**, first order: ``omega' = (c - omega) / motor_tau`` (``motor_tau = 0``: ideal);
+* **servo**, one of
+  - ``ideal``: ``tilt = c``;
+  - ``first``: ``tilt' = (c - tilt) / servo_tau``;
+  - ``second``: ``v' = wn^2 (c - tilt) - 2 zeta wn sat(v)``, ``tilt' = sat(v)``;
+* a **tilt rate limit** ``|tilt'| <= tilt_rate_max`` on every servo: ``sat`` clips to it (an
+  ideal servo with a rate limit slews at ``tilt_rate_max`` toward its command).
+
+The actuator state ``(omega1, omega2, tilt1, tilt2, v1, v2)`` lives in the plant's state
+(:class:`ActuatedPlant` wraps any plant).  Over each substep ``h = dt / substeps`` it advances
+with the command held, and the plant's own step sees the actuators held at their **mean over
+the substep**: a splitting that is exact for the actuators and second order in ``h`` for the
+coupling (more substeps, a closer coupling).  The first-order responses are advanced in closed
+form (exponentials; with the rate limit, a ramp then an exponential); the second-order servo by
+two RK4 half-steps, the mean by Simpson's rule.  A clipped command stays inside the vehicle's
+ranges, and so do the responses: a first-order lag moves between its start and its command,
+and the rate never exceeds ``tilt_rate_max`` (``tests/test_actuators.py``).
+
+The actuators start at the first command (the first period is ideal), so a run starts from the
+controller's first demand rather than from an arbitrary spin-up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from birotor.config import ConfigError, Validated, param
+from birotor.conventions import Actuators, State
+from birotor.plants.base import AbstractPlant
+from birotor.vehicle import Vehicle
+
+SERVOS = ("ideal", "first", "second")
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatorModel(Validated):
+    """Motor and servo dynamics (static: the same for every run of a batch).
+
+    Attributes
+    ----------
+    motor_tau : time constant of the rotor speed's first-order response (s); 0: ideal.
+    servo : ``"ideal"``, ``"first"`` or ``"second"`` (order of the tilt servo).
+    servo_tau : time constant of a first-order servo (s).
+    servo_wn, servo_zeta : natural frequency (rad/s) and damping ratio of a second-order servo.
+    tilt_rate_max : largest tilt rate (rad/s); ``inf``: no limit.
+    """
+
+    motor_tau: float = param(0.0, ge=0, le=10, why="a motor time constant is >= 0 s (0: ideal); "
+                             "10 s is beyond any rotor")
+    servo: str = param("ideal", choices=SERVOS)
+    servo_tau: float = param(0.0, ge=0, le=10, why="a servo time constant is >= 0 s; 10 s is "
+                             "beyond any servo")
+    servo_wn: float = param(50.0, gt=0, le=1e4, why="a natural frequency is positive; 1e4 rad/s "
+                            "is beyond any servo")
+    servo_zeta: float = param(0.7, gt=0, le=10, why="a damping ratio is positive")
+    tilt_rate_max: float = param(math.inf, gt=0, le=1e4, allow_inf=True,
+                                 why="a rate limit is positive (inf: none)")
+
+    def validate(self, source: str) -> None:
+        if self.servo == "first" and not self.servo_tau > 0:
+            raise ConfigError(f"{source}: servo = \"first\" needs 'servo_tau' > 0 (s), got "
+                              f"{self.servo_tau!r}")
+
+    @property
+    def ideal(self) -> bool:
+        """Whether the actuators follow their commands at once (then no wrapper is used)."""
+        return self.motor_tau == 0 and self.servo == "ideal" and math.isinf(self.tilt_rate_max)
+
+
+IDEAL = ActuatorModel()
+
+
+class ActuatorState(NamedTuple):
+    """Rotor speeds (rad/s), tilts (rad) and the second-order servo's velocity states (rad/s);
+    NaN before the first step (the actuators then start at the first command)."""
+
+    omega: Array  # (..., 2)
+    tilt: Array  # (..., 2)
+    rate: Array  # (..., 2)
+
+
+def _first_order(x: Array, c: Array, tau: float, h: float) -> tuple[Array, Array]:
+    """``x' = (c - x) / tau`` over ``h``, command held: ``(end, mean)`` in closed form."""
+    if tau == 0:
+        return c, c
+    e = math.exp(-h / tau)
+    frac = tau / h * (1.0 - e)  # mean of exp(-s/tau) over [0, h]
+    return c + (x - c) * e, c + (x - c) * frac
+
+
+def _first_order_limited(x: Array, c: Array, tau: float, r: float, h: float) -> tuple[Array, Array]:
+    """``x' = clip((c - x) / tau, -r, r)`` over ``h`` (``tau >= 0``, ``r`` finite): a ramp at
+    rate ``r`` while ``|c - x| > r tau``, then the exponential; ``(end, mean)`` exactly."""
+    err = c - x
+    s = jnp.sign(err)
+    d0 = jnp.abs(err)
+    t1 = jnp.clip((d0 - r * tau) / r, 0.0, h)  # time on the ramp
+    d1 = d0 - r * t1  # distance left after the ramp
+    ramp_area = d0 * t1 - 0.5 * r * t1 * t1  # integral of the distance over the ramp
+    rest = h - t1
+    if tau == 0:  # no exponential phase: the ramp ends at the command or runs the whole step
+        d_end, exp_area = d1, jnp.zeros_like(d1)
+    else:
+        d_end = d1 * jnp.exp(-rest / tau)
+        exp_area = d1 * tau * (1.0 - jnp.exp(-rest / tau))
+    return c - s * d_end, c - s * (ramp_area + exp_area) / h
+
+
+def _servo_rhs(m: ActuatorModel, tilt: Array, v: Array, c: Array) -> tuple[Array, Array]:
+    sat = jnp.clip(v, -m.tilt_rate_max, m.tilt_rate_max)
+    return sat, m.servo_wn ** 2 * (c - tilt) - 2.0 * m.servo_zeta * m.servo_wn * sat
+
+
+def _rk4_servo(m: ActuatorModel, tilt: Array, v: Array, c: Array, h: float) -> tuple[Array, Array]:
+    k1 = _servo_rhs(m, tilt, v, c)
+    k2 = _servo_rhs(m, tilt + 0.5 * h * k1[0], v + 0.5 * h * k1[1], c)
+    k3 = _servo_rhs(m, tilt + 0.5 * h * k2[0], v + 0.5 * h * k2[1], c)
+    k4 = _servo_rhs(m, tilt + h * k3[0], v + h * k3[1], c)
+    return (tilt + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
+            v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
+
+
+def advance(m: ActuatorModel, a: ActuatorState, cmd: Actuators, h: float
+            ) -> tuple[ActuatorState, Actuators]:
+    """The actuator state after ``h`` with the command held, and the actuators' mean over the
+    substep (what the plant's step is given)."""
+    c_omega = jnp.stack([cmd.omega1, cmd.omega2], -1)
+    c_tilt = jnp.stack([cmd.tilt1, cmd.tilt2], -1)
+    omega, omega_mean = _first_order(a.omega, c_omega, m.motor_tau, h)
+    rate = a.rate
+    if m.servo == "second":
+        t_half, v_half = _rk4_servo(m, a.tilt, a.rate, c_tilt, 0.5 * h)
+        tilt, rate = _rk4_servo(m, t_half, v_half, c_tilt, 0.5 * h)
+        tilt_mean = (a.tilt + 4.0 * t_half + tilt) / 6.0  # Simpson
+    else:
+        tau = m.servo_tau if m.servo == "first" else 0.0
+        if math.isinf(m.tilt_rate_max):
+            tilt, tilt_mean = _first_order(a.tilt, c_tilt, tau, h)
+        else:
+            tilt, tilt_mean = _first_order_limited(a.tilt, c_tilt, tau, m.tilt_rate_max, h)
+    mean = Actuators(omega_mean[..., 0], omega_mean[..., 1], tilt_mean[..., 0], tilt_mean[..., 1])
+    return ActuatorState(omega, tilt, rate), mean
+
+
+class ActuatedState(NamedTuple):
+    inner: Any  # the wrapped plant's state
+    act: ActuatorState
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatedPlant(AbstractPlant):
+    """A plant with actuator dynamics (:class:`ActuatorModel`) between the commands and it.
+
+    ``inner`` is any plant (its vehicle is the data); ``model`` is static.  It observes,
+    checks and reports faults as ``inner`` does.
+    """
+
+    inner: AbstractPlant
+    model: ActuatorModel
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return self.inner.name
+
+    @property
+    def vehicle(self) -> Vehicle:  # type: ignore[override]
+        return self.inner.vehicle
+
+    @property
+    def differentiable(self) -> bool:  # type: ignore[override]
+        return self.inner.differentiable
+
+    def init(self, x0: State) -> ActuatedState:
+        ps = self.inner.init(x0)
+        nan = jnp.full(jnp.shape(x0.x) + (2,), jnp.nan)
+        return ActuatedState(ps, ActuatorState(nan, nan, jnp.zeros_like(nan)))
+
+    def _step(self, ps: ActuatedState, cmd: Actuators, t: Array, dt: float, substeps: int,
+              active: Array | None) -> ActuatedState:
+        a = ps.act
+        c_omega = jnp.stack([cmd.omega1, cmd.omega2], -1)
+        c_tilt = jnp.stack([cmd.tilt1, cmd.tilt2], -1)
+        fresh = jnp.isnan(a.omega)  # the first step: start at the command
+        a = ActuatorState(jnp.where(fresh, c_omega, a.omega), jnp.where(fresh, c_tilt, a.tilt), a.rate)
+        inner = ps.inner
+        h = dt / substeps
+        for i in range(substeps):
+            a, mean = advance(self.model, a, cmd, h)
+            if active is None:
+                inner = self.inner.step(inner, mean, t + i * h, h, 1)
+            else:
+                inner = self.inner.step_active(inner, mean, t + i * h, h, 1, active)
+        return ActuatedState(inner, a)
+
+    def step(self, ps: ActuatedState, act: Actuators, t: Array, dt: float, substeps: int) -> ActuatedState:
+        return self._step(ps, act, t, dt, substeps, None)
+
+    def step_active(self, ps: ActuatedState, act: Actuators, t: Array, dt: float, substeps: int,
+                    active: Array) -> ActuatedState:
+        return self._step(ps, act, t, dt, substeps, active)
+
+    def observe(self, ps: ActuatedState) -> State:
+        return self.inner.observe(ps.inner)
+
+    def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
+        self.inner.check(dt, substeps, source)
+
+    def fault(self, ps: ActuatedState) -> Array:
+        return self.inner.fault(ps.inner)
+
+    def fault_reason(self, code: int) -> str:
+        return self.inner.fault_reason(code)
+
+    def options(self) -> dict[str, Any]:
+        return self.inner.options()
+
+    def replace_vehicle(self, vehicle: Vehicle) -> ActuatedPlant:
+        return dataclasses.replace(self, inner=self.inner.replace_vehicle(vehicle))
+
+
+jax.tree_util.register_dataclass(ActuatedPlant, data_fields=["inner"], meta_fields=["model"])
+
+
+def with_actuators(plant: AbstractPlant, model: ActuatorModel) -> AbstractPlant:
+    """``plant`` with the actuator dynamics of ``model`` (``plant`` itself when they are ideal)."""
+    return plant if model.ideal else ActuatedPlant(plant, model)
+
+
+def actuator_model(plant: AbstractPlant) -> ActuatorModel:
+    """The actuator model of a plant (:data:`IDEAL` unless it is an :class:`ActuatedPlant`)."""
+    return plant.model if isinstance(plant, ActuatedPlant) else IDEAL
+
+
+__all__ = ["IDEAL", "SERVOS", "ActuatedPlant", "ActuatedState", "ActuatorModel", "ActuatorState",
+           "actuator_model", "advance", "with_actuators"]
