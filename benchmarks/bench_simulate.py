@@ -107,6 +107,21 @@ def initial_state(x0: Any) -> State:
     return a if isinstance(a, State) else state_from_array(jax.numpy.asarray(a))
 
 
+def _plant(v: Any) -> Any:
+    """The run's plant argument: the paper's plant of ``v`` (a plain vehicle before issue 7)."""
+    return bsim.PaperPlant(v) if hasattr(bsim, "PaperPlant") else v
+
+
+def _keys(n: int | None) -> tuple:
+    """The run's key argument (after the sensors came in), or nothing."""
+    if "sensors" not in inspect.signature(_compiled).parameters:
+        return ()
+    from birotor.sensors import key_data
+
+    k = key_data(0) if n is None else np.stack([key_data(0, i) for i in range(n)])
+    return (jax.numpy.asarray(k),)
+
+
 def single_run(ctrl: Any, ref: Any, cfg: Any) -> tuple[Any, tuple, str]:
     """The jitted function and arguments that run one flight the way ``birotor.simulate`` does.
 
@@ -116,7 +131,7 @@ def single_run(ctrl: Any, ref: Any, cfg: Any) -> tuple[Any, tuple, str]:
     """
     x0 = initial_state(None)
     if "batched" in inspect.signature(_compiled).parameters:
-        return _compiled(ctrl, ref, cfg, False), (ctrl.vehicle, x0), "jit(run)"
+        return _compiled(ctrl, ref, cfg, False), (_plant(ctrl.vehicle), x0, *_keys(None)), "jit(run)"
     xs = jax.tree_util.tree_map(lambda a: a[None], x0)
     plants = stack_vehicles([ctrl.vehicle])
     desc = "jit(vmap(run)), batch of 1"
@@ -141,7 +156,7 @@ def batch_fn(ctrl: Any, ref: Any, cfg: Any, n: int) -> tuple[Any, tuple]:
     plants = stack_vehicles([ctrl.vehicle] * n)
     xs = initial_state(np.zeros((n, 12)))
     if "batched" in inspect.signature(_compiled).parameters:
-        return _compiled(ctrl, ref, cfg, True), (plants, xs)
+        return _compiled(ctrl, ref, cfg, True), (_plant(plants), xs, *_keys(n))
     return _compiled(ctrl, ref, cfg), (plants, xs)
 
 

@@ -91,6 +91,7 @@ _VALID_KEYS: dict[str, list[str]] = {
     "initial": list(STATE_NAMES),
     "plant": ["name", "tilt_rate_torque", "mujoco"],
     "actuators": ["motor_tau", "servo", "servo_tau", "servo_wn", "servo_zeta", "tilt_rate_max"],
+    "sensors": ["noise", "bias", "delay_steps"],
 }
 
 _SPECIAL_FLOATS = [0.0, -0.0, 1e-300, -1e-300, 1e-9, 1e300, -1e300, math.inf, -math.inf, math.nan,
@@ -125,6 +126,8 @@ _PLAUSIBLE: dict[str, list[Any]] = {
     "cmd_derivatives": ["neglect", "filter"], "kp": [[2.0, 2.0, 2.0], [1.0, 1.0, 1.0]],
     "seed": [0, 1, 2**63], "tilt_rate_torque": [True, False], "motor_tau": [0.0, 0.02],
     "servo": ["ideal", "first", "second"], "servo_tau": [0.0, 0.05], "tilt_rate_max": [3.0, "inf"],
+    "noise": [{"x": 0.01, "phi": 0.002}, {}, {"zz": 1.0}], "bias": [{"z": 0.1}, {"x": -1.0}],
+    "delay_steps": [0, 3, 1000, 1001],
 }
 
 

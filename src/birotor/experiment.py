@@ -40,6 +40,8 @@ from birotor.files import atomic_path, atomic_write_text
 from birotor.plants import AbstractPlant, PaperPlant, make_plant
 from birotor.recorder import csv_columns, csv_table, layout_for
 from birotor.references import Waypoints, check_reference_span, make_reference, reference_to_dict
+from birotor.sensors import IDEAL as IDEAL_SENSORS
+from birotor.sensors import SensorModel, sensors_from_mapping
 from birotor.sim import Result, SimConfig, check_initial_state, check_resources, simulate
 from birotor.vehicle import (
     Vehicle,
@@ -49,7 +51,7 @@ from birotor.vehicle import (
     vehicle_to_dict,
 )
 
-SECTIONS = ("vehicle", "plant", "actuators", "controller", "trajectory", "sim", "initial")
+SECTIONS = ("vehicle", "plant", "actuators", "sensors", "controller", "trajectory", "sim", "initial")
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
@@ -64,6 +66,7 @@ class RunSpec:
     x0: tuple[float, ...]
     seed: int = 0
     plant: AbstractPlant | None = None  # default: the paper's model of ``vehicle``
+    sensors: SensorModel = IDEAL_SENSORS  # what the controller measures
 
     @property
     def the_plant(self) -> AbstractPlant:
@@ -76,6 +79,7 @@ class RunSpec:
             "vehicle": {**vehicle_to_dict(self.vehicle), "file": self.vehicle_file},
             "plant": {"name": self.the_plant.name, **self.the_plant.options()},
             "actuators": dataclasses.asdict(actuator_model(self.the_plant)),
+            "sensors": self.sensors.to_dict(),
             "controller": {"name": self.controller_name, **gains_to_dict(self.controller.gains)},
             "trajectory": reference_to_dict(self.trajectory),
             "sim": sim,
@@ -185,6 +189,7 @@ def resolve(
     the_plant = make_plant(pname, vehicle, psec, f"{source} [plant]")
     model = build(ActuatorModel, sections.get("actuators", {}), f"{source} [actuators]")
     the_plant = with_actuators(the_plant, model)
+    sensors = sensors_from_mapping(sections.get("sensors", {}), f"{source} [sensors]")
     the_plant.check(sim.dt, sim.substeps, f"{source} [vehicle] {vfile or base_name}")
     tsec = dict(sections.get("trajectory", {}))
     kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",
@@ -206,13 +211,14 @@ def resolve(
     check_initial_state(np.array(x0), sim, f"{source} [initial]")
     check_resources(ctrl, sim, 1, f"{source} [sim]")
     return RunSpec(vehicle, None if vfile is None else str(Path(vfile).resolve()), name, ctrl, ref,
-                   sim, tuple(x0), seed_v, the_plant)
+                   sim, tuple(x0), seed_v, the_plant, sensors)
 
 
 def run(spec: RunSpec) -> tuple[Result, dict[str, float]]:
     """Simulate a resolved run; returns the result and timing (seconds)."""
     t0 = time.perf_counter()
-    res = simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant, np.array(spec.x0))
+    res = simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant, np.array(spec.x0),
+                   spec.sensors, spec.seed)
     return res, {"simulate_s": time.perf_counter() - t0}
 
 

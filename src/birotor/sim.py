@@ -58,6 +58,8 @@ from birotor.metrics import METRIC_KEYS
 from birotor.plants import AbstractPlant, PaperPlant, as_plant
 from birotor.recorder import layout_for
 from birotor.references import RefSample
+from birotor.sensors import IDEAL as IDEAL_SENSORS
+from birotor.sensors import SensorModel, key_data, measure, sensor_init
 from birotor.vehicle import Vehicle
 
 #: The simulator computes in float64.  It does not switch JAX's global setting: each public
@@ -262,6 +264,7 @@ class Carry(NamedTuple):
     n_sat: Array  # steps with a clipped actuator or command
     acc: tuple[Array, ...]  # the Table 4 integrals so far
     fault: Array  # the plant's fault code at the step that ended the run (0 if none)
+    sense: Any = ()  # the sensors' state (birotor.sensors; () for ideal sensors)
 
 
 class Pending(NamedTuple):
@@ -273,6 +276,7 @@ class Pending(NamedTuple):
     act: Actuators  # the actuators held over the step, clipped by the plant's limits
     u: Inputs  # what the plant receives, eq. (22) of its vehicle
     clipped: Array  # an actuator or command was clipped
+    sense: Any = ()  # the sensors' next state
 
 
 def decide_step(controller: AbstractController, plant: AbstractPlant, t: Array, s: State,
@@ -298,7 +302,7 @@ def control_step(controller: AbstractController, plant: AbstractPlant, cfg: SimC
     return plant.step(ps, act, t, cfg.dt, cfg.substeps), cs_new, info, act, u, clipped
 
 
-def _make_step(controller: AbstractController, cfg: SimConfig):
+def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorModel = IDEAL_SENSORS):
     """The two pure halves of a control step of one run, around the plant's own step.
 
     ``decide(plant, carry, k, ref) -> Pending``: observe, controller, allocation, saturation.
@@ -309,10 +313,14 @@ def _make_step(controller: AbstractController, cfg: SimConfig):
     dt = cfg.dt
     layout = layout_for(controller)
 
-    def decide(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample) -> Pending:
+    def decide(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample, key: Array) -> Pending:
         s = plant.observe(c.plant_state)
-        cs_new, info, act, u, clipped = decide_step(controller, plant, k * dt, s, ref, c.cstate)
-        return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"])
+        if sensors.ideal:
+            y, sense = s, c.sense
+        else:  # the controller sees the measurement; the rest of the loop the true state
+            y, sense = measure(sensors, c.sense, s, jax.random.fold_in(key, k))
+        cs_new, info, act, u, clipped = decide_step(controller, plant, k * dt, y, ref, c.cstate)
+        return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"], sense)
 
     def settle(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample, p: Pending,
                ps_new: Any) -> tuple[Carry, Array]:
@@ -345,14 +353,14 @@ def _make_step(controller: AbstractController, cfg: SimConfig):
         acc = tuple(a + jnp.where(advance, dt * d, 0.0) for a, d in zip(c.acc, incr, strict=True))
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
         nxt = Carry(keep(ps_new, c.plant_state), keep(p.cstate, c.cstate), status, end_k, n_sat, acc,
-                    fault_code)
+                    fault_code, keep(p.sense, c.sense))
         # time, reference and validity are rebuilt after the loop from its inputs and end step
         return nxt, layout.row(s, u, p.act, info)
 
     return decide, settle
 
 
-def _make_start(controller: AbstractController, reference: Any):
+def _make_start(controller: AbstractController, reference: Any, sensors: SensorModel = IDEAL_SENSORS):
     """``start(plant, x0) -> Carry``: the carry of a run before its first step."""
 
     def start(plant: AbstractPlant, x0: State) -> Carry:
@@ -360,8 +368,9 @@ def _make_start(controller: AbstractController, reference: Any):
         i0 = jnp.asarray(0, dtype=jnp.int32)
         ps0 = plant.init(x0)
         cs0 = controller.init(plant.observe(ps0), reference.sample(z))
+        sense0 = () if sensors.ideal else sensor_init(sensors, plant.observe(ps0))
         return Carry(ps0, cs0, jnp.asarray(Status.OK, dtype=jnp.int32), i0, i0,
-                     tuple(z for _ in METRIC_KEYS[:5]), i0)
+                     tuple(z for _ in METRIC_KEYS[:5]), i0, sense0)
 
     return start
 
@@ -391,31 +400,34 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
             "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
             "end_time": end_k * dt, "saturated_steps": carry.n_sat, "acc": carry.acc,
             "final_error": final_err, "fault": carry.fault,
-            "cstate_end": carry.cstate, "plant_end": carry.plant_state,
+            "cstate_end": carry.cstate, "plant_end": carry.plant_state, "sense_end": carry.sense,
         }
 
     return finish
 
 
-def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig):
-    """Build the single-run function ``run(plant, x0) -> dict of arrays`` (pure, jittable)."""
+def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
+              sensors: SensorModel = IDEAL_SENSORS):
+    """Build the single-run function ``run(plant, x0, key) -> dict of arrays`` (pure, jittable;
+    ``key`` is the run's raw key, 2 uint32, used by noisy sensors only)."""
     dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     n_rows = n_steps // le
-    decide, settle = _make_step(controller, cfg)
-    start = _make_start(controller, reference)
+    decide, settle = _make_step(controller, cfg, sensors)
+    start = _make_start(controller, reference, sensors)
     finish = _make_finish(controller, reference, cfg)
 
-    def step(plant: AbstractPlant, carry: Carry, xs: tuple[Array, RefSample]) -> tuple[Carry, Array]:
+    def step(plant: AbstractPlant, key: Array, carry: Carry, xs: tuple[Array, RefSample]
+             ) -> tuple[Carry, Array]:
         k, ref = xs
-        p = decide(plant, carry, k, ref)
+        p = decide(plant, carry, k, ref, key)
         ps_new = plant.step_active(carry.plant_state, p.act, k * dt, cfg.dt, cfg.substeps,
                                    carry.status <= Status.SATURATED)
         return settle(plant, carry, k, ref, p, ps_new)
 
-    def run(plant: AbstractPlant, x0: State) -> dict[str, Any]:
+    def run(plant: AbstractPlant, x0: State, key: Array) -> dict[str, Any]:
         carry0 = start(plant, x0)
-        stepf = functools.partial(step, plant)
+        stepf = functools.partial(step, plant, jax.random.wrap_key_data(key))
         # the reference does not depend on the run: sampled once, outside the loop
         ks = jnp.arange(n_steps)
         refs = reference.sample(ks * dt)
@@ -440,15 +452,16 @@ BATCH_MULTIPLE = 8
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool):
-    """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings);
-    ``jit`` traces it again for each kind of plant."""
-    run = _make_run(controller, reference, cfg)
+def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool,
+              sensors: SensorModel = IDEAL_SENSORS):
+    """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings,
+    sensors); ``jit`` traces it again for each kind of plant."""
+    run = _make_run(controller, reference, cfg, sensors)
     return jax.jit(jax.vmap(run) if batched else run)
 
 
 def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
-               plant: AbstractPlant, xs: State) -> dict[str, Any]:
+               plant: AbstractPlant, xs: State, keys: Array, sensors: SensorModel) -> dict[str, Any]:
     """Run a batch, padded to a multiple of :data:`BATCH_MULTIPLE` runs by repeating its last.
 
     On FMA-capable CPUs XLA's vectorised loop body and the scalar code of a single run agree
@@ -463,22 +476,27 @@ def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
         rep = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)], axis=0)
         xs = jax.tree_util.tree_map(rep, xs)
         plant = jax.tree_util.tree_map(rep, plant)
-    out = xla_ffi.call(_compiled(controller, reference, cfg, True), plant, xs)
+        keys = rep(keys)
+    out = xla_ffi.call(_compiled(controller, reference, cfg, True, sensors), plant, xs, keys)
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
-def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, plant: AbstractPlant,
-            ps: Any, cs: Any, k: Array) -> tuple[State, dict[str, Array]]:
+def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, sensors: SensorModel,
+            plant: AbstractPlant, ps: Any, cs: Any, sense: Any, key: Array, k: Array
+            ) -> tuple[State, dict[str, Array]]:
     """The step that ended a run, again from its last valid state: ``(next state, info)``."""
     t = k * cfg.dt
-    ps_new, _, info, *_ = control_step(controller, plant, cfg, t, ps, plant.observe(ps),
-                                       reference.sample(t), cs)
+    y = plant.observe(ps)
+    if not sensors.ideal:
+        y, _ = measure(sensors, sense, y, jax.random.fold_in(jax.random.wrap_key_data(key), k))
+    ps_new, _, info, *_ = control_step(controller, plant, cfg, t, ps, y, reference.sample(t), cs)
     return plant.observe(ps_new), info
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_replay(controller: AbstractController, reference: Any, cfg: SimConfig):
-    return jax.jit(jax.vmap(functools.partial(_replay, controller, reference, cfg)))
+def _compiled_replay(controller: AbstractController, reference: Any, cfg: SimConfig,
+                     sensors: SensorModel):
+    return jax.jit(jax.vmap(functools.partial(_replay, controller, reference, cfg, sensors)))
 
 
 def _plant_step(cfg: SimConfig, plant: AbstractPlant, ps: Any, act: Actuators, t: Array) -> State:
@@ -486,7 +504,7 @@ def _plant_step(cfg: SimConfig, plant: AbstractPlant, ps: Any, act: Actuators, t
 
 
 def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any, cfg: SimConfig,
-             plant: AbstractPlant) -> np.ndarray:
+             plant: AbstractPlant, keys: np.ndarray, sensors: SensorModel) -> np.ndarray:
     """One line per run saying what ended it (batched ``out``; ``plant`` batched alike)."""
     status = np.asarray(out["status"])
     end_k = np.asarray(out["end_time"]) / cfg.dt
@@ -521,9 +539,9 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
             info.setdefault(kk, np.full(failed.size, np.nan))[logged] = np.asarray(v)[sel, rows]
     if (~logged).any():
         sel = failed[~logged]
-        nxt, inf = _compiled_replay(controller, reference, cfg)(
+        nxt, inf = _compiled_replay(controller, reference, cfg, sensors)(
             take(pl_all, sel), take(out["plant_end"], sel), take(out["cstate_end"], sel),
-            jnp.asarray(k_end[~logged]))
+            take(out["sense_end"], sel), jnp.asarray(keys[sel]), jnp.asarray(k_end[~logged]))
         s_new[~logged] = np.stack([np.asarray(c) for c in nxt], -1)
         for kk, v in inf.items():
             info.setdefault(kk, np.full(failed.size, np.nan))[~logged] = np.asarray(v, dtype=float)
@@ -554,6 +572,7 @@ def _to_result(out: dict[str, Any], reasons: np.ndarray) -> Result:
     acc = o.pop("acc")
     o.pop("cstate_end")
     o.pop("plant_end")
+    o.pop("sense_end")
     o.pop("fault")
     metrics = finish_metrics(acc, o["end_time"], o.pop("final_error"), o["state"], o["ref"],
                              o["valid"])
@@ -644,6 +663,7 @@ def check_resources(controller: AbstractController, cfg: SimConfig, n_runs: int 
 def simulate(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
     plant: Vehicle | AbstractPlant | None = None, x0: Any = None,
+    sensors: SensorModel | None = None, seed: int = 0,
 ) -> Result:
     """Simulate one closed-loop run.
 
@@ -658,6 +678,9 @@ def simulate(
         model of it).  Default: the paper's model of the controller's own vehicle (no model
         error).
     x0 : initial state, 12 entries in the order of eq. (36) (default: at rest at the origin).
+    sensors : what the controller measures (:class:`~birotor.sensors.SensorModel`: noise, bias,
+        delay); default ideal (the state itself).
+    seed : the run's seed (its sensor noise; :func:`birotor.sensors.key_data`).
 
     Returns
     -------
@@ -667,6 +690,8 @@ def simulate(
         Runs in float64 without changing JAX's global setting.
     """
     cfg = SimConfig() if cfg is None else cfg
+    sensors = _check_sensors(sensors)
+    key = jnp.asarray(key_data(_check_seed(seed)))
     xs = _initial_state(x0)
     if xs.ndim != 1:
         raise ConfigError(f"simulate needs one initial state of 12 entries, got shape {xs.shape} "
@@ -679,22 +704,26 @@ def simulate(
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     with float64():
         x0 = state_from_array(jnp.asarray(xs))
-        out = jax.device_get(xla_ffi.call(_compiled(controller, reference, cfg, False), plant, x0))
+        out = jax.device_get(xla_ffi.call(_compiled(controller, reference, cfg, False, sensors),
+                                          plant, x0, key))
         one = jax.tree_util.tree_map(lambda a: np.asarray(a)[None], out)
-        reasons = _reasons(one, controller, reference, cfg, plant)
+        reasons = _reasons(one, controller, reference, cfg, plant, np.asarray(key)[None], sensors)
     return _to_result(out, np.asarray(reasons[0], dtype=object))
 
 
 def simulate_batch(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
     plants: Vehicle | AbstractPlant | None = None, x0: Any = None, n: int | None = None,
+    sensors: SensorModel | None = None, keys: Any = None,
 ) -> Result:
     """Simulate a batch of runs on the same code path as :func:`simulate` (``vmap``).
 
     ``x0`` is ``(n, 12)`` (or ``None`` with ``n`` given: all at rest at the origin); ``plants``
     is a :class:`Vehicle` whose numeric fields are arrays of shape ``(n,)`` (see
     :func:`stack_vehicles`) or a plant of such a vehicle (``make_plant("rigid", stacked)``),
-    or ``None`` for the controller's vehicle in every run.
+    or ``None`` for the controller's vehicle in every run.  ``sensors`` as for :func:`simulate`;
+    ``keys`` the runs' raw keys ``(n, 2)`` uint32 (:func:`birotor.sensors.key_data`; default
+    run ``i`` gets ``key_data(0, i)``).
 
     Returns
     -------
@@ -732,11 +761,33 @@ def simulate_batch(
         raise ConfigError(f"simulate_batch: plants must hold {nb} vehicles (stack_vehicles), "
                           f"got leading sizes {sorted(map(str, n_plants))}")
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
+    sensors = _check_sensors(sensors)
+    if keys is None:
+        keys = np.stack([key_data(0, i) for i in range(nb)])
+    keys = np.asarray(keys)
+    if keys.shape != (nb, 2) or keys.dtype != np.uint32:
+        raise ConfigError(f"simulate_batch: keys must be uint32 of shape ({nb}, 2) (key_data), got "
+                          f"{keys.dtype} {keys.shape}")
     with float64():
-        out = _run_batch(controller, reference, cfg, plant, state_from_array(jnp.asarray(xs)))
+        out = _run_batch(controller, reference, cfg, plant, state_from_array(jnp.asarray(xs)),
+                         jnp.asarray(keys), sensors)
         out = jax.device_get(out)
-        reasons = _reasons(out, controller, reference, cfg, plant)
+        reasons = _reasons(out, controller, reference, cfg, plant, keys, sensors)
     return _to_result(out, reasons)
+
+
+def _check_sensors(sensors: Any) -> SensorModel:
+    if sensors is None:
+        return IDEAL_SENSORS
+    if not isinstance(sensors, SensorModel):
+        raise ConfigError(f"sensors must be a SensorModel (birotor.sensors), got {shorten(sensors)}")
+    return sensors
+
+
+def _check_seed(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**64:
+        raise ConfigError(f"seed must be an integer in [0, 2^64), got {shorten(seed)}")
+    return int(seed)
 
 
 def stack_vehicles(vehicles: list[Vehicle]) -> Vehicle:

@@ -38,6 +38,7 @@ from birotor.experiment import RunSpec, dump_json, resolve
 from birotor.files import atomic_path
 from birotor.metrics import METRIC_KEYS, POSITION
 from birotor.montecarlo.uncertainty import Uncertainty, uncertainty_from_mapping
+from birotor.sensors import key_data
 from birotor.sim import SimConfig, simulate_batch, stack_vehicles
 from birotor.vehicle import Vehicle
 
@@ -154,7 +155,9 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
     spec = study.spec
     plant = spec.the_plant.replace_vehicle(stack_vehicles(vehicles))
     x0 = np.tile(np.asarray(spec.x0, dtype=float), (k, 1))
-    res = simulate_batch(spec.controller, spec.trajectory, spec.sim, plant, x0)
+    keys = np.stack([key_data(study.seed, i) for i in runs] + [key_data(study.seed, 0)] * (k - len(runs)))
+    res = simulate_batch(spec.controller, spec.trajectory, spec.sim, plant, x0, sensors=spec.sensors,
+                         keys=keys)
     m = len(runs)
     statuses = res.statuses()
     rows: dict[str, Any] = {"run": np.asarray(list(runs), dtype=np.int64)}

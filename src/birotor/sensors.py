@@ -1,0 +1,135 @@
+"""Sensors: what the controller measures is not the state (noise, bias, delay).
+
+The paper's controller sees the exact state.  A :class:`SensorModel` (the ``[sensors]`` table of
+a run config; ideal by default, and then nothing changes) gives it instead, at control step
+``k``,
+
+.. math:: y_k = x_{k-d} + b + \\sigma \\odot n_k, \\qquad n_k \\sim N(0, I_{12}),
+
+with ``x`` the 12 states of eq. (36), ``d = delay_steps`` control periods of delay (before the
+first ``d`` steps the initial state is seen), ``b`` a constant bias and ``sigma`` the standard
+deviations, each given per state by name.  ``n_k`` is drawn from the run's key folded with
+``k`` (``jax.random.fold_in``): a run's noise depends on its key and the step only, not on the
+batch it is flown in.  Everything else the simulator computes (the envelope, the metrics, the
+logged state) uses the true state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from birotor.config import ConfigError, check_float, shorten, suggest
+from birotor.conventions import STATE_NAMES, State
+
+#: Longest measurement delay accepted, in control steps.
+MAX_DELAY = 1000
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorModel:
+    """Noise (standard deviations), bias and delay of the measured states (static).
+
+    ``noise`` and ``bias`` hold 12 numbers in the order of eq. (36) (:data:`STATE_NAMES`); see
+    :func:`sensors_from_mapping` for the config form (tables by state name).
+    """
+
+    noise: tuple[float, ...] = (0.0,) * 12
+    bias: tuple[float, ...] = (0.0,) * 12
+    delay_steps: int = 0
+
+    @property
+    def ideal(self) -> bool:
+        return self.delay_steps == 0 and not any(self.noise) and not any(self.bias)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"noise": dict(zip(STATE_NAMES, self.noise, strict=True)),
+                "bias": dict(zip(STATE_NAMES, self.bias, strict=True)), "delay_steps": self.delay_steps}
+
+
+IDEAL = SensorModel()
+
+
+def _by_state(table: Any, key: str, source: str, nonneg: bool) -> tuple[float, ...]:
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: '{key}' must be a table of state = value (e.g. {key} = "
+                          f"{{ x = 0.01, phi = 0.002 }}), got {shorten(table)}")
+    out = [0.0] * 12
+    for name, v in table.items():
+        if name not in STATE_NAMES:
+            raise ConfigError(f"{source}: '{key}' has an unknown state {shorten(name)}"
+                              f"{suggest(name, STATE_NAMES)}")
+        x = check_float(f"{key}.{name}", v, source)
+        if nonneg and x < 0:
+            raise ConfigError(f"{source}: '{key}.{name}' must be >= 0 (a standard deviation), got {x:g}")
+        if abs(x) > 1e6:
+            raise ConfigError(f"{source}: '{key}.{name}' must be within +-1e6, got {x:g}")
+        out[STATE_NAMES.index(name)] = x
+    return tuple(out)
+
+
+def sensors_from_mapping(table: Any, source: str) -> SensorModel:
+    """A :class:`SensorModel` from a ``[sensors]`` table (strict): ``noise = {state = sigma}``,
+    ``bias = {state = value}``, ``delay_steps = d`` (``0 <= d <= 1000``)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: must be a table, got {shorten(table)}")
+    keys = ("noise", "bias", "delay_steps")
+    for k in table:
+        if k not in keys:
+            raise ConfigError(f"{source}: unknown key {shorten(k)}{suggest(k, keys)} (keys: "
+                              f"{', '.join(keys)})")
+    noise = _by_state(table.get("noise", {}), "noise", source, True)
+    bias = _by_state(table.get("bias", {}), "bias", source, False)
+    d = table.get("delay_steps", 0)
+    if isinstance(d, float) and d.is_integer():
+        d = int(d)
+    if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= MAX_DELAY:
+        raise ConfigError(f"{source}: 'delay_steps' must be an integer in [0, {MAX_DELAY}], got {shorten(d)}")
+    return SensorModel(noise, bias, d)
+
+
+class SensorState(NamedTuple):
+    """The last ``delay_steps`` true states, oldest first (``(..., d, 12)``; empty for d = 0)."""
+
+    buffer: Array
+
+
+def sensor_init(m: SensorModel, s0: State) -> SensorState:
+    """The buffer of a run starting at ``s0`` (a delayed measurement sees ``s0`` at first)."""
+    x = jnp.stack(s0, -1)
+    return SensorState(jnp.repeat(x[..., None, :], m.delay_steps, axis=-2))
+
+
+def measure(m: SensorModel, st: SensorState, s: State, key: Array) -> tuple[State, SensorState]:
+    """The measurement ``y_k`` of the true state ``s = x_k`` and the next buffer; ``key`` is the
+    run's key folded with ``k``."""
+    x = jnp.stack(s, -1)
+    if m.delay_steps:
+        seen = st.buffer[..., 0, :]
+        st = SensorState(jnp.concatenate([st.buffer[..., 1:, :], x[..., None, :]], axis=-2))
+    else:
+        seen = x
+    y = seen + jnp.asarray(m.bias)
+    if any(m.noise):
+        y = y + jnp.asarray(m.noise) * jax.random.normal(key, x.shape, dtype=x.dtype)
+    return State(*(y[..., i] for i in range(12))), st
+
+
+def key_data(seed: int, index: int | None = None) -> np.ndarray:
+    """The raw key (2 uint32, threefry) of a run's sensor noise: from ``SeedSequence(seed)`` for
+    a single run, or for run ``index`` of a batch or study from ``SeedSequence(seed,
+    spawn_key=(index, 0))``, the first child of the run's own sequence
+    ``SeedSequence(seed).spawn(n)[index]`` (whose stream draws the run's vehicle:
+    :mod:`birotor.montecarlo.uncertainty`), so the two streams are independent."""
+    ss = (np.random.SeedSequence(seed) if index is None
+          else np.random.SeedSequence(seed, spawn_key=(index, 0)))
+    return ss.generate_state(2, dtype=np.uint32)
+
+
+__all__ = ["IDEAL", "MAX_DELAY", "SensorModel", "SensorState", "key_data", "measure", "sensor_init",
+           "sensors_from_mapping"]
