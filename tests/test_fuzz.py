@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -92,6 +93,8 @@ _VALID_KEYS: dict[str, list[str]] = {
     "plant": ["name", "tilt_rate_torque", "mujoco"],
     "actuators": ["motor_tau", "servo", "servo_tau", "servo_wn", "servo_zeta", "tilt_rate_max"],
     "sensors": ["noise", "bias", "delay_steps"],
+    "wind": ["mean", "turbulence", "w20", "altitude", "airspeed_min", "gust", "gust_start", "gust_length",
+             "force", "torque", "load_start", "load_end"],
 }
 
 _SPECIAL_FLOATS = [0.0, -0.0, 1e-300, -1e-300, 1e-9, 1e300, -1e300, math.inf, -math.inf, math.nan,
@@ -127,7 +130,9 @@ _PLAUSIBLE: dict[str, list[Any]] = {
     "seed": [0, 1, 2**63], "tilt_rate_torque": [True, False], "motor_tau": [0.0, 0.02],
     "servo": ["ideal", "first", "second"], "servo_tau": [0.0, 0.05], "tilt_rate_max": [3.0, "inf"],
     "noise": [{"x": 0.01, "phi": 0.002}, {}, {"zz": 1.0}], "bias": [{"z": 0.1}, {"x": -1.0}],
-    "delay_steps": [0, 3, 1000, 1001],
+    "delay_steps": [0, 3, 1000, 1001], "mean": [[3.0, 0.0, 0.0], [1e3, 0, 0], [1.0]],
+    "turbulence": ["light", "moderate", "severe", "none", "storm"], "w20": [7.7, 0.0, -1.0],
+    "gust": [[0.0, 0.0, 2.0]], "force": [[0.0, 1.0, 0.0]], "load_end": ["inf", 1.0, 0.0],
 }
 
 
@@ -449,9 +454,35 @@ def prop_uncertainty_file(table: dict[str, Any], data: st.DataObject) -> None:
             assert (v is None) == bool(why) and "\n" not in why
 
 
+@st.composite
+def wind_tables(draw: Any) -> dict[str, Any]:
+    keys = _VALID_KEYS["wind"] + ["wind", "speed"]
+    return {draw(st.sampled_from(keys)): draw(near_valid(k)) for k in draw(st.lists(st.sampled_from(keys),
+                                                                                     max_size=5))}
+
+
+def prop_wind_file(table: dict[str, Any], data: st.DataObject) -> None:
+    """A ``--wind`` file is refused with one line, or gives a model whose turbulence is stationary
+    with the intensity of MIL-F-8785C (finite filters)."""
+    from birotor.config import load_toml
+    from birotor.wind import dryden, wind_from_mapping
+
+    try:
+        text = to_toml(table)
+    except TypeError:
+        return
+    path = _file(data.draw(mutated(text)), ".toml")
+    with _boundary():
+        m = wind_from_mapping(load_toml(path), str(path))
+        if m.turbulent:
+            d = dryden(m, 1e-3)
+            assert all(np.isfinite(a).all() for a in d)
+
+
 _MC_FLAGS = {
     "--n": st.sampled_from(["1", "10", "0", "-1", "1e3", "10000001", "9" * 50, ""]),
     "--uncertainty": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", "/etc/passwd"]),
+    "--wind": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", "/etc/passwd"]),
     "--chunk": st.sampled_from(["1", "256", "0", "100001", "abc"]),
     "--keep-series": st.sampled_from(["0", "20", "-1", "1e9", "x"]),
     "--workers": st.sampled_from(["1", "2", "0", "257", "two"]),
@@ -513,6 +544,7 @@ _only = st.lists(st.one_of(st.text(max_size=12), st.sampled_from(
 test_fuzz_reproduce_only = _make(prop_reproduce_only, 200, _only)
 test_fuzz_uncertainty_files = _make(prop_uncertainty_file, 300, uncertainty_tables(), st.data())
 test_fuzz_montecarlo_argv = _make(prop_montecarlo_cli, 200, mc_argvs)
+test_fuzz_wind_files = _make(prop_wind_file, 200, wind_tables(), st.data())
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -527,6 +559,7 @@ test_fuzz_reproduce_only_slow = _make(prop_reproduce_only, 2000, _only, slow=Tru
 test_fuzz_uncertainty_files_slow = _make(prop_uncertainty_file, 3000, uncertainty_tables(), st.data(),
                                          slow=True)
 test_fuzz_montecarlo_argv_slow = _make(prop_montecarlo_cli, 2000, mc_argvs, slow=True)
+test_fuzz_wind_files_slow = _make(prop_wind_file, 2000, wind_tables(), st.data(), slow=True)
 
 
 def test_fuzz_counts_meet_the_issue():
@@ -534,11 +567,11 @@ def test_fuzz_counts_meet_the_issue():
     fast = [test_fuzz_resolve_tables, test_fuzz_config_files, test_fuzz_set_items,
             test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
             test_fuzz_waypoint_arrays, test_fuzz_reproduce_only, test_fuzz_uncertainty_files,
-            test_fuzz_montecarlo_argv]
+            test_fuzz_montecarlo_argv, test_fuzz_wind_files]
     slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
             test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
             test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow,
-            test_fuzz_uncertainty_files_slow, test_fuzz_montecarlo_argv_slow]
+            test_fuzz_uncertainty_files_slow, test_fuzz_montecarlo_argv_slow, test_fuzz_wind_files_slow]
     count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
                            for t in ts)
     assert count(fast) >= 2000 and count(slow) >= 20000

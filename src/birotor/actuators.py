@@ -40,7 +40,7 @@ from jax import Array
 
 from birotor.config import ConfigError, Validated, param
 from birotor.conventions import Actuators, State
-from birotor.plants.base import AbstractPlant
+from birotor.plants.base import AbstractPlant, External
 from birotor.vehicle import Vehicle
 
 SERVOS = ("ideal", "first", "second")
@@ -190,7 +190,7 @@ class ActuatedPlant(AbstractPlant):
         return ActuatedState(ps, ActuatorState(nan, nan, jnp.zeros_like(nan)))
 
     def _step(self, ps: ActuatedState, cmd: Actuators, t: Array, dt: float, substeps: int,
-              active: Array | None) -> ActuatedState:
+              active: Array | None, ext: External | None) -> ActuatedState:
         a = ps.act
         c_omega = jnp.stack([cmd.omega1, cmd.omega2], -1)
         c_tilt = jnp.stack([cmd.tilt1, cmd.tilt2], -1)
@@ -201,17 +201,18 @@ class ActuatedPlant(AbstractPlant):
         for i in range(substeps):
             a, mean = advance(self.model, a, cmd, h)
             if active is None:
-                inner = self.inner.step(inner, mean, t + i * h, h, 1)
+                inner = self.inner.step(inner, mean, t + i * h, h, 1, ext)
             else:
-                inner = self.inner.step_active(inner, mean, t + i * h, h, 1, active)
+                inner = self.inner.step_active(inner, mean, t + i * h, h, 1, active, ext)
         return ActuatedState(inner, a)
 
-    def step(self, ps: ActuatedState, act: Actuators, t: Array, dt: float, substeps: int) -> ActuatedState:
-        return self._step(ps, act, t, dt, substeps, None)
+    def step(self, ps: ActuatedState, act: Actuators, t: Array, dt: float, substeps: int,
+             ext: External | None = None) -> ActuatedState:
+        return self._step(ps, act, t, dt, substeps, None, ext)
 
     def step_active(self, ps: ActuatedState, act: Actuators, t: Array, dt: float, substeps: int,
-                    active: Array) -> ActuatedState:
-        return self._step(ps, act, t, dt, substeps, active)
+                    active: Array, ext: External | None = None) -> ActuatedState:
+        return self._step(ps, act, t, dt, substeps, active, ext)
 
     def observe(self, ps: ActuatedState) -> State:
         return self.inner.observe(ps.inner)

@@ -50,8 +50,10 @@ from birotor.vehicle import (
     vehicle_mapping,
     vehicle_to_dict,
 )
+from birotor.wind import STILL, WindModel, wind_from_mapping
 
-SECTIONS = ("vehicle", "plant", "actuators", "sensors", "controller", "trajectory", "sim", "initial")
+SECTIONS = ("vehicle", "plant", "actuators", "sensors", "wind", "controller", "trajectory", "sim",
+            "initial")
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
@@ -67,6 +69,7 @@ class RunSpec:
     seed: int = 0
     plant: AbstractPlant | None = None  # default: the paper's model of ``vehicle``
     sensors: SensorModel = IDEAL_SENSORS  # what the controller measures
+    wind: WindModel = STILL  # the air and external loads
 
     @property
     def the_plant(self) -> AbstractPlant:
@@ -80,6 +83,7 @@ class RunSpec:
             "plant": {"name": self.the_plant.name, **self.the_plant.options()},
             "actuators": dataclasses.asdict(actuator_model(self.the_plant)),
             "sensors": self.sensors.to_dict(),
+            "wind": self.wind.to_dict(),
             "controller": {"name": self.controller_name, **gains_to_dict(self.controller.gains)},
             "trajectory": reference_to_dict(self.trajectory),
             "sim": sim,
@@ -190,6 +194,10 @@ def resolve(
     model = build(ActuatorModel, sections.get("actuators", {}), f"{source} [actuators]")
     the_plant = with_actuators(the_plant, model)
     sensors = sensors_from_mapping(sections.get("sensors", {}), f"{source} [sensors]")
+    wind = wind_from_mapping(sections.get("wind", {}), f"{source} [wind]")
+    if not wind.still and pname == "mujoco":
+        raise ConfigError(f"{source} [wind]: wind and external loads are not available on the "
+                          "mujoco plant yet (use the paper or rigid plant)")
     the_plant.check(sim.dt, sim.substeps, f"{source} [vehicle] {vfile or base_name}")
     tsec = dict(sections.get("trajectory", {}))
     kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",
@@ -211,14 +219,14 @@ def resolve(
     check_initial_state(np.array(x0), sim, f"{source} [initial]")
     check_resources(ctrl, sim, 1, f"{source} [sim]")
     return RunSpec(vehicle, None if vfile is None else str(Path(vfile).resolve()), name, ctrl, ref,
-                   sim, tuple(x0), seed_v, the_plant, sensors)
+                   sim, tuple(x0), seed_v, the_plant, sensors, wind)
 
 
 def run(spec: RunSpec) -> tuple[Result, dict[str, float]]:
     """Simulate a resolved run; returns the result and timing (seconds)."""
     t0 = time.perf_counter()
     res = simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant, np.array(spec.x0),
-                   spec.sensors, spec.seed)
+                   spec.sensors, spec.seed, spec.wind)
     return res, {"simulate_s": time.perf_counter() - t0}
 
 

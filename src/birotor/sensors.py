@@ -8,10 +8,11 @@ a run config; ideal by default, and then nothing changes) gives it instead, at c
 
 with ``x`` the 12 states of eq. (36), ``d = delay_steps`` control periods of delay (before the
 first ``d`` steps the initial state is seen), ``b`` a constant bias and ``sigma`` the standard
-deviations, each given per state by name.  ``n_k`` is drawn from the run's key folded with
-``k`` (``jax.random.fold_in``): a run's noise depends on its key and the step only, not on the
-batch it is flown in.  Everything else the simulator computes (the envelope, the metrics, the
-logged state) uses the true state.
+deviations, each given per state by name.  ``n_k`` is drawn from the run's sensor stream (its
+key folded with 0) folded with ``k`` (``jax.random.fold_in``; the turbulence has streams 1 and
+2): a run's noise depends on its key and the step only, not on the batch it is flown in.
+Everything else the simulator computes (the envelope, the metrics, the logged state) uses the
+true state.
 """
 
 from __future__ import annotations

@@ -55,12 +55,13 @@ from birotor.conventions import (
 )
 from birotor.dynamics import actuator_wrench
 from birotor.metrics import METRIC_KEYS
-from birotor.plants import AbstractPlant, PaperPlant, as_plant
+from birotor.plants import AbstractPlant, External, PaperPlant, as_plant
 from birotor.recorder import layout_for
 from birotor.references import RefSample
 from birotor.sensors import IDEAL as IDEAL_SENSORS
 from birotor.sensors import SensorModel, key_data, measure, sensor_init
 from birotor.vehicle import Vehicle
+from birotor.wind import STILL, Dryden, WindModel, air_velocity, dryden, wind_advance, wind_init
 
 #: The simulator computes in float64.  It does not switch JAX's global setting: each public
 #: entry point runs under this context (see docs/conventions.md, "Floating point").
@@ -265,6 +266,7 @@ class Carry(NamedTuple):
     acc: tuple[Array, ...]  # the Table 4 integrals so far
     fault: Array  # the plant's fault code at the step that ended the run (0 if none)
     sense: Any = ()  # the sensors' state (birotor.sensors; () for ideal sensors)
+    air: Any = ()  # the turbulence filters' state (birotor.wind; () without turbulence)
 
 
 class Pending(NamedTuple):
@@ -302,7 +304,8 @@ def control_step(controller: AbstractController, plant: AbstractPlant, cfg: SimC
     return plant.step(ps, act, t, cfg.dt, cfg.substeps), cs_new, info, act, u, clipped
 
 
-def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorModel = IDEAL_SENSORS):
+def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorModel = IDEAL_SENSORS,
+               wind: WindModel = STILL):
     """The two pure halves of a control step of one run, around the plant's own step.
 
     ``decide(plant, carry, k, ref) -> Pending``: observe, controller, allocation, saturation.
@@ -318,12 +321,12 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         if sensors.ideal:
             y, sense = s, c.sense
         else:  # the controller sees the measurement; the rest of the loop the true state
-            y, sense = measure(sensors, c.sense, s, jax.random.fold_in(key, k))
+            y, sense = measure(sensors, c.sense, s, jax.random.fold_in(stream(key, SENSOR_STREAM), k))
         cs_new, info, act, u, clipped = decide_step(controller, plant, k * dt, y, ref, c.cstate)
         return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"], sense)
 
     def settle(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample, p: Pending,
-               ps_new: Any) -> tuple[Carry, Array]:
+               ps_new: Any, key: Array) -> tuple[Carry, Array]:
         alive = c.status <= Status.SATURATED
         s, info, clipped = p.s, p.info, p.clipped
         s_new = plant.observe(ps_new)
@@ -352,25 +355,31 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         # only steps whose result is kept count, so the integrals cover [0, end_time] exactly
         acc = tuple(a + jnp.where(advance, dt * d, 0.0) for a, d in zip(c.acc, incr, strict=True))
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
+        air = c.air
+        if wind.turbulent:  # the Dryden filters, one control period on
+            noise_key = jax.random.fold_in(stream(key, WIND_STREAM), k)
+            air = keep(wind_advance(dryden_of(wind, dt), c.air, noise_key), c.air)
         nxt = Carry(keep(ps_new, c.plant_state), keep(p.cstate, c.cstate), status, end_k, n_sat, acc,
-                    fault_code, keep(p.sense, c.sense))
+                    fault_code, keep(p.sense, c.sense), air)
         # time, reference and validity are rebuilt after the loop from its inputs and end step
         return nxt, layout.row(s, u, p.act, info)
 
     return decide, settle
 
 
-def _make_start(controller: AbstractController, reference: Any, sensors: SensorModel = IDEAL_SENSORS):
-    """``start(plant, x0) -> Carry``: the carry of a run before its first step."""
+def _make_start(controller: AbstractController, reference: Any, sensors: SensorModel = IDEAL_SENSORS,
+                wind: WindModel = STILL, dt: float = 0.0):
+    """``start(plant, x0, key) -> Carry``: the carry of a run before its first step."""
 
-    def start(plant: AbstractPlant, x0: State) -> Carry:
+    def start(plant: AbstractPlant, x0: State, key: Array) -> Carry:
         z = jnp.zeros_like(x0.x)
         i0 = jnp.asarray(0, dtype=jnp.int32)
         ps0 = plant.init(x0)
         cs0 = controller.init(plant.observe(ps0), reference.sample(z))
         sense0 = () if sensors.ideal else sensor_init(sensors, plant.observe(ps0))
+        air0 = wind_init(wind, dryden_of(wind, dt), stream(key, WIND_INIT)) if wind.turbulent else ()
         return Carry(ps0, cs0, jnp.asarray(Status.OK, dtype=jnp.int32), i0, i0,
-                     tuple(z for _ in METRIC_KEYS[:5]), i0, sense0)
+                     tuple(z for _ in METRIC_KEYS[:5]), i0, sense0, air0)
 
     return start
 
@@ -401,33 +410,36 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
             "end_time": end_k * dt, "saturated_steps": carry.n_sat, "acc": carry.acc,
             "final_error": final_err, "fault": carry.fault,
             "cstate_end": carry.cstate, "plant_end": carry.plant_state, "sense_end": carry.sense,
+            "air_end": carry.air,
         }
 
     return finish
 
 
 def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
-              sensors: SensorModel = IDEAL_SENSORS):
+              sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL):
     """Build the single-run function ``run(plant, x0, key) -> dict of arrays`` (pure, jittable;
     ``key`` is the run's raw key, 2 uint32, used by noisy sensors only)."""
     dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     n_rows = n_steps // le
-    decide, settle = _make_step(controller, cfg, sensors)
-    start = _make_start(controller, reference, sensors)
+    decide, settle = _make_step(controller, cfg, sensors, wind)
+    start = _make_start(controller, reference, sensors, wind, dt)
     finish = _make_finish(controller, reference, cfg)
 
     def step(plant: AbstractPlant, key: Array, carry: Carry, xs: tuple[Array, RefSample]
              ) -> tuple[Carry, Array]:
         k, ref = xs
         p = decide(plant, carry, k, ref, key)
+        ext = external(wind, dryden_of(wind, dt), plant, carry.air, k * dt)
         ps_new = plant.step_active(carry.plant_state, p.act, k * dt, cfg.dt, cfg.substeps,
-                                   carry.status <= Status.SATURATED)
-        return settle(plant, carry, k, ref, p, ps_new)
+                                   carry.status <= Status.SATURATED, ext)
+        return settle(plant, carry, k, ref, p, ps_new, key)
 
     def run(plant: AbstractPlant, x0: State, key: Array) -> dict[str, Any]:
-        carry0 = start(plant, x0)
-        stepf = functools.partial(step, plant, jax.random.wrap_key_data(key))
+        key = jax.random.wrap_key_data(key)
+        carry0 = start(plant, x0, key)
+        stepf = functools.partial(step, plant, key)
         # the reference does not depend on the run: sampled once, outside the loop
         ks = jnp.arange(n_steps)
         refs = reference.sample(ks * dt)
@@ -453,15 +465,16 @@ BATCH_MULTIPLE = 8
 
 @functools.lru_cache(maxsize=32)
 def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool,
-              sensors: SensorModel = IDEAL_SENSORS):
+              sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL):
     """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings,
     sensors); ``jit`` traces it again for each kind of plant."""
-    run = _make_run(controller, reference, cfg, sensors)
+    run = _make_run(controller, reference, cfg, sensors, wind)
     return jax.jit(jax.vmap(run) if batched else run)
 
 
 def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
-               plant: AbstractPlant, xs: State, keys: Array, sensors: SensorModel) -> dict[str, Any]:
+               plant: AbstractPlant, xs: State, keys: Array, sensors: SensorModel,
+               wind: WindModel) -> dict[str, Any]:
     """Run a batch, padded to a multiple of :data:`BATCH_MULTIPLE` runs by repeating its last.
 
     On FMA-capable CPUs XLA's vectorised loop body and the scalar code of a single run agree
@@ -477,34 +490,37 @@ def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
         xs = jax.tree_util.tree_map(rep, xs)
         plant = jax.tree_util.tree_map(rep, plant)
         keys = rep(keys)
-    out = xla_ffi.call(_compiled(controller, reference, cfg, True, sensors), plant, xs, keys)
+    out = xla_ffi.call(_compiled(controller, reference, cfg, True, sensors, wind), plant, xs, keys)
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
 def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, sensors: SensorModel,
-            plant: AbstractPlant, ps: Any, cs: Any, sense: Any, key: Array, k: Array
-            ) -> tuple[State, dict[str, Array]]:
+            wind: WindModel, plant: AbstractPlant, ps: Any, cs: Any, sense: Any, air: Any, key: Array,
+            k: Array) -> tuple[State, dict[str, Array]]:
     """The step that ended a run, again from its last valid state: ``(next state, info)``."""
     t = k * cfg.dt
     y = plant.observe(ps)
     if not sensors.ideal:
-        y, _ = measure(sensors, sense, y, jax.random.fold_in(jax.random.wrap_key_data(key), k))
-    ps_new, _, info, *_ = control_step(controller, plant, cfg, t, ps, y, reference.sample(t), cs)
-    return plant.observe(ps_new), info
+        y, _ = measure(sensors, sense, y, jax.random.fold_in(
+            stream(jax.random.wrap_key_data(key), SENSOR_STREAM), k))
+    cs_new, info, act, *_ = decide_step(controller, plant, t, y, reference.sample(t), cs)
+    return _plant_step(cfg, wind, plant, ps, act, air, t), info
 
 
 @functools.lru_cache(maxsize=32)
 def _compiled_replay(controller: AbstractController, reference: Any, cfg: SimConfig,
-                     sensors: SensorModel):
-    return jax.jit(jax.vmap(functools.partial(_replay, controller, reference, cfg, sensors)))
+                     sensors: SensorModel, wind: WindModel):
+    return jax.jit(jax.vmap(functools.partial(_replay, controller, reference, cfg, sensors, wind)))
 
 
-def _plant_step(cfg: SimConfig, plant: AbstractPlant, ps: Any, act: Actuators, t: Array) -> State:
-    return plant.observe(plant.step(ps, act, t, cfg.dt, cfg.substeps))
+def _plant_step(cfg: SimConfig, wind: WindModel, plant: AbstractPlant, ps: Any, act: Actuators,
+                air: Any, t: Array) -> State:
+    ext = external(wind, dryden_of(wind, cfg.dt), plant, air, t)
+    return plant.observe(plant.step(ps, act, t, cfg.dt, cfg.substeps, ext))
 
 
 def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any, cfg: SimConfig,
-             plant: AbstractPlant, keys: np.ndarray, sensors: SensorModel) -> np.ndarray:
+             plant: AbstractPlant, keys: np.ndarray, sensors: SensorModel, wind: WindModel) -> np.ndarray:
     """One line per run saying what ended it (batched ``out``; ``plant`` batched alike)."""
     status = np.asarray(out["status"])
     end_k = np.asarray(out["end_time"]) / cfg.dt
@@ -532,16 +548,18 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
     if logged.any():
         sel, rows = failed[logged], k_end[logged] // le
         act = Actuators(*(jnp.asarray(np.asarray(out["actuators"])[sel, rows, c]) for c in range(4)))
-        nxt = jax.vmap(functools.partial(_plant_step, cfg))(
-            take(pl_all, sel), take(out["plant_end"], sel), act, jnp.asarray(k_end[logged] * cfg.dt))
+        nxt = jax.vmap(functools.partial(_plant_step, cfg, wind))(
+            take(pl_all, sel), take(out["plant_end"], sel), act, take(out["air_end"], sel),
+            jnp.asarray(k_end[logged] * cfg.dt))
         s_new[logged] = np.stack([np.asarray(c) for c in nxt], -1)
         for kk, v in out["info"].items():
             info.setdefault(kk, np.full(failed.size, np.nan))[logged] = np.asarray(v)[sel, rows]
     if (~logged).any():
         sel = failed[~logged]
-        nxt, inf = _compiled_replay(controller, reference, cfg, sensors)(
+        nxt, inf = _compiled_replay(controller, reference, cfg, sensors, wind)(
             take(pl_all, sel), take(out["plant_end"], sel), take(out["cstate_end"], sel),
-            take(out["sense_end"], sel), jnp.asarray(keys[sel]), jnp.asarray(k_end[~logged]))
+            take(out["sense_end"], sel), take(out["air_end"], sel), jnp.asarray(keys[sel]),
+            jnp.asarray(k_end[~logged]))
         s_new[~logged] = np.stack([np.asarray(c) for c in nxt], -1)
         for kk, v in inf.items():
             info.setdefault(kk, np.full(failed.size, np.nan))[~logged] = np.asarray(v, dtype=float)
@@ -573,6 +591,7 @@ def _to_result(out: dict[str, Any], reasons: np.ndarray) -> Result:
     o.pop("cstate_end")
     o.pop("plant_end")
     o.pop("sense_end")
+    o.pop("air_end")
     o.pop("fault")
     metrics = finish_metrics(acc, o["end_time"], o.pop("final_error"), o["state"], o["ref"],
                              o["valid"])
@@ -663,7 +682,7 @@ def check_resources(controller: AbstractController, cfg: SimConfig, n_runs: int 
 def simulate(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
     plant: Vehicle | AbstractPlant | None = None, x0: Any = None,
-    sensors: SensorModel | None = None, seed: int = 0,
+    sensors: SensorModel | None = None, seed: int = 0, wind: WindModel | None = None,
 ) -> Result:
     """Simulate one closed-loop run.
 
@@ -680,7 +699,9 @@ def simulate(
     x0 : initial state, 12 entries in the order of eq. (36) (default: at rest at the origin).
     sensors : what the controller measures (:class:`~birotor.sensors.SensorModel`: noise, bias,
         delay); default ideal (the state itself).
-    seed : the run's seed (its sensor noise; :func:`birotor.sensors.key_data`).
+    seed : the run's seed (its sensor noise and turbulence; :func:`birotor.sensors.key_data`).
+    wind : the air (:class:`~birotor.wind.WindModel`: mean wind, Dryden turbulence, gust,
+        external load); default still air.
 
     Returns
     -------
@@ -691,6 +712,7 @@ def simulate(
     """
     cfg = SimConfig() if cfg is None else cfg
     sensors = _check_sensors(sensors)
+    wind = _check_wind(wind, plant)
     key = jnp.asarray(key_data(_check_seed(seed)))
     xs = _initial_state(x0)
     if xs.ndim != 1:
@@ -704,17 +726,17 @@ def simulate(
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     with float64():
         x0 = state_from_array(jnp.asarray(xs))
-        out = jax.device_get(xla_ffi.call(_compiled(controller, reference, cfg, False, sensors),
+        out = jax.device_get(xla_ffi.call(_compiled(controller, reference, cfg, False, sensors, wind),
                                           plant, x0, key))
         one = jax.tree_util.tree_map(lambda a: np.asarray(a)[None], out)
-        reasons = _reasons(one, controller, reference, cfg, plant, np.asarray(key)[None], sensors)
+        reasons = _reasons(one, controller, reference, cfg, plant, np.asarray(key)[None], sensors, wind)
     return _to_result(out, np.asarray(reasons[0], dtype=object))
 
 
 def simulate_batch(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
     plants: Vehicle | AbstractPlant | None = None, x0: Any = None, n: int | None = None,
-    sensors: SensorModel | None = None, keys: Any = None,
+    sensors: SensorModel | None = None, keys: Any = None, wind: WindModel | None = None,
 ) -> Result:
     """Simulate a batch of runs on the same code path as :func:`simulate` (``vmap``).
 
@@ -762,6 +784,7 @@ def simulate_batch(
                           f"got leading sizes {sorted(map(str, n_plants))}")
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     sensors = _check_sensors(sensors)
+    wind = _check_wind(wind, plant)
     if keys is None:
         keys = np.stack([key_data(0, i) for i in range(nb)])
     keys = np.asarray(keys)
@@ -770,9 +793,9 @@ def simulate_batch(
                           f"{keys.dtype} {keys.shape}")
     with float64():
         out = _run_batch(controller, reference, cfg, plant, state_from_array(jnp.asarray(xs)),
-                         jnp.asarray(keys), sensors)
+                         jnp.asarray(keys), sensors, wind)
         out = jax.device_get(out)
-        reasons = _reasons(out, controller, reference, cfg, plant, keys, sensors)
+        reasons = _reasons(out, controller, reference, cfg, plant, keys, sensors, wind)
     return _to_result(out, reasons)
 
 
@@ -782,6 +805,43 @@ def _check_sensors(sensors: Any) -> SensorModel:
     if not isinstance(sensors, SensorModel):
         raise ConfigError(f"sensors must be a SensorModel (birotor.sensors), got {shorten(sensors)}")
     return sensors
+
+
+def _check_wind(wind: Any, plant: AbstractPlant) -> WindModel:
+    if wind is None:
+        return STILL
+    if not isinstance(wind, WindModel):
+        raise ConfigError(f"wind must be a WindModel (birotor.wind), got {shorten(wind)}")
+    if not wind.still and plant.name == "mujoco":
+        raise ConfigError("wind and external loads are not available on the mujoco plant yet "
+                          "(use the paper or rigid plant)")
+    return wind
+
+
+#: The streams of a run's key (``jax.random.fold_in(key, stream)``, then folded with the step).
+SENSOR_STREAM, WIND_STREAM, WIND_INIT = 0, 1, 2
+
+
+def stream(key: Array, which: int) -> Array:
+    return jax.random.fold_in(key, which)
+
+
+@functools.lru_cache(maxsize=64)
+def dryden_of(wind: WindModel, dt: float) -> Dryden | None:
+    """The Dryden filters of ``wind`` at the control period (``None`` without turbulence)."""
+    return dryden(wind, dt) if wind.turbulent else None
+
+
+def external(wind: WindModel, d: Dryden | None, plant: AbstractPlant, air: Any, t: Array) -> External | None:
+    """The external load over the step at ``t``: the wind's force ``gamma * w`` through eq. (15)
+    on the air-relative velocity, plus the load of the ``[wind]`` table; ``None`` in still air."""
+    if wind.still:
+        return None
+    v = plant.vehicle
+    w = air_velocity(wind, d, air, t)
+    gamma = jnp.stack([jnp.asarray(v.gamma_x), jnp.asarray(v.gamma_y), jnp.asarray(v.gamma_z)], -1)
+    on = ((t >= wind.load_start) & (t < wind.load_end)).astype(jnp.float64)
+    return External(gamma * w + on * jnp.asarray(wind.force), on * jnp.asarray(wind.torque))
 
 
 def _check_seed(seed: Any) -> int:

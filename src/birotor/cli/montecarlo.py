@@ -36,6 +36,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help=f"number of runs (1 to {MAX_RUNS})")
     s.add_argument("--uncertainty", metavar="FILE.toml",
                    help="distributions of vehicle parameters (default: none, every run nominal)")
+    s.add_argument("--wind", metavar="FILE.toml", help="the air: mean wind, Dryden turbulence, gust, "
+                   "external load (the keys of a [wind] table; default still air)")
     s.add_argument("--controller", help=f"one of {', '.join(sorted(CONTROLLERS))} (default cbfl)")
     s.add_argument("--plant", help=f"one of {', '.join(PLANT_NAMES)} (default paper)")
     s.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORY_NAMES)} (default paraboloid)")
@@ -126,6 +128,14 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
     sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
     sections, notes = flag_sections(args, sections)
     sections = merge(sections, parse_set(args.set))
+    if args.wind is not None:
+        from birotor.config import file_label, load_toml
+        from birotor.wind import wind_from_mapping
+
+        path = check_path(args.wind, "--wind")
+        table = load_toml(path)
+        wind_from_mapping(table, file_label(path))  # its errors name the file
+        sections = {**sections, "wind": table}
     source = " + ".join(([str(args.config)] if args.config is not None else []) + ["flags"]
                         + (["--set"] if args.set else []))
     spec = resolve(sections, source=source)

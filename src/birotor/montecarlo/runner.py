@@ -157,7 +157,7 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
     x0 = np.tile(np.asarray(spec.x0, dtype=float), (k, 1))
     keys = np.stack([key_data(study.seed, i) for i in runs] + [key_data(study.seed, 0)] * (k - len(runs)))
     res = simulate_batch(spec.controller, spec.trajectory, spec.sim, plant, x0, sensors=spec.sensors,
-                         keys=keys)
+                         keys=keys, wind=spec.wind)
     m = len(runs)
     statuses = res.statuses()
     rows: dict[str, Any] = {"run": np.asarray(list(runs), dtype=np.int64)}

@@ -13,7 +13,7 @@ import typing
 from typing import Any
 
 from birotor.config import ConfigError, shorten, suggest
-from birotor.plants.base import NO_FAULT, PLANTS, AbstractPlant, register_plant
+from birotor.plants.base import NO_FAULT, PLANTS, AbstractPlant, External, register_plant
 from birotor.plants.paper import PaperPlant
 from birotor.plants.rigid import RigidPlant
 from birotor.vehicle import Vehicle
@@ -67,5 +67,5 @@ def _load(name: Any) -> None:
         import birotor.plants.mujoco_plant  # noqa: F401
 
 
-__all__ = ["NO_FAULT", "PLANTS", "PLANT_NAMES", "AbstractPlant", "PaperPlant", "RigidPlant",
+__all__ = ["NO_FAULT", "PLANTS", "PLANT_NAMES", "AbstractPlant", "External", "PaperPlant", "RigidPlant",
            "as_plant", "make_plant", "register_plant"]

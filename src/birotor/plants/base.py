@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +38,15 @@ from birotor.vehicle import Vehicle
 
 #: No fault.
 NO_FAULT = 0
+
+
+class External(NamedTuple):
+    """An external load held over a control period: ``force`` in the world frame (N, ``(..., 3)``)
+    and ``torque`` in the body frame (N m); wind enters as the force ``gamma * w``
+    (:mod:`birotor.wind`)."""
+
+    force: Array
+    torque: Array
 
 
 class AbstractPlant(abc.ABC):
@@ -54,16 +63,18 @@ class AbstractPlant(abc.ABC):
         """The plant state of a run starting at the paper state ``x0``."""
 
     @abc.abstractmethod
-    def step(self, ps: Any, act: Actuators, t: Array, dt: float, substeps: int) -> Any:
-        """Advance one control period ``dt`` with ``act`` held, in ``substeps`` steps."""
+    def step(self, ps: Any, act: Actuators, t: Array, dt: float, substeps: int,
+             ext: External | None = None) -> Any:
+        """Advance one control period ``dt`` with ``act`` (and the external load ``ext``, if any)
+        held, in ``substeps`` steps."""
 
     def step_active(self, ps: Any, act: Actuators, t: Array, dt: float, substeps: int,
-                    active: Array) -> Any:
+                    active: Array, ext: External | None = None) -> Any:
         """:meth:`step` as the simulator's loop calls it: ``active`` (bool, one per run) is false
         for a run that has ended, whose result the loop discards.  The default steps every run
         (a JAX plant costs the same either way, and ``vmap`` computes every run); a plant whose
         step is an external engine skips the others."""
-        return self.step(ps, act, t, dt, substeps)
+        return self.step(ps, act, t, dt, substeps, ext)
 
     @abc.abstractmethod
     def observe(self, ps: Any) -> State:

@@ -28,7 +28,7 @@ from birotor import xla_ffi
 from birotor.attitude import euler_from_quat, gimbal_locked, unwrap_yaw
 from birotor.conventions import Actuators, State
 from birotor.plants import mjcf
-from birotor.plants.base import AbstractPlant, register_plant
+from birotor.plants.base import AbstractPlant, External, register_plant
 from birotor.plants.rigid import Body, body_from_paper_state, paper_state_from_body
 from birotor.vehicle import Vehicle
 
@@ -71,13 +71,17 @@ class MujocoPlant(AbstractPlant):
         x = jnp.concatenate([b.pos, b.quat, b.vel, b.omega], axis=-1)
         return MujocoState(x, psi, jnp.zeros(jnp.shape(psi), dtype=jnp.int32))
 
-    def step(self, ps: MujocoState, act: Actuators, t: Array, dt: float, substeps: int) -> MujocoState:
-        return self.step_active(ps, act, t, dt, substeps, jnp.ones(jnp.shape(ps.psi), dtype=bool))
+    def step(self, ps: MujocoState, act: Actuators, t: Array, dt: float, substeps: int,
+             ext: External | None = None) -> MujocoState:
+        return self.step_active(ps, act, t, dt, substeps, jnp.ones(jnp.shape(ps.psi), dtype=bool), ext)
 
     def step_active(self, ps: MujocoState, act: Actuators, t: Array, dt: float, substeps: int,
-                    active: Array) -> MujocoState:
+                    active: Array, ext: External | None = None) -> MujocoState:
         """One control period in MuJoCo (:func:`~birotor.plants.mjcf.advance_rows` through the
-        FFI target :data:`TARGET`); a run that is not ``active`` keeps its state."""
+        FFI target :data:`TARGET`); a run that is not ``active`` keeps its state.  External loads
+        (wind) are not available on this plant yet."""
+        if ext is not None:
+            raise ValueError("the MuJoCo plant takes no external load (wind) yet")
         n = int(substeps)
         parts = [*(getattr(self.vehicle, f) for f in mjcf.PARAM_FIELDS), *ps.x.T, *act,
                  active, n, float(dt) / n]  # n exact in float64

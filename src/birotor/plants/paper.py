@@ -13,7 +13,7 @@ from jax import Array
 from birotor.conventions import Actuators, State
 from birotor.dynamics import actuator_wrench, derivative_from_wrench
 from birotor.integrate import rk4
-from birotor.plants.base import AbstractPlant, register_plant
+from birotor.plants.base import AbstractPlant, External, register_plant
 from birotor.vehicle import Vehicle
 
 
@@ -27,10 +27,21 @@ class PaperPlant(AbstractPlant):
     def init(self, x0: State) -> State:
         return x0
 
-    def step(self, ps: State, act: Actuators, t: Array, dt: float, substeps: int) -> State:
+    def step(self, ps: State, act: Actuators, t: Array, dt: float, substeps: int,
+             ext: External | None = None) -> State:
         v = self.vehicle
         w = actuator_wrench(act, v)  # eq. (11)-(25), held over the period
-        return rk4(lambda x: derivative_from_wrench(x, w, v), ps, dt / substeps, substeps)  # eq. (29)
+        if ext is None:
+            return rk4(lambda x: derivative_from_wrench(x, w, v), ps, dt / substeps, substeps)  # eq. (29)
+        f = ext.force / v.m
+        w = w._replace(Mx=w.Mx + ext.torque[..., 0], My=w.My + ext.torque[..., 1],
+                       Mz=w.Mz + ext.torque[..., 2])
+
+        def rhs(x: State) -> State:  # eq. (29) with the external force in eq. (17)
+            d = derivative_from_wrench(x, w, v)
+            return d._replace(x_dot=d.x_dot + f[..., 0], y_dot=d.y_dot + f[..., 1],
+                              z_dot=d.z_dot + f[..., 2])
+        return rk4(rhs, ps, dt / substeps, substeps)
 
     def observe(self, ps: State) -> State:
         return ps

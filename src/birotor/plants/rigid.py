@@ -49,7 +49,7 @@ from birotor.attitude import (
 from birotor.conventions import Actuators, State
 from birotor.dynamics import actuator_wrench, euler_equation
 from birotor.integrate import rk4
-from birotor.plants.base import AbstractPlant, register_plant
+from birotor.plants.base import AbstractPlant, External, register_plant
 from birotor.vehicle import Vehicle
 
 #: Fault code: the pitch reached +-pi/2, where the paper's Euler angles are singular.
@@ -112,7 +112,8 @@ class RigidPlant(AbstractPlant):
         b, psi = body_from_paper_state(x0)
         return RigidState(b, psi, jnp.full(jnp.shape(x0.x) + (2,), jnp.nan))
 
-    def step(self, ps: RigidState, act: Actuators, t: Array, dt: float, substeps: int) -> RigidState:
+    def step(self, ps: RigidState, act: Actuators, t: Array, dt: float, substeps: int,
+             ext: External | None = None) -> RigidState:
         v = self.vehicle
         w = actuator_wrench(act, v)  # eq. (11)-(25), held over the period
         tilt = jnp.stack([act.tilt1, act.tilt2], -1)
@@ -124,12 +125,17 @@ class RigidPlant(AbstractPlant):
             h2 = -v.Jr * act.omega2 * rate[1]
             m_tilt = -(h1 * jnp.stack([jnp.cos(act.tilt1), 0.0, -jnp.sin(act.tilt1)])
                        + h2 * jnp.stack([jnp.cos(act.tilt2), 0.0, -jnp.sin(act.tilt2)]))
+        if ext is not None:
+            m_tilt = m_tilt + ext.torque
         force_b = jnp.stack([w.u1, jnp.zeros_like(w.u1), w.u2])  # eq. (13): (u1, 0, u2) in B
         gamma = jnp.stack([v.gamma_x, v.gamma_y, v.gamma_z])
         e_z = jnp.array([0.0, 0.0, 1.0])
 
         def f(b: Body) -> Body:
-            acc = (quat_to_matrix(b.quat) @ force_b - gamma * b.vel) / v.m - v.g * e_z  # eq. (17)
+            f = quat_to_matrix(b.quat) @ force_b - gamma * b.vel
+            if ext is not None:
+                f = f + ext.force  # wind (gamma w) and external loads
+            acc = f / v.m - v.g * e_z  # eq. (17)
             p, q, r = b.omega[0], b.omega[1], b.omega[2]
             wd = euler_equation(p, q, r, w.Mx + m_tilt[0], w.My + m_tilt[1], w.Mz + m_tilt[2],
                                 w.sigma_x, w.sigma_z, v)  # eq. (27) with body rates

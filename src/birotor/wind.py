@@ -1,0 +1,283 @@
+"""Wind and external loads: constant wind, Dryden turbulence, a 1-cosine gust, an external force
+and torque.
+
+The paper flies in still air.  A :class:`WindModel` (the ``[wind]`` table of a run config;
+still air by default, and then nothing changes) gives the air a velocity ``w(t)`` (world frame)
+
+.. math:: w(t) = \\bar w + R_w\\, (u_g, v_g, w_g)(t) + g(t),
+
+the mean wind ``\\bar w``, Dryden turbulence ``(u_g, v_g, w_g)`` along the mean wind, across it
+and vertical (``R_w``), and a gust ``g``.  It acts through the translational friction of
+eq. (15) on the **air-relative** velocity, ``F = -\\gamma \\odot (v - w)``: the plants receive the
+external force ``\\gamma \\odot w`` (world frame; exact, since eq. 15 is linear in the velocity),
+plus the external force and torque of the table.  With Table 1's ``gamma = 0`` (the paper gives
+no values) wind does not move the vehicle: give ``gamma_x, gamma_y, gamma_z`` in the vehicle.
+
+**Dryden turbulence** (MIL-F-8785C, section 3.7.2, low altitude; MIL-HDBK-1797 gives the same
+forms).  With ``h`` the altitude in feet (clamped to [10, 1000] ft, the range of the low-altitude
+model) and ``W_20`` the wind speed at 20 ft (light 15 kn, moderate 30 kn, severe 45 kn):
+
+.. math:: L_w = h,\\quad L_u = L_v = \\frac{h}{(0.177 + 0.000823 h)^{1.2}},\\quad
+          \\sigma_w = 0.1 W_{20},\\quad \\sigma_u = \\sigma_v = \\frac{\\sigma_w}{(0.177 + 0.000823 h)^{0.4}}
+
+and the spectra (``T = L / V``) of the shaping filters driven by white noise
+
+.. math:: H_u(s) \\propto \\frac{1}{1 + T_u s},\\qquad
+          H_{v,w}(s) \\propto \\frac{1 + \\sqrt{3}\\, T s}{(1 + T s)^2},
+
+each scaled to its variance ``sigma^2``.  The frozen-turbulence form turns distance into time
+with the speed ``V`` of the air past the vehicle.  **At hover that speed is the wind's, not the
+vehicle's**: here ``V = max(|mean|, airspeed_min)`` (default ``airspeed_min = 1 m/s``), constant
+over the run, so the turbulence is a stationary process of known spectrum even at hover.  The
+filters are discretized exactly at the control period (matrix exponential and the discrete
+covariance of the white noise: Van Loan's method) and start in their stationary distribution;
+their state lives in the simulator's loop, so a run is never restarted in the middle, and the
+noise of step ``k`` comes from the run's key folded with ``k`` (:mod:`birotor.sensors`).
+
+**Gust**: ``g(t) = gust (1 - cos(2 pi (t - t_g) / T_g)) / 2`` for ``t_g <= t <= t_g + T_g``
+(MIL-F-8785C 3.7.3), ``gust`` a vector (m/s, world).
+
+**External load**: ``force`` (world, N) and ``torque`` (body, N m) applied for
+``load_start <= t < load_end``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from birotor.config import ConfigError, check_float, shorten, suggest
+
+KNOT = 0.514444  # m/s
+FOOT = 0.3048  # m
+#: Wind speed at 20 ft of MIL-F-8785C's turbulence levels (m/s).
+W20 = {"none": 0.0, "light": 15 * KNOT, "moderate": 30 * KNOT, "severe": 45 * KNOT}
+_KEYS = ("mean", "turbulence", "w20", "altitude", "airspeed_min", "gust", "gust_start", "gust_length",
+         "force", "torque", "load_start", "load_end")
+
+
+@dataclasses.dataclass(frozen=True)
+class WindModel:
+    """Wind and external loads (static; see the module's docstring)."""
+
+    mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    w20: float = 0.0  # m/s; 0: no turbulence
+    altitude: float = 6.096  # m (20 ft)
+    airspeed_min: float = 1.0  # m/s
+    gust: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_start: float = 0.0
+    gust_length: float = 1.0
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    load_start: float = 0.0
+    load_end: float = math.inf
+
+    @property
+    def still(self) -> bool:
+        """No wind and no load (then nothing changes)."""
+        return (not any(self.mean) and self.w20 == 0 and not any(self.gust) and not any(self.force)
+                and not any(self.torque))
+
+    @property
+    def turbulent(self) -> bool:
+        return self.w20 > 0
+
+    @property
+    def speed(self) -> float:
+        """``V``: the speed of the air past the vehicle for the frozen-turbulence form."""
+        return max(math.sqrt(sum(c * c for c in self.mean)), self.airspeed_min)
+
+    def scales(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """``(L_u, L_v, L_w)`` (m) and ``(sigma_u, sigma_v, sigma_w)`` (m/s), MIL-F-8785C."""
+        h = min(max(self.altitude / FOOT, 10.0), 1000.0)
+        k = 0.177 + 0.000823 * h
+        lw = h
+        lu = h / k ** 1.2
+        sw = 0.1 * self.w20
+        su = sw / k ** 0.4
+        return (lu * FOOT, lu * FOOT, lw * FOOT), (su, su, sw)
+
+    def axes(self) -> np.ndarray:
+        """``R_w``: columns along the mean wind (horizontal), across it and vertical (world x if
+        there is no horizontal mean wind)."""
+        mx, my = self.mean[0], self.mean[1]
+        n = math.hypot(mx, my)
+        ux, uy = (mx / n, my / n) if n > 0 else (1.0, 0.0)
+        return np.array([[ux, -uy, 0.0], [uy, ux, 0.0], [0.0, 0.0, 1.0]])
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+        if math.isinf(d["load_end"]):
+            d["load_end"] = "inf"
+        return d
+
+
+STILL = WindModel()
+
+
+def _vector(table: dict[str, Any], key: str, source: str, limit: float) -> tuple[float, float, float]:
+    v = table[key]
+    if not isinstance(v, (list, tuple)) or len(v) != 3:
+        raise ConfigError(f"{source}: '{key}' must be a list of 3 numbers (x, y, z), got {shorten(v)}")
+    out = tuple(check_float(f"{key}[{i}]", x, source) for i, x in enumerate(v))
+    for i, x in enumerate(out):
+        if abs(x) > limit:
+            raise ConfigError(f"{source}: '{key}[{i}]' must be within +-{limit:g}, got {x:g}")
+    return out  # type: ignore[return-value]
+
+
+def _scalar(table: dict[str, Any], key: str, source: str, lo: float, hi: float,
+            allow_inf: bool = False) -> float:
+    v = table[key]
+    if allow_inf and isinstance(v, str) and v.strip().lower() in ("inf", "+inf"):
+        return math.inf
+    x = check_float(key, v, source)
+    if not lo <= x <= hi:
+        raise ConfigError(f"{source}: '{key}' must be in [{lo:g}, {hi:g}], got {x:g}")
+    return x
+
+
+def wind_from_mapping(table: Any, source: str) -> WindModel:
+    """A :class:`WindModel` from a ``[wind]`` table (strict; see the module's docstring)."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: must be a table, got {shorten(table)}")
+    for k in table:
+        if k not in _KEYS:
+            raise ConfigError(f"{source}: unknown key {shorten(k)}{suggest(k, _KEYS)} "
+                              f"(keys: {', '.join(_KEYS)})")
+    kw: dict[str, Any] = {}
+    for k, limit in (("mean", 100.0), ("gust", 100.0), ("force", 1e6), ("torque", 1e6)):
+        if k in table:
+            kw[k] = _vector(table, k, source, limit)
+    if "turbulence" in table and "w20" in table:
+        raise ConfigError(f"{source}: give 'turbulence' (a level) or 'w20' (m/s), not both")
+    if "turbulence" in table:
+        level = table["turbulence"]
+        if not isinstance(level, str) or level not in W20:
+            raise ConfigError(f"{source}: 'turbulence' must be one of {', '.join(W20)}, got {shorten(level)}")
+        kw["w20"] = W20[level]
+    for k, lo, hi in (("w20", 0.0, 100.0), ("altitude", 0.0, 1e4), ("airspeed_min", 0.1, 100.0),
+                      ("gust_start", 0.0, 1e6), ("gust_length", 1e-3, 1e4), ("load_start", 0.0, 1e6)):
+        if k in table:
+            kw[k] = _scalar(table, k, source, lo, hi)
+    if "load_end" in table:
+        kw["load_end"] = _scalar(table, "load_end", source, 0.0, 1e6, allow_inf=True)
+    m = WindModel(**kw)
+    if not m.load_end > m.load_start:
+        raise ConfigError(f"{source}: 'load_end' ({m.load_end:g}) must be after 'load_start' "
+                          f"({m.load_start:g})")
+    return m
+
+
+# --------------------------------------------------------------------------------------------
+# Dryden filters, discretized exactly
+# --------------------------------------------------------------------------------------------
+
+
+class Dryden(NamedTuple):
+    """The discrete filters of the three components, stacked: ``x_{k+1} = A x_k + B n_k``,
+    ``turbulence = C x`` (``x`` has 5 states: 1 for u, 2 for v, 2 for w; ``n_k`` 5 unit normals),
+    and a square root ``P0`` of the stationary covariance (the initial draw)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    P0: np.ndarray
+
+
+def _discrete(F: np.ndarray, G: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretization of ``x' = F x + G eta`` (unit white noise): ``(Phi, Q)`` by Van Loan's
+    method."""
+    n = F.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -F
+    M[:n, n:] = G @ G.T
+    M[n:, n:] = F.T
+    with jax.enable_x64(True), jax.ensure_compile_time_eval():  # numbers, even inside a trace
+        E = np.asarray(jax.scipy.linalg.expm(jnp.asarray(M * h)))
+    Phi = E[n:, n:].T
+    Q = Phi @ E[:n, n:]
+    return Phi, 0.5 * (Q + Q.T)
+
+
+def _stationary(Phi: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``P = Phi P Phi^T + Q`` (the discrete Lyapunov equation, by vectorization)."""
+    n = Phi.shape[0]
+    P = np.linalg.solve(np.eye(n * n) - np.kron(Phi, Phi), Q.reshape(-1)).reshape(n, n)
+    return 0.5 * (P + P.T)
+
+
+def _sqrt_psd(S: np.ndarray) -> np.ndarray:
+    """A square root ``R`` with ``R R^T = S`` of a symmetric positive semi-definite ``S`` (its
+    eigenvalues rounded below zero are taken as zero)."""
+    lam, vec = np.linalg.eigh(S)
+    return vec * np.sqrt(np.clip(lam, 0.0, None))
+
+
+def dryden(m: WindModel, h: float) -> Dryden:
+    """The Dryden filters of ``m`` at the step ``h`` (see the module's docstring)."""
+    (lu, lv, lw), (su, sv, sw) = m.scales()
+    V = m.speed
+    blocks = []
+    # u: first order, T u' = -u + eta
+    T = lu / V
+    blocks.append((np.array([[-1.0 / T]]), np.array([[1.0 / T]]), np.array([[1.0]]), su))
+    for L, s in ((lv, sv), (lw, sw)):  # (1 + sqrt3 T s) / (1 + T s)^2
+        T = L / V
+        F = np.array([[0.0, 1.0], [-1.0 / T**2, -2.0 / T]])
+        G = np.array([[0.0], [1.0 / T**2]])
+        blocks.append((F, G, np.array([[1.0, math.sqrt(3.0) * T]]), s))
+    A = np.zeros((5, 5))
+    B = np.zeros((5, 5))
+    C = np.zeros((3, 5))
+    P0 = np.zeros((5, 5))
+    i = 0
+    for j, (F, G, Cj, s) in enumerate(blocks):
+        n = F.shape[0]
+        Phi, Q = _discrete(F, G, h)
+        P = _stationary(Phi, Q)
+        scale = s / math.sqrt(float((Cj @ P @ Cj.T)[0, 0]))  # the output's stationary variance is s^2
+        sl = slice(i, i + n)
+        A[sl, sl] = Phi
+        B[sl, sl] = _sqrt_psd(Q) * scale
+        P0[sl, sl] = _sqrt_psd(P) * scale
+        C[j, sl] = Cj[0]
+        i += n
+    return Dryden(A, B, C, P0)
+
+
+def gust(m: WindModel, t: Array) -> Array:
+    """The 1-cosine gust at ``t`` (world, m/s)."""
+    tau = (t - m.gust_start) / m.gust_length
+    on = (tau >= 0) & (tau <= 1)
+    shape = jnp.where(on, 0.5 * (1.0 - jnp.cos(2.0 * jnp.pi * tau)), 0.0)
+    return shape[..., None] * jnp.asarray(m.gust)
+
+
+def wind_init(m: WindModel, d: Dryden, key: Array) -> Array:
+    """The turbulence filters' state at ``t = 0``, drawn from their stationary distribution."""
+    return jnp.asarray(d.P0) @ jax.random.normal(key, (5,), dtype=jnp.float64)
+
+
+def wind_advance(d: Dryden, x: Array, key: Array) -> Array:
+    """The filters' state one control period later."""
+    return jnp.asarray(d.A) @ x + jnp.asarray(d.B) @ jax.random.normal(key, (5,), dtype=jnp.float64)
+
+
+def air_velocity(m: WindModel, d: Dryden | None, x: Array, t: Array) -> Array:
+    """``w(t)``: mean + turbulence (rotated to the world) + gust, world frame (m/s)."""
+    w = jnp.asarray(m.mean) + gust(m, t)
+    if d is not None:
+        w = w + jnp.asarray(m.axes()) @ (jnp.asarray(d.C) @ x)
+    return w
+
+
+__all__ = ["FOOT", "KNOT", "STILL", "W20", "Dryden", "WindModel", "air_velocity", "dryden", "gust",
+           "wind_advance", "wind_from_mapping", "wind_init"]
