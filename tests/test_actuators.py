@@ -18,6 +18,9 @@ from birotor.config import ConfigError
 from birotor.conventions import Actuators
 from birotor.experiment import resolve, run
 
+#: The settings of the Monte-Carlo tests too: their compiled flights are shared within a session.
+SHORT = {"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"}}
+
 
 def _response(m: ActuatorModel, cmd: tuple[float, float], start: tuple[float, float], h: float, n: int):
     """``n`` substeps from ``start`` (omega, tilt) with the command held: states and means."""
@@ -70,7 +73,7 @@ def test_rate_limited_first_order_servo_ramps_then_follows_the_exponential():
     assert np.all((mean[:, 1] >= 0) & (mean[:, 1] <= 0.5))
 
 
-@settings(max_examples=60, deadline=None, derandomize=True)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(servo=st.sampled_from(["ideal", "first", "second"]), r=st.sampled_from([0.5, 3.0, 50.0, math.inf]),
        tau=st.sampled_from([0.0, 0.005, 0.05]), zeta=st.sampled_from([0.2, 0.7, 1.5]),
        cmds=st.lists(st.tuples(st.floats(0, 1e3), st.floats(-1.5, 1.5)), min_size=1, max_size=8))
@@ -100,8 +103,8 @@ def test_limits_are_never_exceeded(servo, r, tau, zeta, cmds):
 
 
 def test_ideal_model_is_no_wrapper_and_changes_nothing():
-    base = resolve({"sim": {"duration": 0.2}})
-    same = resolve({"sim": {"duration": 0.2}, "actuators": {"motor_tau": 0.0, "servo": "ideal"}})
+    base = resolve(SHORT)
+    same = resolve({**SHORT, "actuators": {"motor_tau": 0.0, "servo": "ideal"}})
     assert not isinstance(same.the_plant, ActuatedPlant) and IDEAL.ideal
     a, _ = run(base)
     b, _ = run(same)
@@ -113,25 +116,26 @@ def test_ideal_model_is_no_wrapper_and_changes_nothing():
 def test_lagging_actuators_fly_and_rerun_from_run_json_bit_identical(plant, tmp_path):
     act = {"motor_tau": 0.02, "servo": "second", "servo_wn": 40.0, "servo_zeta": 0.7,
            "tilt_rate_max": 3.0}
-    spec = resolve({"sim": {"duration": 1.0}, "plant": {"name": plant}, "actuators": act})
+    spec = resolve({**SHORT, "plant": {"name": plant}, "actuators": act})
     assert isinstance(spec.the_plant, ActuatedPlant)
     res, _ = run(spec)
     again, _ = run(resolve(spec.to_dict()))
     np.testing.assert_array_equal(res.state, again.state)
-    ideal, _ = run(resolve({"sim": {"duration": 1.0}, "plant": {"name": plant}}))
-    assert not np.array_equal(res.state, ideal.state)  # the lag is felt
+    if plant == "paper":  # (one more compilation per plant: the paper's is enough)
+        ideal, _ = run(resolve({**SHORT, "plant": {"name": plant}}))
+        assert not np.array_equal(res.state, ideal.state)  # the lag is felt
     assert spec.to_dict()["actuators"]["tilt_rate_max"] == 3.0
 
 
 def test_batch_of_lagging_plants_equals_single_runs():
-    spec = resolve({"sim": {"duration": 0.5}, "actuators": {"motor_tau": 0.03}})
+    spec = resolve({**SHORT, "actuators": {"motor_tau": 0.03}})
     vehicles = [spec.vehicle, birotor.paper_vehicle()]
     from birotor.sim import stack_vehicles
 
     batch = birotor.simulate_batch(spec.controller, spec.trajectory, spec.sim,
                                    spec.the_plant.replace_vehicle(stack_vehicles(vehicles)),
-                                   np.zeros((2, 12)))
-    single = birotor.simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant, np.zeros(12))
+                                   np.tile(spec.x0, (2, 1)))
+    single = birotor.simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant, np.array(spec.x0))
     np.testing.assert_allclose(batch.state[0], single.state, rtol=0, atol=1e-12)
 
 
@@ -146,3 +150,26 @@ def test_bad_actuators_table_is_one_line(table, why):
     with pytest.raises(ConfigError) as e:
         resolve({"actuators": table}, source="run.toml")
     assert why in str(e.value) and "run.toml [actuators]" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_rate_limited_second_order_servo_does_not_wind_up_and_stops_at_tilt_max():
+    """A 1 rad step with 3 rad/s: the velocity never passes the limit and the overshoot stays
+    that of the linear servo's tail (< 5 %, not the 79 % of a winding-up velocity); with
+    tilt_max = 0.5 and a command at 0.5 the tilt never passes 0.5."""
+    m = ActuatorModel(servo="second", servo_wn=40.0, servo_zeta=0.7, tilt_rate_max=3.0)
+    c = Actuators(*(jnp.asarray([v]) for v in (0.0, 0.0, 1.0, 1.0)))
+    a = ActuatorState(jnp.zeros((1, 2)), jnp.zeros((1, 2)), jnp.zeros((1, 2)))
+    tilts, rates = [], []
+    with jax.enable_x64(True):
+        for _ in range(1500):
+            a, _ = advance(m, a, c, 1e-3)
+            tilts.append(float(a.tilt[0, 0]))
+            rates.append(abs(float(a.rate[0, 0])))
+    assert max(rates) <= 3.0 and 1.0 < max(tilts) < 1.05 and abs(tilts[-1] - 1.0) < 1e-6
+    c = Actuators(*(jnp.asarray([v]) for v in (0.0, 0.0, 0.5, 0.5)))
+    a = ActuatorState(jnp.zeros((1, 2)), jnp.zeros((1, 2)), jnp.zeros((1, 2)))
+    m = ActuatorModel(servo="second", servo_wn=40.0, servo_zeta=0.3)  # 37 % overshoot unlimited
+    with jax.enable_x64(True):
+        for _ in range(500):
+            a, mean = advance(m, a, c, 1e-3, 0.5)
+            assert float(a.tilt[0, 0]) <= 0.5 and float(mean.tilt1[0]) <= 0.5

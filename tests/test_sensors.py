@@ -51,47 +51,48 @@ def test_noise_has_the_given_standard_deviations_and_bias_its_mean():
     assert np.abs(c - np.eye(len(c))).max() < 0.05  # independent states
 
 
+#: The settings of the Monte-Carlo tests too: their compiled flights are shared within a session.
+SHORT = {"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"}}
 NOISE = {"noise": {"x": 0.01, "y": 0.01, "z": 0.01, "phi": 0.002, "theta": 0.002, "psi": 0.002,
                    "x_dot": 0.02}, "bias": {"z": 0.05}, "delay_steps": 5}
 
 
 def test_noisy_run_is_reproducible_from_its_seed_and_changes_with_it():
-    spec = resolve({"sim": {"duration": 1.0}, "sensors": NOISE, "seed": 11})
+    spec = resolve({**SHORT, "sensors": NOISE, "seed": 11})
     a, _ = run(spec)
     b, _ = run(resolve(spec.to_dict()))
     np.testing.assert_array_equal(a.state, b.state)
-    c, _ = run(resolve({"sim": {"duration": 1.0}, "sensors": NOISE, "seed": 12}))
+    c, _ = run(resolve({**SHORT, "sensors": NOISE, "seed": 12}))
     assert not np.array_equal(a.state, c.state)
-    ideal, _ = run(resolve({"sim": {"duration": 1.0}, "seed": 11}))
+    ideal, _ = run(resolve({**SHORT, "seed": 11}))
     assert not np.array_equal(a.state, ideal.state)
     assert spec.to_dict()["sensors"]["noise"]["x"] == 0.01 and spec.to_dict()["sensors"]["delay_steps"] == 5
 
 
 def test_ideal_sensors_change_nothing_whatever_the_seed():
-    a, _ = run(resolve({"sim": {"duration": 0.5}, "seed": 1}))
-    b, _ = run(resolve({"sim": {"duration": 0.5}, "seed": 2, "sensors": {"delay_steps": 0}}))
+    a, _ = run(resolve({**SHORT, "seed": 1}))
+    b, _ = run(resolve({**SHORT, "seed": 2, "sensors": {"delay_steps": 0}}))
     np.testing.assert_array_equal(a.state, b.state)
 
 
 def test_batch_with_noise_equals_single_runs_with_the_same_keys():
-    spec = resolve({"sim": {"duration": 0.5}, "sensors": NOISE})
+    spec = resolve({**SHORT, "sensors": NOISE})
     keys = np.stack([key_data(3), key_data(4)])
     from birotor.sim import stack_vehicles
 
     batch = birotor.simulate_batch(spec.controller, spec.trajectory, spec.sim,
-                                   stack_vehicles([spec.vehicle] * 2), np.zeros((2, 12)),
+                                   stack_vehicles([spec.vehicle] * 2), np.tile(spec.x0, (2, 1)),
                                    sensors=spec.sensors, keys=keys)
     for i, seed in enumerate((3, 4)):
         single = birotor.simulate(spec.controller, spec.trajectory, spec.sim, spec.the_plant,
-                                  np.zeros(12), spec.sensors, seed)
+                                  np.array(spec.x0), spec.sensors, seed)
         np.testing.assert_allclose(batch.state[i], single.state, rtol=1e-12, atol=1e-12)
 
 
 def test_study_with_noise_does_not_depend_on_chunk_size(tmp_path):
     from birotor.montecarlo import NONE, Study, run_study
 
-    spec = resolve({"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"},
-                    "sensors": NOISE, "seed": 5})
+    spec = resolve({**SHORT, "sensors": NOISE, "seed": 5})
     a = run_study(Study(spec, 6, NONE, chunk=2), tmp_path / "a")["columns"]
     b = run_study(Study(spec, 6, NONE, chunk=6), tmp_path / "b")["columns"]
     for k in ("int_e_sq", "final_position_error"):

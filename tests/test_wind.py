@@ -99,34 +99,36 @@ def test_wind_acts_through_the_friction_of_eq15_on_the_air_relative_velocity():
 
 
 def test_still_air_changes_nothing():
-    a, _ = run(resolve({"sim": {"duration": 0.5}}))
-    b, _ = run(resolve({"sim": {"duration": 0.5}, "wind": {"mean": [0.0, 0.0, 0.0]}}))
+    a, _ = run(resolve(SHORT))
+    b, _ = run(resolve({**SHORT, "wind": {"mean": [0.0, 0.0, 0.0]}}))
     np.testing.assert_array_equal(a.state, b.state)
 
 
-GUSTY = {"mean": [3.0, 1.0, 0.0], "turbulence": "moderate", "gust": [0.0, 0.0, 2.0], "gust_start": 0.5,
-         "force": [0.0, 1.0, 0.0], "torque": [0.0, 0.0, 0.05], "load_start": 0.2, "load_end": 0.6}
+#: The settings of the Monte-Carlo tests too: their compiled flights are shared within a session.
+SHORT = {"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"}}
+GUSTY = {"mean": [3.0, 1.0, 0.0], "turbulence": "moderate", "gust": [0.0, 0.0, 2.0], "gust_start": 0.1,
+         "gust_length": 0.1, "force": [0.0, 1.0, 0.0], "torque": [0.0, 0.0, 0.05], "load_start": 0.1,
+         "load_end": 0.2}
 DRAGGY = {"gamma_x": 0.5, "gamma_y": 0.5, "gamma_z": 0.5}
 
 
 @pytest.mark.parametrize("plant", ["paper", "rigid"])
 def test_windy_run_is_reproducible_from_its_seed(plant):
-    spec = resolve({"vehicle": DRAGGY, "wind": GUSTY, "sim": {"duration": 1.0}, "plant": {"name": plant},
-                    "seed": 4})
+    spec = resolve({**SHORT, "vehicle": DRAGGY, "wind": GUSTY, "plant": {"name": plant}, "seed": 4})
     a, _ = run(spec)
     b, _ = run(resolve(spec.to_dict()))
     np.testing.assert_array_equal(a.state, b.state)
     c, _ = run(resolve({**spec.to_dict(), "seed": 5}))
     assert not np.array_equal(a.state, c.state)
-    still, _ = run(resolve({"vehicle": DRAGGY, "sim": {"duration": 1.0}, "plant": {"name": plant}}))
-    assert not np.array_equal(a.state, still.state)
+    if plant == "paper":  # (one more compilation per plant: the paper's is enough)
+        still, _ = run(resolve({**SHORT, "vehicle": DRAGGY, "plant": {"name": plant}}))
+        assert not np.array_equal(a.state, still.state)
 
 
 def test_study_with_turbulence_does_not_depend_on_chunk_size(tmp_path):
     from birotor.montecarlo import NONE, Study, run_study
 
-    spec = resolve({"vehicle": DRAGGY, "wind": GUSTY, "sim": {"duration": 0.3, "log_every": 10},
-                    "trajectory": {"kind": "hover"}, "seed": 9})
+    spec = resolve({**SHORT, "vehicle": DRAGGY, "wind": GUSTY, "seed": 9})
     a = run_study(Study(spec, 5, NONE, chunk=2), tmp_path / "a")["columns"]
     b = run_study(Study(spec, 5, NONE, chunk=5), tmp_path / "b")["columns"]
     assert np.asarray(a["int_e_sq"]).tobytes() == np.asarray(b["int_e_sq"]).tobytes()

@@ -79,9 +79,10 @@ def test_an_exception_is_an_xla_error_naming_target_and_cause():
     assert np.asarray(y).tolist() == [2.0] * 3
 
 
-def test_register_twice_keeps_the_first_handler():
-    h = xla_ffi.register("birotor_test_affine", _boom)
-    assert h.fn is _affine
+def test_register_twice_returns_the_handler_and_refuses_another_function():
+    assert xla_ffi.register("birotor_test_affine", _affine).fn is _affine
+    with pytest.raises(ValueError, match="registered to another function"):
+        xla_ffi.register("birotor_test_affine", _boom)
 
 
 def test_unsupported_dtype_is_an_error_not_a_crash():

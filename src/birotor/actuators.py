@@ -10,15 +10,19 @@ and the plant:
 * **servo**, one of
   - ``ideal``: ``tilt = c``;
   - ``first``: ``tilt' = (c - tilt) / servo_tau``;
-  - ``second``: ``v' = wn^2 (c - tilt) - 2 zeta wn sat(v)``, ``tilt' = sat(v)``;
-* a **tilt rate limit** ``|tilt'| <= tilt_rate_max`` on every servo: ``sat`` clips to it (an
-  ideal servo with a rate limit slews at ``tilt_rate_max`` toward its command).
+  - ``second``: ``v' = wn^2 (c - tilt) - 2 zeta wn v``, ``tilt' = v``;
+* a **tilt rate limit** ``|tilt'| <= tilt_rate_max`` on every servo (an ideal servo with a rate
+  limit slews at ``tilt_rate_max`` toward its command); for the second-order servo the velocity
+  ``v`` is a limited integrator (it stops at ``+-tilt_rate_max``: no wind-up);
+* the tilts stay within the vehicle's ``+-tilt_max`` (mechanical stops; a second-order servo can
+  overshoot its command).
 
 The actuator state ``(omega1, omega2, tilt1, tilt2, v1, v2)`` lives in the plant's state
 (:class:`ActuatedPlant` wraps any plant).  Over each substep ``h = dt / substeps`` it advances
 with the command held, and the plant's own step sees the actuators held at their **mean over
-the substep**: a splitting that is exact for the actuators and second order in ``h`` for the
-coupling (more substeps, a closer coupling).  The first-order responses are advanced in closed
+the substep**: a splitting that is exact for the first-order actuators (fourth order for the
+second-order servo) and second order in ``h`` for the coupling (more substeps, a closer
+coupling).  The first-order responses are advanced in closed
 form (exponentials; with the rate limit, a ramp then an exponential); the second-order servo by
 two RK4 half-steps, the mean by Simpson's rule.  A clipped command stays inside the vehicle's
 ranges, and so do the responses: a first-order lag moves between its start and its command,
@@ -121,8 +125,14 @@ def _first_order_limited(x: Array, c: Array, tau: float, r: float, h: float) -> 
 
 
 def _servo_rhs(m: ActuatorModel, tilt: Array, v: Array, c: Array) -> tuple[Array, Array]:
-    sat = jnp.clip(v, -m.tilt_rate_max, m.tilt_rate_max)
-    return sat, m.servo_wn ** 2 * (c - tilt) - 2.0 * m.servo_zeta * m.servo_wn * sat
+    """The second-order servo: ``tilt' = v``, ``v' = wn^2 (c - tilt) - 2 zeta wn v``, the
+    velocity a limited integrator (``v'`` is 0 at ``+-tilt_rate_max`` when it pushes outward)."""
+    r = m.tilt_rate_max
+    v = jnp.clip(v, -r, r)
+    dv = m.servo_wn ** 2 * (c - tilt) - 2.0 * m.servo_zeta * m.servo_wn * v
+    if math.isfinite(r):
+        dv = jnp.where(((v >= r) & (dv > 0)) | ((v <= -r) & (dv < 0)), 0.0, dv)
+    return v, dv
 
 
 def _rk4_servo(m: ActuatorModel, tilt: Array, v: Array, c: Array, h: float) -> tuple[Array, Array]:
@@ -130,14 +140,16 @@ def _rk4_servo(m: ActuatorModel, tilt: Array, v: Array, c: Array, h: float) -> t
     k2 = _servo_rhs(m, tilt + 0.5 * h * k1[0], v + 0.5 * h * k1[1], c)
     k3 = _servo_rhs(m, tilt + 0.5 * h * k2[0], v + 0.5 * h * k2[1], c)
     k4 = _servo_rhs(m, tilt + h * k3[0], v + h * k3[1], c)
+    r = m.tilt_rate_max
     return (tilt + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]),
-            v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]))
+            jnp.clip(v + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]), -r, r))
 
 
-def advance(m: ActuatorModel, a: ActuatorState, cmd: Actuators, h: float
+def advance(m: ActuatorModel, a: ActuatorState, cmd: Actuators, h: float, tilt_max: Any = math.inf
             ) -> tuple[ActuatorState, Actuators]:
     """The actuator state after ``h`` with the command held, and the actuators' mean over the
-    substep (what the plant's step is given)."""
+    substep (what the plant's step is given); the tilts stop at ``+-tilt_max`` (the servo's
+    velocity is zeroed there)."""
     c_omega = jnp.stack([cmd.omega1, cmd.omega2], -1)
     c_tilt = jnp.stack([cmd.tilt1, cmd.tilt2], -1)
     omega, omega_mean = _first_order(a.omega, c_omega, m.motor_tau, h)
@@ -152,6 +164,12 @@ def advance(m: ActuatorModel, a: ActuatorState, cmd: Actuators, h: float
             tilt, tilt_mean = _first_order(a.tilt, c_tilt, tau, h)
         else:
             tilt, tilt_mean = _first_order_limited(a.tilt, c_tilt, tau, m.tilt_rate_max, h)
+    if m.servo == "second":  # the stops (a first-order response stays between its command and start)
+        lim = jnp.asarray(tilt_max)[..., None]
+        stopped = (jnp.abs(tilt) >= lim) & (tilt * rate > 0)
+        tilt = jnp.clip(tilt, -lim, lim)
+        tilt_mean = jnp.clip(tilt_mean, -lim, lim)
+        rate = jnp.where(stopped, 0.0, rate)
     mean = Actuators(omega_mean[..., 0], omega_mean[..., 1], tilt_mean[..., 0], tilt_mean[..., 1])
     return ActuatorState(omega, tilt, rate), mean
 
@@ -199,7 +217,7 @@ class ActuatedPlant(AbstractPlant):
         inner = ps.inner
         h = dt / substeps
         for i in range(substeps):
-            a, mean = advance(self.model, a, cmd, h)
+            a, mean = advance(self.model, a, cmd, h, self.inner.vehicle.tilt_max)
             if active is None:
                 inner = self.inner.step(inner, mean, t + i * h, h, 1, ext)
             else:

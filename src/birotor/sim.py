@@ -293,25 +293,15 @@ def decide_step(controller: AbstractController, plant: AbstractPlant, t: Array, 
     return cs_new, info, act, u, clipped
 
 
-def control_step(controller: AbstractController, plant: AbstractPlant, cfg: SimConfig, t: Array,
-                 ps: Any, s: State, ref: RefSample, cs: Any
-                 ) -> tuple[Any, Any, dict, Actuators, Inputs, Array]:
-    """One control period: :func:`decide_step`, then the plant advances with the actuators held.
-    Returns ``(next plant state, controller state, info, actuators, inputs the plant received
-    (eq. 22 of its vehicle), clipped)``; the replay of a failed step uses it, and the loop runs
-    the same two halves (:func:`_make_step`)."""
-    cs_new, info, act, u, clipped = decide_step(controller, plant, t, s, ref, cs)
-    return plant.step(ps, act, t, cfg.dt, cfg.substeps), cs_new, info, act, u, clipped
-
-
 def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorModel = IDEAL_SENSORS,
                wind: WindModel = STILL):
     """The two pure halves of a control step of one run, around the plant's own step.
 
-    ``decide(plant, carry, k, ref) -> Pending``: observe, controller, allocation, saturation.
-    ``settle(plant, carry, k, ref, pending, ps_new) -> (carry, row)``: status, integrals, row.
-    The scan's body is ``settle(..., decide(...), plant.step_active(...))``; the replay of a
-    failed step (:func:`control_step`) runs the same two pieces.
+    ``decide(plant, carry, k, ref, key) -> Pending``: observe, measure (``sensors``), controller,
+    allocation, saturation.  ``settle(plant, carry, k, ref, pending, ps_new, key) -> (carry, row)``:
+    status, integrals, the turbulence filters (``wind``), row.  The scan's body is
+    ``settle(..., decide(...), plant.step_active(..., external(...)))``; the replay of a failed
+    step (:func:`_replay`) runs :func:`decide_step` and the plant's step the same way.
     """
     dt = cfg.dt
     layout = layout_for(controller)
@@ -419,7 +409,8 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
 def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
               sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL):
     """Build the single-run function ``run(plant, x0, key) -> dict of arrays`` (pure, jittable;
-    ``key`` is the run's raw key, 2 uint32, used by noisy sensors only)."""
+    ``key`` is the run's raw key, 2 uint32: its streams drive the sensor noise and the
+    turbulence)."""
     dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     n_rows = n_steps // le
@@ -467,7 +458,7 @@ BATCH_MULTIPLE = 8
 def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool,
               sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL):
     """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings,
-    sensors); ``jit`` traces it again for each kind of plant."""
+    sensors, wind); ``jit`` traces it again for each kind of plant."""
     run = _make_run(controller, reference, cfg, sensors, wind)
     return jax.jit(jax.vmap(run) if batched else run)
 

@@ -185,9 +185,19 @@ class Handler:
         self.address = ctypes.cast(self.pointer, ctypes.c_void_p).value
 
     def _call(self, frame: int) -> int:
-        if not getattr(_THREAD, "kept", False):
-            _keep_thread_state()
         try:
+            return self._handle(frame)
+        except BaseException:  # noqa: BLE001 - e.g. a second Ctrl-C while the first is reported
+            try:
+                return _error(_ptr(frame + _CallFrame.api.offset).value, f"{self.name}: {INTERRUPTED}",
+                              _ERROR_CANCELLED)
+            except BaseException:  # noqa: BLE001 - nothing left to report with
+                return 0
+
+    def _handle(self, frame: int) -> int:
+        try:
+            if not getattr(_THREAD, "kept", False):
+                _keep_thread_state()
             if _CANCEL.is_set():  # Ctrl-C in wait(): end the computation here
                 raise KeyboardInterrupt
             ext, api, stage, n_args, args, n_rets, rets = _FRAME.unpack(_string_at(frame, _FRAME_SIZE))
@@ -294,9 +304,12 @@ _REGISTERED: dict[str, Handler] = {}
 
 
 def register(name: str, fn: Callable[[list[np.ndarray], list[np.ndarray]], None]) -> Handler:
-    """Register ``fn`` as the CPU FFI target ``name`` (once per process and name: a second call
-    with the same name returns the first handler)."""
+    """Register ``fn`` as the CPU FFI target ``name`` (once per process and name: registering the
+    same function again returns its handler; another function under the same name is an
+    error)."""
     h = _REGISTERED.get(name)
+    if h is not None and h.fn is not fn:
+        raise ValueError(f"the FFI target {name!r} is registered to another function")
     if h is None:
         h = Handler(name, fn)
         jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(h.address), platform="cpu")

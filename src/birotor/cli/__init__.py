@@ -74,8 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--waypoints", metavar="FILE.csv", help="t,x,y,z[,psi] CSV (trajectory waypoints)")
     s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value, e.g. controller.kp=[2,2,2] or vehicle.m=6")
-    s.add_argument("--seed", type=number("--seed", True, 0, 2**64), help="seed of the sensor noise "
-                   "([sensors]); recorded in run.json (default 0; the same seed, the same bits)")
+    s.add_argument("--seed", type=number("--seed", True, 0, 2**64), help="seed of the sensor noise and "
+                   "turbulence ([sensors], [wind]); recorded in run.json (default 0; the same seed, "
+                   "the same bits)")
     s.add_argument("--out", metavar="DIR", help="output folder (required unless --dry-run)")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
     s.add_argument("--dry-run", action="store_true",

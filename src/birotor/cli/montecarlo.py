@@ -110,7 +110,11 @@ def _client(args: argparse.Namespace):
     from birotor.montecarlo.runner import local_cluster
 
     cluster = local_cluster(args.workers)
-    return Client(cluster), cluster
+    try:
+        return Client(cluster), cluster
+    except BaseException:
+        cluster.close()
+        raise
 
 
 def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
@@ -127,8 +131,7 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
                           f"{shorten(args.scheduler)}")
     sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
     sections, notes = flag_sections(args, sections)
-    sections = merge(sections, parse_set(args.set))
-    if args.wind is not None:
+    if args.wind is not None:  # the file replaces the config's [wind]; --set still applies over it
         from birotor.config import file_label, load_toml
         from birotor.wind import wind_from_mapping
 
@@ -136,6 +139,7 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
         table = load_toml(path)
         wind_from_mapping(table, file_label(path))  # its errors name the file
         sections = {**sections, "wind": table}
+    sections = merge(sections, parse_set(args.set))
     source = " + ".join(([str(args.config)] if args.config is not None else []) + ["flags"]
                         + (["--set"] if args.set else []))
     spec = resolve(sections, source=source)

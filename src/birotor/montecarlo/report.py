@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from birotor.experiment import dump_json, versions
-from birotor.files import atomic_write_text
+from birotor.files import atomic_path, atomic_write_text
 from birotor.montecarlo.runner import Study
 from birotor.report.mcstats import summarize, summary_markdown
 from birotor.report.montecarlo_figures import save_envelope, save_histograms
@@ -29,8 +29,9 @@ def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str
     md += (f"\nUncertain parameters: {unc}. Metrics over the runs that completed; quantiles with "
            "95 % percentile-bootstrap intervals; the success rate with its 95 % Wilson interval.\n")
     figs = save_histograms(cols, list(metrics), out, title)
-    figs += save_envelope(series["t"], series["error"], out,
-                          f"Position error of runs 0-{len(series['run']) - 1}: median and 5-95 %")
+    kept = series["run"]
+    which = f"{len(kept)} kept runs" + (f" ({kept[0]}-{kept[-1]})" if len(kept) else "")
+    figs += save_envelope(series["t"], series["error"], out, f"Position error of {which}: median and 5-95 %")
     summary = {**summary, "figures": [p.name for p in figs]}
     atomic_write_text(out / "summary.json", dump_json(summary))
     atomic_write_text(out / "summary.md", md)
@@ -42,7 +43,8 @@ def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str
         "argv": argv if argv is not None else sys.argv,
     }
     atomic_write_text(out / "run.json", dump_json(run_info))
-    np.savez(out / "series.npz", **series)
+    with atomic_path(out / "series.npz") as tmp, open(tmp, "wb") as f:
+        np.savez(f, **series)
     return summary
 
 

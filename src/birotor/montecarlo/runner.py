@@ -133,10 +133,16 @@ def _vehicles(study: Study, runs: range) -> tuple[list[Vehicle], list[dict[str, 
     """The vehicle of each run (the nominal one where a draw is invalid), the drawn values and
     the reason a draw is invalid (``""`` if valid)."""
     nominal = study.spec.vehicle
+    sim = study.spec.sim
     vehicles, values, why = [], [], []
     for i in runs:
         vals = study.uncertainty.draw(study.seed, i)
         v, reason = study.uncertainty.vehicle(nominal, vals)
+        if v is not None and study.uncertainty.dists:
+            try:  # a vehicle the plant cannot fly (MuJoCo cannot build it) is not flown either
+                study.spec.the_plant.replace_vehicle(v).check(sim.dt, sim.substeps, f"run {i}")
+            except ConfigError as exc:
+                v, reason = None, f"the drawn vehicle cannot be built by the plant: {exc}"
         vehicles.append(nominal if v is None else v)
         values.append(vals)
         why.append(reason)
@@ -216,7 +222,9 @@ def _table(rows: dict[str, Any], columns: tuple[str, ...], fingerprint: str):
     for name in columns:
         v = rows[name]
         arrays.append(pa.array(list(v), type=pa.string()) if v.dtype == object else pa.array(v))
-    return pa.table(arrays, names=list(columns), metadata={"birotor_study": fingerprint})
+    first = int(rows["run"][0]) if len(rows["run"]) else -1
+    return pa.table(arrays, names=list(columns),
+                    metadata={"birotor_study": fingerprint, "birotor_first_run": str(first)})
 
 
 def write_chunk(out: Path, study: Study, c: int, result: dict[str, Any]) -> None:
@@ -249,7 +257,13 @@ def done_chunks(out: Path, study: Study) -> set[int]:
             raise ConfigError(f"--resume: {out} holds chunks of another study (its configuration, "
                               "seed, number of runs or uncertainty differ); use another --out, or "
                               "run without --resume to start again")
-        if pq.read_metadata(p).num_rows != len(study.chunk_runs(c)) or not series_path(out, c).exists():
+        runs = study.chunk_runs(c)
+        first = meta.get(b"birotor_first_run", b"-1").decode()
+        if first != str(runs[0]) or pq.read_metadata(p).num_rows != len(runs):
+            raise ConfigError(f"--resume: the chunks in {out} were written with another --chunk "
+                              f"(chunk {c} starts at run {first}, not {runs[0]}); resume with the "
+                              "chunk size of the interrupted study (its run.json), or start again")
+        if not series_path(out, c).exists():
             continue
         done.add(c)
     return done
@@ -269,6 +283,8 @@ def assemble(out: Path, study: Study) -> tuple[dict[str, np.ndarray], dict[str, 
     pa, pq = _pa()
     tables = [pq.read_table(chunk_path(out, c)) for c in range(study.n_chunks)]
     table = pa.concat_tables(tables).replace_schema_metadata({"birotor_study": study.fingerprint})
+    if table.column("run").to_pylist() != list(range(study.n)):  # never a row twice or missing
+        raise ValueError(f"the chunks in {out} do not hold runs 0..{study.n - 1} in order")
     with atomic_path(out / "runs.parquet") as tmp:
         pq.write_table(table, tmp)
     cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
@@ -291,17 +307,17 @@ def assemble(out: Path, study: Study) -> tuple[dict[str, np.ndarray], dict[str, 
 
 def local_cluster(workers: int):
     """A local Dask cluster of ``workers`` processes (``spawn``: JAX and ``fork`` do not mix), one
-    thread each, XLA limited to one thread in each (``XLA_FLAGS``, set before JAX is imported in
-    the worker)."""
+    Dask thread each, and XLA's Eigen thread pool off in each (``--xla_cpu_multi_thread_eigen=
+    false`` added to the worker's ``XLA_FLAGS`` before JAX is imported there)."""
+    import os
+
     import dask
     from dask.distributed import LocalCluster
 
+    flags = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
     with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=None,
-                            env={"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false "
-                                              "intra_op_parallelism_threads=1",
-                                 "OMP_NUM_THREADS": "1"})
+                            dashboard_address=None, env={"XLA_FLAGS": flags, "OMP_NUM_THREADS": "1"})
 
 
 def _results(study: Study, todo: list[int], client: Any) -> Iterator[tuple[int, dict[str, Any]]]:
@@ -312,7 +328,7 @@ def _results(study: Study, todo: list[int], client: Any) -> Iterator[tuple[int, 
         return
     from dask.distributed import as_completed
 
-    payload = client.scatter(study.payload(), broadcast=True)
+    payload = client.scatter([study.payload()], broadcast=True)[0]  # a list: one future, not one per key
     futures = {client.submit(chunk_task, payload, c, key=f"birotor-chunk-{study.fingerprint[:12]}-{c}",
                              pure=False): c for c in todo}
     try:

@@ -81,6 +81,7 @@ reset is disabled, so a divergence is seen and not silently restarted from ``qpo
 
 from __future__ import annotations
 
+import collections
 import copy
 import ctypes
 import dataclasses
@@ -879,19 +880,25 @@ def _engine(values: tuple[float, ...], h: float) -> Engine:
     return Engine(vehicle_from_values(values), h)
 
 
-_BY_BYTES: dict[tuple[bytes, float], Engine] = {}
+#: Engines by the bytes of their parameter row and the timestep, least recently used first: a
+#: batch steps each of its runs' engines at every step, so the cache holds at least a batch
+#: (:data:`ENGINES_KEPT` runs; a larger batch of distinct vehicles builds engines again).
+_BY_BYTES: collections.OrderedDict[tuple[bytes, float], Engine] = collections.OrderedDict()
+ENGINES_KEPT = 4096
 
 
 def _engine_of_row(row: np.ndarray, h: float) -> Engine:
-    """:func:`_engine` of a parameter row (float64), looked up by its bytes first (cheaper than
-    a tuple of floats)."""
+    """The engine of a parameter row (float64), looked up by its bytes (cheaper than a tuple of
+    floats)."""
     key = (row.tobytes(), h)
     eng = _BY_BYTES.get(key)
     if eng is None:
-        eng = _engine(tuple(map(float, row)), h)
-        if len(_BY_BYTES) >= 256:
-            _BY_BYTES.clear()
+        eng = Engine(vehicle_from_values(tuple(map(float, row))), h)
+        if len(_BY_BYTES) >= ENGINES_KEPT:
+            _BY_BYTES.popitem(last=False)
         _BY_BYTES[key] = eng
+    else:
+        _BY_BYTES.move_to_end(key)
     return eng
 
 

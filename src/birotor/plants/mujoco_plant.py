@@ -59,7 +59,13 @@ class MujocoPlant(AbstractPlant):
     differentiable: ClassVar[bool] = False
 
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
-        """Refuse a vehicle MuJoCo cannot build (one line naming ``source`` and the values)."""
+        """Refuse a vehicle MuJoCo cannot build (one line naming ``source`` and the values), and
+        a JAX whose default device is not the CPU (the FFI handler is the CPU's)."""
+        if jax.default_backend() != "cpu":
+            from birotor.config import ConfigError
+
+            raise ConfigError(f"{source}: the mujoco plant runs on the CPU, and JAX's default device "
+                              f"is {jax.default_backend()}: set JAX_PLATFORMS=cpu")
         cols = np.broadcast_arrays(*(np.atleast_1d(np.asarray(getattr(self.vehicle, f), dtype=float))
                                      for f in mjcf.PARAM_FIELDS))
         for key in sorted({tuple(map(float, row)) for row in zip(*(c.ravel() for c in cols), strict=True)}):
