@@ -204,3 +204,18 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     t = pq.read_table(out / "runs.parquet")
     assert t.column("run").to_pylist() == [0, 1, 2, 3, 4]
     assert {"p_m", "p_b", "p_zc", "status", "reason", "int_e_sq", "saturated_fraction"} <= set(t.column_names)
+
+
+def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):
+    """Chunk files are by index: resuming with another --chunk would take chunk 1 of size 3 for
+    runs 2-3 of size 2; it is refused instead."""
+    out = tmp_path / "mc"
+
+    def stop(done, total, flown):
+        if flown >= 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(Study(spec, 9, unc, chunk=3), out, progress=stop)
+    with pytest.raises(ConfigError, match="written with another --chunk"):
+        done_chunks(out, Study(spec, 9, unc, chunk=2))
