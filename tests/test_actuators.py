@@ -13,10 +13,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import birotor
-from birotor.actuators import IDEAL, ActuatedPlant, ActuatorModel, ActuatorState, advance
+from birotor.actuators import IDEAL, ActuatedPlant, ActuatorModel, ActuatorState
+from birotor.actuators import advance as _advance
 from birotor.config import ConfigError
 from birotor.conventions import Actuators
 from birotor.experiment import resolve, run
+
+#: One substep of the actuators, compiled (the model and the step are static).
+advance = jax.jit(_advance, static_argnums=(0, 3))
 
 #: The settings of the Monte-Carlo tests too: their compiled flights are shared within a session.
 SHORT = {"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"}}
