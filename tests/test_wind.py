@@ -160,3 +160,25 @@ def test_wind_on_the_mujoco_plant_is_refused_for_now():
 def test_wind_round_trips_through_to_dict():
     m = wind_from_mapping(GUSTY, "x")
     assert wind_from_mapping(m.to_dict(), "x") == m
+
+
+@pytest.mark.parametrize("plant_name", ["paper", "rigid"])
+def test_external_force_and_body_torque_enter_newton_and_euler(plant_name):
+    """At rest with the rotors off: a world force gives a = F/m - g e_z, and a body torque gives
+    I w' = M (the product of inertia Ixz included), on both JAX plants."""
+    from birotor.conventions import Actuators, State
+    from birotor.plants import make_plant
+
+    v = birotor.paper_vehicle()
+    plant = make_plant(plant_name, v)
+    F = np.array([1.0, -2.0, 0.5])
+    M = np.array([0.02, -0.01, 0.03])
+    h = 1e-5
+    with jax.enable_x64(True):
+        ps = plant.init(State(*jnp.zeros(12)))
+        act = Actuators(*(jnp.asarray(0.0) for _ in range(4)))
+        s1 = plant.observe(plant.step(ps, act, 0.0, h, 1, External(jnp.asarray(F), jnp.asarray(M))))
+    acc = np.array([float(s1.x_dot), float(s1.y_dot), float(s1.z_dot)]) / h
+    np.testing.assert_allclose(acc, F / v.m - [0, 0, v.g], rtol=1e-6)
+    rates = np.array([float(s1.phi_dot), float(s1.theta_dot), float(s1.psi_dot)]) / h
+    np.testing.assert_allclose(rates, np.linalg.solve(v.inertia, M), rtol=1e-6)

@@ -269,13 +269,21 @@ def done_chunks(out: Path, study: Study) -> set[int]:
     return done
 
 
+#: What a finished study writes beside its chunks (removed when a study starts again, so that a
+#: study that does not finish leaves no outputs of an earlier one).
+OUTPUTS = ("runs.parquet", "summary.json", "summary.md", "series.npz", "run.json",
+           "mc-histograms.png", "mc-histograms.svg", "mc-envelope.png", "mc-envelope.svg")
+
+
 def clear_chunks(out: Path) -> None:
-    """Remove the chunks of an earlier study in ``out`` (a study started again)."""
+    """Remove the chunks and outputs of an earlier study in ``out`` (a study started again)."""
     d = out / "chunks"
     if d.is_dir():
         for p in d.iterdir():
             if p.name.startswith(("chunk-", "series-")):
                 p.unlink()
+    for name in OUTPUTS:
+        (out / name).unlink(missing_ok=True)
 
 
 def assemble(out: Path, study: Study) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
