@@ -219,3 +219,16 @@ def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):
         run_study(Study(spec, 9, unc, chunk=3), out, progress=stop)
     with pytest.raises(ConfigError, match="written with another --chunk"):
         done_chunks(out, Study(spec, 9, unc, chunk=2))
+
+
+def test_clipped_fraction_of_each_actuator_is_recorded(tmp_path):
+    """A rotor-speed limit just above hover: the runs complete `saturated`, each rotor's clipped
+    fraction is recorded (at most the fraction of steps with anything clipped), the unlimited
+    tilts are never clipped."""
+    spec = resolve({"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"},
+                    "vehicle": {"omega_max": 445.0}})
+    c = run_study(Study(spec, 2, NONE, chunk=2), tmp_path / "mc")["columns"]
+    assert list(c["status"]) == ["saturated"] * 2
+    w1, w2, t1, t2 = (np.asarray(c[f"clipped_{a}"]) for a in ("omega1", "omega2", "tilt1", "tilt2"))
+    assert np.all(w1 > 0) and np.all(np.maximum(w1, w2) <= c["saturated_fraction"])
+    assert np.all(t1 == 0) and np.all(t2 == 0)

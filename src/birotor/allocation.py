@@ -86,15 +86,21 @@ def rotor_momentum_from_inputs(u: Inputs, v: Vehicle) -> tuple[Array, Array]:
     return R3 / w1 - R4 / w2, R1 / w1 - R2 / w2
 
 
-def saturate(act: Actuators, v: Vehicle) -> tuple[Actuators, Array]:
+def saturate_each(act: Actuators, v: Vehicle) -> tuple[Actuators, Actuators]:
     """Clip rotor speeds to ``[omega_min, omega_max]`` and tilts to ``[-tilt_max, tilt_max]``.
 
-    Returns the clipped actuators and a boolean array, true where anything was clipped.  With
+    Returns the clipped actuators and, per actuator, a boolean: true where it was clipped.  With
     the default (unlimited) vehicle nothing is ever clipped.
     """
     o1 = jnp.clip(act.omega1, v.omega_min, v.omega_max)
     o2 = jnp.clip(act.omega2, v.omega_min, v.omega_max)
     t1 = jnp.clip(act.tilt1, -v.tilt_max, v.tilt_max)
     t2 = jnp.clip(act.tilt2, -v.tilt_max, v.tilt_max)
-    clipped = (o1 != act.omega1) | (o2 != act.omega2) | (t1 != act.tilt1) | (t2 != act.tilt2)
-    return Actuators(o1, o2, t1, t2), clipped
+    return Actuators(o1, o2, t1, t2), Actuators(o1 != act.omega1, o2 != act.omega2, t1 != act.tilt1,
+                                                t2 != act.tilt2)
+
+
+def saturate(act: Actuators, v: Vehicle) -> tuple[Actuators, Array]:
+    """:func:`saturate_each`, with one boolean: true where anything was clipped."""
+    out, each = saturate_each(act, v)
+    return out, each.omega1 | each.omega2 | each.tilt1 | each.tilt2

@@ -35,7 +35,7 @@ from birotor.config import (
     suggest,
 )
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
-from birotor.conventions import STATE_NAMES
+from birotor.conventions import ACTUATOR_NAMES, STATE_NAMES
 from birotor.files import atomic_path, atomic_write_text
 from birotor.plants import AbstractPlant, PaperPlant, make_plant
 from birotor.recorder import csv_columns, csv_table, layout_for
@@ -258,6 +258,7 @@ def status_dict(res: Result) -> dict[str, Any]:
     return {
         "status": str(st), "reason": res.reason(), "failed": st.failed,
         "end_time": float(res.end_time), "saturated_steps": int(res.saturated_steps),
+        "clipped_steps": dict(zip(ACTUATOR_NAMES, (int(v) for v in res.clipped_steps), strict=True)),
         "final_state": dict(zip(STATE_NAMES, (float(v) for v in res.final_state), strict=True)),
     }
 

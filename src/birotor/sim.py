@@ -41,7 +41,7 @@ import numpy as np
 from jax import Array
 
 from birotor import xla_ffi
-from birotor.allocation import actuators_from_inputs, saturate
+from birotor.allocation import actuators_from_inputs, saturate_each
 from birotor.config import ConfigError, Validated, param, shorten
 from birotor.controllers.base import AbstractController
 from birotor.conventions import (
@@ -216,6 +216,7 @@ class Result:
     status: np.ndarray
     end_time: np.ndarray
     saturated_steps: np.ndarray
+    clipped_steps: np.ndarray  # (..., 4): steps in which omega1, omega2, tilt1, tilt2 were clipped
     metrics: dict[str, np.ndarray]
     reasons: np.ndarray  # str per run: what ended it, naming the quantity, value and limit
 
@@ -264,6 +265,7 @@ class Carry(NamedTuple):
     end_k: Array  # steps kept so far (the run ends at end_k * dt)
     n_sat: Array  # steps with a clipped actuator or command
     acc: tuple[Array, ...]  # the Table 4 integrals so far
+    n_clip: Array  # (4,) steps in which each actuator (omega1, omega2, tilt1, tilt2) was clipped
     fault: Array  # the plant's fault code at the step that ended the run (0 if none)
     sense: Any = ()  # the sensors' state (birotor.sensors; () for ideal sensors)
     air: Any = ()  # the turbulence filters' state (birotor.wind; () without turbulence)
@@ -278,19 +280,21 @@ class Pending(NamedTuple):
     act: Actuators  # the actuators held over the step, clipped by the plant's limits
     u: Inputs  # what the plant receives, eq. (22) of its vehicle
     clipped: Array  # an actuator or command was clipped
+    clip_each: Array  # (4,) which actuators were clipped
     sense: Any = ()  # the sensors' next state
 
 
 def decide_step(controller: AbstractController, plant: AbstractPlant, t: Array, s: State,
-                ref: RefSample, cs: Any) -> tuple[Any, dict, Actuators, Inputs, Array]:
+                ref: RefSample, cs: Any) -> tuple[Any, dict, Actuators, Inputs, Array, Array]:
     """The controller's part of a control period: its inputs from the observed state ``s``,
     allocated with its nominal vehicle (eq. 32-35) and clipped by the plant's limits.  Returns
     ``(controller state, info, actuators, inputs the plant receives (eq. 22 of its vehicle),
-    clipped)``."""
+    clipped, clipped per actuator (4,))``."""
     u_cmd, cs_new, info = controller.step(t, s, ref, cs)
-    act, clipped = saturate(actuators_from_inputs(u_cmd, controller.vehicle), plant.vehicle)
+    act, each = saturate_each(actuators_from_inputs(u_cmd, controller.vehicle), plant.vehicle)
+    clipped = each.omega1 | each.omega2 | each.tilt1 | each.tilt2
     u = actuator_wrench(act, plant.vehicle).inputs  # what the plant receives, eq. (22)/(31)
-    return cs_new, info, act, u, clipped
+    return cs_new, info, act, u, clipped, jnp.stack(each, -1)
 
 
 def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorModel = IDEAL_SENSORS,
@@ -312,8 +316,8 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
             y, sense = s, c.sense
         else:  # the controller sees the measurement; the rest of the loop the true state
             y, sense = measure(sensors, c.sense, s, jax.random.fold_in(stream(key, SENSOR_STREAM), k))
-        cs_new, info, act, u, clipped = decide_step(controller, plant, k * dt, y, ref, c.cstate)
-        return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"], sense)
+        cs_new, info, act, u, clipped, each = decide_step(controller, plant, k * dt, y, ref, c.cstate)
+        return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"], each, sense)
 
     def settle(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample, p: Pending,
                ps_new: Any, key: Array) -> tuple[Carry, Array]:
@@ -337,6 +341,7 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         advance = alive & (status <= Status.SATURATED)
         end_k = jnp.where(advance, k + 1, c.end_k).astype(jnp.int32)
         n_sat = c.n_sat + (ok_step & clipped).astype(jnp.int32)
+        n_clip = c.n_clip + (ok_step & p.clip_each).astype(jnp.int32)
         fault_code = jnp.where(alive & (status == Status.FAULT), fault, c.fault).astype(jnp.int32)
         # Table 4 integrals: ZOH inputs are exact; errors by the left rectangle rule.
         e = (s.x - ref.p[0], s.y - ref.p[1], s.z - ref.p[2])
@@ -350,7 +355,7 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
             noise_key = jax.random.fold_in(stream(key, WIND_STREAM), k)
             air = keep(wind_advance(dryden_of(wind, dt), c.air, noise_key), c.air)
         nxt = Carry(keep(ps_new, c.plant_state), keep(p.cstate, c.cstate), status, end_k, n_sat, acc,
-                    fault_code, keep(p.sense, c.sense), air)
+                    n_clip, fault_code, keep(p.sense, c.sense), air)
         # time, reference and validity are rebuilt after the loop from its inputs and end step
         return nxt, layout.row(s, u, p.act, info)
 
@@ -369,7 +374,8 @@ def _make_start(controller: AbstractController, reference: Any, sensors: SensorM
         sense0 = () if sensors.ideal else sensor_init(sensors, plant.observe(ps0))
         air0 = wind_init(wind, dryden_of(wind, dt), stream(key, WIND_INIT)) if wind.turbulent else ()
         return Carry(ps0, cs0, jnp.asarray(Status.OK, dtype=jnp.int32), i0, i0,
-                     tuple(z for _ in METRIC_KEYS[:5]), i0, sense0, air0)
+                     tuple(z for _ in METRIC_KEYS[:5]), jnp.zeros(jnp.shape(i0) + (4,), jnp.int32), i0,
+                     sense0, air0)
 
     return start
 
@@ -398,6 +404,7 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
             "inputs": cols["inputs"], "actuators": cols["actuators"], "info": cols["info"],
             "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
             "end_time": end_k * dt, "saturated_steps": carry.n_sat, "acc": carry.acc,
+            "clipped_steps": carry.n_clip,
             "final_error": final_err, "fault": carry.fault,
             "cstate_end": carry.cstate, "plant_end": carry.plant_state, "sense_end": carry.sense,
             "air_end": carry.air,
@@ -593,7 +600,7 @@ def _to_result(out: dict[str, Any], reasons: np.ndarray) -> Result:
         valid=np.asarray(o["valid"]),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),
         end_time=np.asarray(o["end_time"]), saturated_steps=np.asarray(o["saturated_steps"]),
-        metrics=metrics, reasons=reasons,
+        clipped_steps=np.asarray(o["clipped_steps"]), metrics=metrics, reasons=reasons,
     )
 
 

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from birotor.config import ConfigError
+from birotor.conventions import ACTUATOR_NAMES
 from birotor.experiment import RunSpec, dump_json, resolve
 from birotor.files import atomic_path
 from birotor.metrics import METRIC_KEYS, POSITION
@@ -49,7 +50,8 @@ CHUNK = 256
 #: Most logged rows per run in a study (the logging interval is chosen to keep at most this).
 MAX_ROWS = 1000
 #: Columns of ``runs.parquet`` besides the drawn parameters (``p_<name>``) and the metrics.
-BASE_COLUMNS = ("run", "status", "reason", "end_time", "saturated_fraction")
+BASE_COLUMNS = ("run", "status", "reason", "end_time", "saturated_fraction",
+                *(f"clipped_{a}" for a in ACTUATOR_NAMES))
 
 
 def study_log_every(cfg: SimConfig) -> int:
@@ -176,6 +178,8 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
     nan = lambda a: np.where(invalid, np.nan, np.asarray(a, dtype=float)[:m])
     rows["end_time"] = nan(res.end_time)
     rows["saturated_fraction"] = nan(np.asarray(res.saturated_steps, dtype=float) / spec.sim.n_steps)
+    for j, name in enumerate(ACTUATOR_NAMES):  # the fraction of the steps each actuator was clipped
+        rows[f"clipped_{name}"] = nan(np.asarray(res.clipped_steps, dtype=float)[:, j] / spec.sim.n_steps)
     for key in METRIC_KEYS:
         rows[key] = nan(res.metrics[key])
     keep = [j for j, i in enumerate(runs) if i < study.keep_series and not invalid[j]]
