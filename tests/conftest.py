@@ -31,3 +31,15 @@ def write(tmp_path, name: str, text: str):
     p = tmp_path / name
     p.write_text(text)
     return p
+
+
+def assert_table_refused(section: str, table: object, why: str) -> None:
+    """``resolve`` refuses a ``[section]`` table with one line naming the table and saying
+    ``why``."""
+    from birotor.config import ConfigError
+    from birotor.experiment import resolve
+
+    with pytest.raises(ConfigError) as e:
+        resolve({section: table}, source="run.toml")
+    msg = str(e.value)
+    assert why in msg and f"run.toml [{section}]" in msg and "\n" not in msg, msg

@@ -9,13 +9,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import assert_table_refused
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import birotor
 from birotor.actuators import IDEAL, ActuatedPlant, ActuatorModel, ActuatorState
 from birotor.actuators import advance as _advance
-from birotor.config import ConfigError
 from birotor.conventions import Actuators
 from birotor.experiment import resolve, run
 
@@ -151,9 +151,7 @@ def test_batch_of_lagging_plants_equals_single_runs():
     ({"motor_tua": 0.1}, "did you mean 'motor_tau'"),
 ])
 def test_bad_actuators_table_is_one_line(table, why):
-    with pytest.raises(ConfigError) as e:
-        resolve({"actuators": table}, source="run.toml")
-    assert why in str(e.value) and "run.toml [actuators]" in str(e.value) and "\n" not in str(e.value)
+    assert_table_refused("actuators", table, why)
 
 
 def test_rate_limited_second_order_servo_does_not_wind_up_and_stops_at_tilt_max():

@@ -302,12 +302,13 @@ def prop_reproduce_only(values: list[str]) -> None:
         assert items and set(items) <= set(ITEMS)
 
 
-def prop_cli(argv: list[str]) -> None:
+def _cli_property(argv: list[str]) -> None:
+    """A command line run with ``--dry-run`` exits 0, or 2 with one well-formed error line last;
+    never a traceback."""
     err = io.StringIO()
-    out = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         try:
-            code = main(["simulate", *argv, "--dry-run", "--out", str(_TMP / "never-written")])
+            code = main(argv)
         except SystemExit as exc:  # argparse's own exits (usage errors, --help)
             code = exc.code
     text = err.getvalue()
@@ -319,6 +320,10 @@ def prop_cli(argv: list[str]) -> None:
         assert lines and lines[-1].startswith("birotor: error:"), text[-500:]
         assert all(ln.startswith("birotor: ") for ln in lines), text[-500:]
         assert len(lines[-1]) <= MAX_MESSAGE + 100, lines[-1][:200]
+
+
+def prop_cli(argv: list[str]) -> None:
+    _cli_property(["simulate", *argv, "--dry-run", "--out", str(_TMP / "never-written")])
 
 
 # ---- strategies for the files and command lines ----------------------------------------------
@@ -503,20 +508,7 @@ mc_argvs = st.lists(
 
 def prop_montecarlo_cli(argv: list[str]) -> None:
     """``birotor montecarlo``: everything is checked before anything flies (``--dry-run``)."""
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        try:
-            code = main(["montecarlo", *argv, "--dry-run", "--out", str(_TMP / "mc-never-written")])
-        except SystemExit as exc:
-            code = exc.code
-    text = err.getvalue()
-    assert code in (0, 2), (code, text[-500:])
-    event(f"exit {code}")
-    assert "Traceback" not in text
-    if code == 2:
-        lines = [ln for ln in text.splitlines() if ln.strip()]
-        assert lines and lines[-1].startswith("birotor: error:"), text[-500:]
-        assert len(lines[-1]) <= MAX_MESSAGE + 100, lines[-1][:200]
+    _cli_property(["montecarlo", *argv, "--dry-run", "--out", str(_TMP / "mc-never-written")])
 
 
 # ---- the tests ------------------------------------------------------------------------------

@@ -232,3 +232,29 @@ def test_clipped_fraction_of_each_actuator_is_recorded(tmp_path):
     w1, w2, t1, t2 = (np.asarray(c[f"clipped_{a}"]) for a in ("omega1", "omega2", "tilt1", "tilt2"))
     assert np.all(w1 > 0) and np.all(np.maximum(w1, w2) <= c["saturated_fraction"])
     assert np.all(t1 == 0) and np.all(t2 == 0)
+
+
+def test_wind_file_is_the_wind_table_and_set_applies_over_it(tmp_path, capsys):
+    w = tmp_path / "gusty.toml"
+    w.write_text('mean = [3.0, 0.0, 0.0]\nturbulence = "light"\n')
+    code = main(["montecarlo", "--n", "2", "--wind", str(w), "--set", "wind.altitude=30.0",
+                 "--dry-run", "--out", str(tmp_path / "mc")])
+    assert code == 0
+    wind = json.loads(capsys.readouterr().out)["run"]["wind"]
+    assert wind["mean"] == [3.0, 0.0, 0.0] and wind["altitude"] == 30.0 and wind["w20"] > 0
+    w.write_text("mean = [3.0, 0.0]\n")
+    assert main(["montecarlo", "--n", "2", "--wind", str(w), "--dry-run", "--out", str(tmp_path)]) == 2
+    assert "gusty.toml" in capsys.readouterr().err
+
+
+def test_a_study_started_again_removes_the_earlier_outputs(spec, tmp_path):
+    """Until a study started again in the same folder finishes, no output of the earlier one is
+    left to be mistaken for its own."""
+    from birotor.montecarlo.runner import OUTPUTS, clear_chunks
+
+    out = tmp_path / "mc"
+    (out / "chunks").mkdir(parents=True)
+    for name in (*OUTPUTS, "chunks/chunk-000000.parquet", "chunks/series-000000.npz", "notes.txt"):
+        (out / name).write_text("old")
+    clear_chunks(out)
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == ["notes.txt"]

@@ -6,9 +6,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import assert_table_refused
 
 import birotor
-from birotor.config import ConfigError
 from birotor.conventions import STATE_NAMES, State
 from birotor.experiment import resolve, run
 from birotor.sensors import SensorModel, key_data, measure, sensor_init, sensors_from_mapping
@@ -111,10 +111,7 @@ def test_study_with_noise_does_not_depend_on_chunk_size(tmp_path):
     ({"bias": {"phi": 1e9}}, "within +-1e6"),
 ])
 def test_bad_sensors_table_is_one_line(table, why):
-    with pytest.raises(ConfigError) as e:
-        resolve({"sensors": table}, source="run.toml")
-    msg = str(e.value)
-    assert why in msg and "run.toml [sensors]" in msg and "\n" not in msg, msg
+    assert_table_refused("sensors", table, why)
 
 
 def test_sensors_round_trip_through_to_dict():

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import assert_table_refused
 
 import birotor
 from birotor.config import ConfigError
@@ -146,10 +147,7 @@ def test_study_with_turbulence_does_not_depend_on_chunk_size(tmp_path):
     ({"airspeed_min": 0.0}, "'airspeed_min' must be in [0.1, 100]"),
 ])
 def test_bad_wind_table_is_one_line(table, why):
-    with pytest.raises(ConfigError) as e:
-        resolve({"wind": table}, source="run.toml")
-    msg = str(e.value)
-    assert why in msg and "run.toml [wind]" in msg and "\n" not in msg, msg
+    assert_table_refused("wind", table, why)
 
 
 def test_wind_on_the_mujoco_plant_is_refused_for_now():

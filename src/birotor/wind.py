@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor.config import ConfigError, check_float, shorten, suggest
+from birotor.config import Bound, ConfigError, check_float, shorten, suggest
 
 KNOT = 0.514444  # m/s
 FOOT = 0.3048  # m
@@ -135,13 +135,7 @@ def _vector(table: dict[str, Any], key: str, source: str, limit: float) -> tuple
 
 def _scalar(table: dict[str, Any], key: str, source: str, lo: float, hi: float,
             allow_inf: bool = False) -> float:
-    v = table[key]
-    if allow_inf and isinstance(v, str) and v.strip().lower() in ("inf", "+inf"):
-        return math.inf
-    x = check_float(key, v, source)
-    if not lo <= x <= hi:
-        raise ConfigError(f"{source}: '{key}' must be in [{lo:g}, {hi:g}], got {x:g}")
-    return x
+    return check_float(key, table[key], source, Bound(ge=lo, le=hi, allow_inf=allow_inf))
 
 
 def wind_from_mapping(table: Any, source: str) -> WindModel:

@@ -35,7 +35,7 @@ class PaperPlant(AbstractPlant):
             return rk4(lambda x: derivative_from_wrench(x, w, v), ps, dt / substeps, substeps)  # eq. (29)
         f = ext.force / v.m
         w = w._replace(Mx=w.Mx + ext.torque[..., 0], My=w.My + ext.torque[..., 1],
-                       Mz=w.Mz + ext.torque[..., 2])
+                       Mz=w.Mz + ext.torque[..., 2])  # the body torque in eq. (27)
 
         def rhs(x: State) -> State:  # eq. (29) with the external force in eq. (17)
             d = derivative_from_wrench(x, w, v)
