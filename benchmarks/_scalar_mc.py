@@ -84,30 +84,29 @@ def noise_layout(sensors: SensorModel, wind: WindModel, n_steps: int) -> tuple[i
 
 def jax_normals(keys: np.ndarray, sensors: SensorModel, wind: WindModel, n_steps: int) -> np.ndarray:
     """birotor's own normals for runs of raw keys ``keys`` (``(N, 2)`` uint32,
-    :func:`birotor.sensors.key_data`), in the layout of :func:`noise_layout`: the streams of
-    ``birotor.sim`` (``fold_in(key, stream)`` then ``fold_in(., k)``)."""
+    :func:`birotor.sensors.key_data`), in the layout of :func:`noise_layout`: the turbulence's
+    initial draw (``jax.random.normal`` of ``fold_in(key, WIND_INIT)``), then per step the
+    normals of the sensor and turbulence streams (:func:`birotor.noise.normals`)."""
     import jax
     import jax.numpy as jnp
 
-    from birotor.sim import SENSOR_STREAM, WIND_INIT, WIND_STREAM
+    from birotor import noise
+    from birotor.sim import WIND_INIT, streams
 
     n_init, n_s, n_w, length = noise_layout(sensors, wind, n_steps)
     ks = jnp.arange(n_steps)
 
     def one(raw):
         key = jax.random.wrap_key_data(raw)
+        st = streams(key)
         parts = []
         if n_init:
             parts.append(jax.random.normal(jax.random.fold_in(key, WIND_INIT), (N_WIND,), jnp.float64))
         per = []
         if n_s:
-            kS = jax.random.fold_in(key, SENSOR_STREAM)
-            per.append(jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(kS, k), (n_s,),
-                                                            jnp.float64))(ks))
+            per.append(jnp.stack(noise.normals(st.sensor, ks, n_s), -1))
         if n_w:
-            kW = jax.random.fold_in(key, WIND_STREAM)
-            per.append(jax.vmap(lambda k: jax.random.normal(jax.random.fold_in(kW, k), (N_WIND,),
-                                                            jnp.float64))(ks))
+            per.append(jnp.stack(noise.normals(st.wind, ks, N_WIND), -1))
         if per:
             parts.append(jnp.concatenate(per, axis=1).reshape(-1))
         return jnp.concatenate(parts) if parts else jnp.zeros(0)

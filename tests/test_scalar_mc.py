@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 import birotor
+from birotor import noise
 from birotor.actuators import ActuatedPlant, ActuatorModel, ActuatorState, advance
 from birotor.conventions import Actuators, State, state_to_array
 from birotor.metrics import METRIC_KEYS
@@ -144,9 +145,11 @@ def test_dryden_and_wind_force_match(veh, cbfl, paraboloid):
         n = np.asarray(jax.random.normal(key, (5,), jnp.float64))
         x0 = np.asarray(wind_init(WIND, d, key))
         np.testing.assert_allclose(ns.dryden_init(*n), x0, rtol=POINT_RTOL, atol=1e-15)
-        x1 = np.asarray(wind_advance(d, jnp.asarray(x0), key))
-        np.testing.assert_allclose(ns.dryden_step(*x0, *n), x1, rtol=POINT_RTOL, atol=1e-15)
-        f = np.asarray(external(WIND, d, plant, jnp.asarray(x1), jnp.asarray(0.1)).force)
+        words = noise.stream_words(key, 1)
+        z = np.asarray(noise.normals(words, 7, 5))
+        x1 = wind_advance(d, tuple(jnp.asarray(x0)), words, 7)
+        np.testing.assert_allclose(ns.dryden_step(*x0, *z), np.asarray(x1), rtol=POINT_RTOL, atol=1e-15)
+        f = np.asarray(external(WIND, d, plant, x1, jnp.asarray(0.1)).force)
         np.testing.assert_allclose(ns.air_force(*x1), f, rtol=POINT_RTOL, atol=1e-14)
     # without turbulence, the mean wind alone: gamma * mean
     assert ns.air_force(0.0, 0.0, 0.0, 0.0, 0.0) == (0.5 * 3.0, 0.0, 0.0)
@@ -173,7 +176,7 @@ def test_jax_normals_are_birotors_streams(veh, cbfl, paraboloid):
     """``jax_normals`` lays out the normals birotor draws: those ``measure`` adds to the state
     (sensor stream, folded with the step) and those ``wind_advance`` and ``wind_init`` use."""
     from birotor.sensors import measure, sensor_init
-    from birotor.sim import SENSOR_STREAM, WIND_STREAM, stream
+    from birotor.sim import streams
 
     n_steps = 4
     raw = key_data(0, 3)
@@ -189,11 +192,11 @@ def test_jax_normals_are_birotors_streams(veh, cbfl, paraboloid):
     sig = np.asarray(SENSORS.noise)
     for k in range(n_steps):
         zi = n_init + k * (n_s + n_w)
-        y, st = measure(SENSORS, st, s, jax.random.fold_in(stream(key, SENSOR_STREAM), k))
+        y, st = measure(SENSORS, st, s, streams(key).sensor, k)
         noisy = sig > 0
         np.testing.assert_allclose(((np.asarray(y) - np.asarray(s)) / np.where(noisy, sig, 1.0))[noisy],
                                    Z[zi:zi + n_s], rtol=1e-9, atol=1e-9)
-        x1 = np.asarray(wind_advance(d, jnp.asarray(x0), jax.random.fold_in(stream(key, WIND_STREAM), k)))
+        x1 = np.asarray(wind_advance(d, tuple(jnp.asarray(x0)), streams(key).wind, k))
         np.testing.assert_allclose(ns.dryden_step(*x0, *Z[zi + n_s:zi + n_s + n_w]), x1, rtol=POINT_RTOL,
                                    atol=1e-15)
 

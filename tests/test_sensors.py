@@ -9,6 +9,7 @@ import pytest
 from conftest import assert_table_refused
 
 import birotor
+from birotor import noise
 from birotor.conventions import STATE_NAMES, State
 from birotor.experiment import resolve, run
 from birotor.sensors import SensorModel, key_data, measure, sensor_init, sensors_from_mapping
@@ -25,7 +26,7 @@ def test_delay_gives_the_state_d_steps_before_and_the_initial_state_at_first():
         st = sensor_init(m, State(*jnp.asarray(xs[0])))
         seen = []
         for k in range(10):
-            y, st = measure(m, st, State(*jnp.asarray(xs[k])), jax.random.key(0))
+            y, st = measure(m, st, State(*jnp.asarray(xs[k])), (jnp.uint32(1), jnp.uint32(2)), k)
             seen.append(np.stack([np.asarray(v) for v in y]))
     seen = np.array(seen)
     np.testing.assert_array_equal(seen[:3], np.repeat(xs[:1], 3, axis=0))
@@ -39,9 +40,9 @@ def test_noise_has_the_given_standard_deviations_and_bias_its_mean():
     m = SensorModel(tuple(sigma), tuple(bias), 0)
     n = 20000
     with jax.enable_x64(True):
-        key = jax.random.wrap_key_data(jnp.asarray(key_data(7)))
+        words = noise.stream_words(jax.random.wrap_key_data(jnp.asarray(key_data(7))), 0)
         x = State(*jnp.zeros(12))
-        f = jax.jit(jax.vmap(lambda k: jnp.stack(measure(m, (), x, jax.random.fold_in(key, k))[0])))
+        f = jax.jit(jax.vmap(lambda k: jnp.stack(measure(m, (), x, words, k)[0])))
         y = np.asarray(f(jnp.arange(n)))
     # sample standard deviation within 3 % (its relative standard error is 1/sqrt(2n) = 0.5 %)
     np.testing.assert_allclose(y.std(axis=0)[sigma > 0], sigma[sigma > 0], rtol=0.03)

@@ -8,9 +8,10 @@ a run config; ideal by default, and then nothing changes) gives it instead, at c
 
 with ``x`` the 12 states of eq. (36), ``d = delay_steps`` control periods of delay (before the
 first ``d`` steps the initial state is seen), ``b`` a constant bias and ``sigma`` the standard
-deviations, each given per state by name.  ``n_k`` is drawn from the run's sensor stream (its
-key folded with 0) folded with ``k`` (``jax.random.fold_in``; the turbulence has streams 1 and
-2): a run's noise depends on its key and the step only, not on the batch it is flown in.
+deviations, each given per state by name.  ``n_k`` holds the normals of step ``k`` of the run's
+sensor stream (its key folded with 0; the turbulence has streams 1 and 2), one per noisy state in
+the order of eq. (36) (:mod:`birotor.noise`): a run's noise depends on its key and the step
+only, not on the batch it is flown in.
 Everything else the simulator computes (the envelope, the metrics, the logged state) uses the
 true state.
 """
@@ -20,11 +21,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from birotor import noise
 from birotor.config import ConfigError, check_float, shorten, suggest
 from birotor.conventions import STATE_NAMES, State
 
@@ -106,22 +107,23 @@ def sensor_init(m: SensorModel, s0: State) -> SensorState:
     return SensorState(jnp.repeat(x[..., None, :], m.delay_steps, axis=-2))
 
 
-def measure(m: SensorModel, st: SensorState, s: State, key: Array) -> tuple[State, SensorState]:
-    """The measurement ``y_k`` of the true state ``s = x_k`` and the next buffer; ``key`` is the
-    run's key folded with ``k``."""
-    x = jnp.stack(s, -1)
+def measure(m: SensorModel, st: SensorState, s: State, words: tuple[Array, Array], k: Array
+            ) -> tuple[State, SensorState]:
+    """The measurement ``y_k`` of the true state ``s = x_k`` and the next buffer; ``words`` are
+    the run's sensor stream (:func:`birotor.noise.stream_words`), whose normals of step ``k``
+    (:func:`birotor.noise.normals`) make the noise."""
     if m.delay_steps:
-        seen = st.buffer[..., 0, :]
+        x = jnp.stack(s, -1)
+        seen = [st.buffer[..., 0, i] for i in range(12)]
         st = SensorState(jnp.concatenate([st.buffer[..., 1:, :], x[..., None, :]], axis=-2))
     else:
-        seen = x
-    y = seen + jnp.asarray(m.bias)
+        seen = list(s)
     noisy = [i for i, sd in enumerate(m.noise) if sd]
-    if noisy:  # one normal per noisy state, in the order of eq. (36)
-        z = jax.random.normal(key, x.shape[:-1] + (len(noisy),), dtype=x.dtype)
-        sd = jnp.asarray([m.noise[i] for i in noisy])
-        y = y + sd * z if len(noisy) == 12 else y.at[..., jnp.asarray(noisy)].add(sd * z)
-    return State(*(y[..., i] for i in range(12))), st
+    # one normal per noisy state, in the order of eq. (36); state by state, never stacked (XLA
+    # would fuse the draws into the stack, whose fused loop it does not vectorise)
+    z = dict(zip(noisy, noise.normals(words, k, len(noisy)), strict=True))
+    y = [seen[i] + m.bias[i] + m.noise[i] * z[i] if i in z else seen[i] + m.bias[i] for i in range(12)]
+    return State(*y), st
 
 
 def key_data(seed: int, index: int | None = None) -> np.ndarray:

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor import trig, xla_ffi
+from birotor import noise, trig, xla_ffi
 from birotor.allocation import ALLOCATIONS, actuators_from_inputs, allocate, saturate_each
 from birotor.config import ConfigError, Validated, param, shorten
 from birotor.controllers.base import AbstractController
@@ -350,7 +350,7 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         if sensors.ideal:
             y, sense = s, c.sense
         else:  # the controller sees the measurement; the rest of the loop the true state
-            y, sense = measure(sensors, c.sense, s, jax.random.fold_in(stream(key, SENSOR_STREAM), k))
+            y, sense = measure(sensors, c.sense, s, key.sensor, k)
         cs_new, info, act, u, clipped, each, du = decide_step(controller, plant, k * dt, y, ref, c.cstate,
                                                               cfg.allocation, limited)
         return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"], each, sense, du)
@@ -390,8 +390,7 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         unalloc = (c.unalloc[0] + dt * du * du, jnp.maximum(c.unalloc[1], jnp.abs(du)))
         air = c.air
         if wind.turbulent:  # the Dryden filters, one control period on
-            noise_key = jax.random.fold_in(stream(key, WIND_STREAM), k)
-            air = keep(wind_advance(dryden_of(wind, dt), c.air, noise_key), c.air)
+            air = keep(wind_advance(dryden_of(wind, dt), c.air, key.wind, k), c.air)
         nxt = Carry(keep(ps_new, c.plant_state), keep(p.cstate, c.cstate), status, end_k, n_sat, acc,
                     n_clip, fault_code, keep(p.sense, c.sense), air, unalloc)
         # time, reference and validity are rebuilt after the loop from its inputs and end step
@@ -481,7 +480,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
     def _run(plant: AbstractPlant, x0: State, key: Array) -> dict[str, Any]:
         key = jax.random.wrap_key_data(key)
         carry0 = start(plant, x0, key)
-        stepf = functools.partial(step, plant, key)
+        stepf = functools.partial(step, plant, streams(key))
         # the reference does not depend on the run: sampled once, outside the loop
         ks = jnp.arange(n_steps)
         refs = reference.sample(ks * dt)
@@ -553,8 +552,7 @@ def _replay_traced(controller: AbstractController, reference: Any, cfg: SimConfi
     t = k * cfg.dt
     y = plant.observe(ps)
     if not sensors.ideal:
-        y, _ = measure(sensors, sense, y, jax.random.fold_in(
-            stream(jax.random.wrap_key_data(key), SENSOR_STREAM), k))
+        y, _ = measure(sensors, sense, y, streams(jax.random.wrap_key_data(key)).sensor, k)
     cs_new, info, act, *_ = decide_step(controller, plant, t, y, reference.sample(t), cs, cfg.allocation,
                                         limited)
     return _plant_step(cfg, wind, plant, ps, act, air, t), info
@@ -875,12 +873,25 @@ def _check_wind(wind: Any, plant: AbstractPlant) -> WindModel:
     return wind
 
 
-#: The streams of a run's key (``jax.random.fold_in(key, stream)``, then folded with the step).
+#: The streams of a run's key (``jax.random.fold_in(key, stream)``): the per-step normals of the
+#: sensors and of the turbulence (:mod:`birotor.noise`), and the turbulence's initial draw.
 SENSOR_STREAM, WIND_STREAM, WIND_INIT = 0, 1, 2
 
 
 def stream(key: Array, which: int) -> Array:
     return jax.random.fold_in(key, which)
+
+
+class Streams(NamedTuple):
+    """The key words of a run's per-step streams (:func:`birotor.noise.stream_words`), derived
+    once before its loop."""
+
+    sensor: tuple[Array, Array]
+    wind: tuple[Array, Array]
+
+
+def streams(key: Array) -> Streams:
+    return Streams(noise.stream_words(key, SENSOR_STREAM), noise.stream_words(key, WIND_STREAM))
 
 
 @functools.lru_cache(maxsize=64)

@@ -48,7 +48,10 @@ file.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import operator
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -56,7 +59,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor import trig
+from birotor import noise, trig
 from birotor.config import (
     Bound,
     ConfigError,
@@ -349,22 +352,38 @@ def gust(m: WindModel, t: Array) -> Array:
     return shape[..., None] * jnp.asarray(m.gust)
 
 
-def wind_init(m: WindModel, d: Dryden, key: Array) -> Array:
-    """The turbulence filters' state at ``t = 0``, drawn from their stationary distribution."""
-    return jnp.asarray(d.P0) @ jax.random.normal(key, (5,), dtype=jnp.float64)
+def _matvec(M: np.ndarray, x: Sequence[Array]) -> list[Array]:
+    """``M @ x`` for a constant matrix ``M`` and ``x`` given by its components, without ``M``'s
+    zeros.  The filters' state is kept as separate arrays, never stacked inside the loop: XLA
+    fuses what feeds a ``stack`` into it, and a fused concatenation is not vectorised."""
+    rows = []
+    for r in range(M.shape[0]):
+        terms = [float(M[r, j]) * x[j] for j in range(M.shape[1]) if M[r, j] != 0.0]
+        rows.append(functools.reduce(operator.add, terms) if terms else jnp.zeros_like(x[0]))
+    return rows
 
 
-def wind_advance(d: Dryden, x: Array, key: Array) -> Array:
-    """The filters' state one control period later."""
-    z = jax.lax.optimization_barrier(jax.random.normal(key, (5,), dtype=jnp.float64))  # computed once
-    return jnp.asarray(d.A) @ x + jnp.asarray(d.B) @ z
+def wind_init(m: WindModel, d: Dryden, key: Array) -> tuple[Array, ...]:
+    """The turbulence filters' state at ``t = 0`` (its 5 components), drawn from their
+    stationary distribution: ``P0 n`` with ``n = jax.random.normal(key, (5,))``."""
+    n = jax.random.normal(key, (5,), dtype=jnp.float64)
+    return tuple(_matvec(d.P0, [n[..., i] for i in range(5)]))
 
 
-def air_velocity(m: WindModel, d: Dryden | None, x: Array, t: Array) -> Array:
-    """``w(t)``: mean + turbulence (rotated to the world) + gust, world frame (m/s)."""
+def wind_advance(d: Dryden, x: Sequence[Array], words: tuple[Array, Array], k: Array
+                 ) -> tuple[Array, ...]:
+    """The filters' state one control period later, ``A x + B n_k``, with ``n_k`` the normals of
+    step ``k`` of the run's turbulence stream ``words`` (:func:`birotor.noise.normals`)."""
+    z = noise.normals(words, k, 5)
+    return tuple(a + b for a, b in zip(_matvec(d.A, x), _matvec(d.B, z), strict=True))
+
+
+def air_velocity(m: WindModel, d: Dryden | None, x: Sequence[Array], t: Array) -> Array:
+    """``w(t)``: mean + turbulence (rotated to the world) + gust, world frame (m/s); ``x`` is the
+    filters' state (its components; ``()`` without turbulence)."""
     w = jnp.asarray(m.mean) + gust(m, t)
     if d is not None:
-        w = w + jnp.asarray(m.axes()) @ (jnp.asarray(d.C) @ x)
+        w = w + jnp.stack(_matvec(np.asarray(m.axes()) @ d.C, x), -1)
     return w
 
 

@@ -1,0 +1,92 @@
+"""The per-step Gaussian noise of a run (sensor noise, Dryden turbulence): counter-based, and
+laid out so that XLA vectorises it over a batch.
+
+A run's stream (sensors, turbulence) has a key of two 32-bit words, ``jax.random.fold_in`` of
+the run's key with the stream's number (:func:`stream_words`).  The normals of control step
+``k`` are then a pure function of that key, ``k`` and their index ``i``:
+
+* **bits**: block ``b`` of step ``k`` is Threefry-2x32 (20 rounds; Salmon, Moraes, Dror and
+  Shaw, "Parallel random numbers: as easy as 1, 2, 3", SC 2011) of the counter ``(k, b)`` under
+  the stream key: the very function of ``jax.extend.random.threefry_2x32`` (tested bit for bit),
+  written word by word so that each word is one array of the batch's shape;
+* **uniforms**: the 52 high bits ``j`` of the block's 64 give ``u = (j + 1/2) 2^-52``, in
+  ``(0, 1)`` with neither end reached (exact in float64);
+* **normals**: Box-Muller on the pair of blocks ``(2m, 2m + 1)``: with
+  ``r = sqrt(-2 ln u_2m)`` and ``a = 2 pi u_2m+1``, normal ``2m`` is ``r cos a`` and normal
+  ``2m + 1`` is ``r sin a`` (an odd count drops the last sine), with :func:`birotor.fastmath.sincos`
+  (under 1 ulp) whatever ``[sim] trig`` says: XLA's own ``sin`` and ``cos`` are two readers of
+  ``a``, and XLA copies the whole Threefry computation into each of them.
+
+Why not ``jax.random.normal(fold_in(key, k), (n,))``, as the loop did before: under ``vmap`` that
+puts the ``n`` draws on a trailing axis of length ``n``, which XLA's CPU backend does not
+vectorise: 6 normals cost about 460 ns per run and step (Threefry 190 ns, the inverse error
+function 270 ns) against about 90 ns here, on this project's 2-core machine (``docs/performance.md``).
+For the same reason the callers keep the normals as separate arrays and never ``stack`` them in
+the loop: XLA fuses what feeds a concatenation into it, and does not vectorise that loop.
+The draws are as reproducible as before (a run's normals depend on its key only, never on the
+batch, the chunk or the worker), but they are not ``jax.random.normal``'s numbers.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from birotor import fastmath
+
+_ROT = ((13, 15, 26, 6), (17, 29, 16, 24))  # Threefry-2x32's rotation constants
+_PARITY = 0x1BD11BDA  # its key-schedule constant
+_HALF = 2.0**-53  # u = (j + 1/2) 2^-52
+
+
+def stream_words(key: Array, which: int) -> tuple[Array, Array]:
+    """The two 32-bit words of a run's stream ``which``: ``fold_in(key, which)``'s key data."""
+    d = jax.random.key_data(jax.random.fold_in(key, which))
+    return d[..., 0], d[..., 1]
+
+
+def _rotl(x: Array, r: int) -> Array:
+    return (x << jnp.uint32(r)) | (x >> jnp.uint32(32 - r))
+
+
+def threefry2x32(k0: Array, k1: Array, x0: Array, x1: Array) -> tuple[Array, Array]:
+    """Threefry-2x32 with 20 rounds of the counter ``(x0, x1)`` under the key ``(k0, k1)`` (all
+    uint32, broadcast together): ``jax.extend.random.threefry_2x32((k0, k1), [x0, x1])``, word
+    by word."""
+    ks = (k0, k1, k0 ^ k1 ^ jnp.uint32(_PARITY))
+    x0 = x0 + ks[0]
+    x1 = x1 + ks[1]
+    for i in range(5):
+        for r in _ROT[i % 2]:
+            x0 = x0 + x1
+            x1 = _rotl(x1, r) ^ x0
+        x0 = x0 + ks[(i + 1) % 3]
+        x1 = x1 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
+    return x0, x1
+
+
+def uniform(words: tuple[Array, Array], k: Array, b: int) -> Array:
+    """Uniform ``b`` of step ``k`` (``0 <= k < 2^32``) of the stream ``words``, in ``(0, 1)``
+    (``k`` and the words broadcast together)."""
+    k0, k1 = words
+    shape = jnp.broadcast_shapes(jnp.shape(k0), jnp.shape(k))
+    y0, y1 = threefry2x32(k0, k1, jnp.broadcast_to(jnp.asarray(k).astype(jnp.uint32), shape),
+                          jnp.full(shape, b, dtype=jnp.uint32))
+    j = (y0.astype(jnp.uint64) << jnp.uint64(20)) | (y1 >> jnp.uint32(12)).astype(jnp.uint64)
+    one_two = jax.lax.bitcast_convert_type(j | jnp.uint64(0x3FF0000000000000), jnp.float64)  # [1, 2)
+    return (one_two - 1.0) + _HALF
+
+
+def normals(words: tuple[Array, Array], k: Array, n: int) -> list[Array]:
+    """The ``n`` standard normals of step ``k`` of the stream ``words``, one array each (of the
+    words' shape): Box-Muller on consecutive pairs of uniforms."""
+    out: list[Array] = []
+    for m in range((n + 1) // 2):
+        r = jnp.sqrt(-2.0 * jnp.log(uniform(words, k, 2 * m)))
+        s, c = fastmath.sincos((2.0 * jnp.pi) * uniform(words, k, 2 * m + 1))
+        out += [r * c, r * s]
+    return out[:n]
+
+
+__all__ = ["normals", "stream_words", "threefry2x32", "uniform"]
