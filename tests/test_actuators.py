@@ -29,12 +29,12 @@ SHORT = {"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hove
 def _response(m: ActuatorModel, cmd: tuple[float, float], start: tuple[float, float], h: float, n: int):
     """``n`` substeps from ``start`` (omega, tilt) with the command held: states and means."""
     c = Actuators(*(jnp.asarray([v]) for v in (cmd[0], cmd[0], cmd[1], cmd[1])))
-    a = ActuatorState(jnp.full((1, 2), start[0]), jnp.full((1, 2), start[1]), jnp.zeros((1, 2)))
+    a = ActuatorState.from_arrays(jnp.full((1, 2), start[0]), jnp.full((1, 2), start[1]), jnp.zeros((1, 2)))
     states, means = [], []
     with jax.enable_x64(True):
         for _ in range(n):
             a, mean = advance(m, a, c, h)
-            states.append((float(a.omega[0, 0]), float(a.tilt[0, 0]), float(a.rate[0, 0])))
+            states.append((float(a.omega[0][0]), float(a.tilt[0][0]), float(a.rate[0][0])))
             means.append((float(mean.omega1[0]), float(mean.tilt1[0])))
     return np.array(states), np.array(means)
 
@@ -88,7 +88,8 @@ def test_limits_are_never_exceeded(servo, r, tau, zeta, cmds):
     m = ActuatorModel(motor_tau=tau, servo=servo, servo_tau=max(tau, 0.001), servo_zeta=zeta,
                       tilt_rate_max=r)
     h = 1e-3
-    a = ActuatorState(jnp.full((1, 2), cmds[0][0]), jnp.full((1, 2), cmds[0][1]), jnp.zeros((1, 2)))
+    a = ActuatorState.from_arrays(jnp.full((1, 2), cmds[0][0]), jnp.full((1, 2), cmds[0][1]),
+                                  jnp.zeros((1, 2)))
     lo_w = hi_w = cmds[0][0]
     lo_t = hi_t = cmds[0][1]
     with jax.enable_x64(True):
@@ -96,9 +97,9 @@ def test_limits_are_never_exceeded(servo, r, tau, zeta, cmds):
             lo_w, hi_w, lo_t, hi_t = min(lo_w, w), max(hi_w, w), min(lo_t, tilt), max(hi_t, tilt)
             c = Actuators(*(jnp.asarray([v]) for v in (w, w, tilt, tilt)))
             for _ in range(20):
-                prev = float(a.tilt[0, 0])
+                prev = float(a.tilt[0][0])
                 a, mean = advance(m, a, c, h)
-                om, ti = float(a.omega[0, 0]), float(a.tilt[0, 0])
+                om, ti = float(a.omega[0][0]), float(a.tilt[0][0])
                 mw = float(mean.omega1[0])
                 assert lo_w - 1e-9 <= om <= hi_w + 1e-9 and lo_w - 1e-9 <= mw <= hi_w + 1e-9
                 assert abs(ti - prev) <= r * h * (1 + 1e-9) + 1e-15
@@ -160,18 +161,18 @@ def test_rate_limited_second_order_servo_does_not_wind_up_and_stops_at_tilt_max(
     tilt_max = 0.5 and a command at 0.5 the tilt never passes 0.5."""
     m = ActuatorModel(servo="second", servo_wn=40.0, servo_zeta=0.7, tilt_rate_max=3.0)
     c = Actuators(*(jnp.asarray([v]) for v in (0.0, 0.0, 1.0, 1.0)))
-    a = ActuatorState(jnp.zeros((1, 2)), jnp.zeros((1, 2)), jnp.zeros((1, 2)))
+    a = ActuatorState.from_arrays(jnp.zeros((1, 2)), jnp.zeros((1, 2)), jnp.zeros((1, 2)))
     tilts, rates = [], []
     with jax.enable_x64(True):
         for _ in range(1500):
             a, _ = advance(m, a, c, 1e-3)
-            tilts.append(float(a.tilt[0, 0]))
-            rates.append(abs(float(a.rate[0, 0])))
+            tilts.append(float(a.tilt[0][0]))
+            rates.append(abs(float(a.rate[0][0])))
     assert max(rates) <= 3.0 and 1.0 < max(tilts) < 1.05 and abs(tilts[-1] - 1.0) < 1e-6
     c = Actuators(*(jnp.asarray([v]) for v in (0.0, 0.0, 0.5, 0.5)))
-    a = ActuatorState(jnp.zeros((1, 2)), jnp.zeros((1, 2)), jnp.zeros((1, 2)))
+    a = ActuatorState.from_arrays(jnp.zeros((1, 2)), jnp.zeros((1, 2)), jnp.zeros((1, 2)))
     m = ActuatorModel(servo="second", servo_wn=40.0, servo_zeta=0.3)  # 37 % overshoot unlimited
     with jax.enable_x64(True):
         for _ in range(500):
             a, mean = advance(m, a, c, 1e-3, 0.5)
-            assert float(a.tilt[0, 0]) <= 0.5 and float(mean.tilt1[0]) <= 0.5
+            assert float(a.tilt[0][0]) <= 0.5 and float(mean.tilt1[0]) <= 0.5

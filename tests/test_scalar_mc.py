@@ -118,9 +118,9 @@ def test_actuator_substep_matches_advance(model, tilt_max, veh, cbfl, paraboloid
                     rng.uniform(-1.2, 1.2, n), rng.uniform(-1.2, 1.2, n)], 1)
     cmd[:, 2:] = np.clip(cmd[:, 2:], -tilt_max, tilt_max)  # commands are clipped first
     h = SHORT.dt / SHORT.substeps
-    a, mean = advance(model, ActuatorState(jnp.asarray(omega), jnp.asarray(tilt), jnp.asarray(rate)),
-                      Actuators(*(jnp.asarray(c) for c in cmd.T)), h, v.tilt_max)
-    want = np.concatenate([np.asarray(a.omega), np.asarray(a.tilt), np.asarray(a.rate),
+    start = ActuatorState.from_arrays(jnp.asarray(omega), jnp.asarray(tilt), jnp.asarray(rate))
+    a, mean = advance(model, start, Actuators(*(jnp.asarray(c) for c in cmd.T)), h, v.tilt_max)
+    want = np.concatenate([np.asarray(x) for x in a.arrays()] + [
                            np.stack([np.asarray(c) for c in mean], 1)], 1)
     ns = mc.build_mc(v, cbfl.gains, paraboloid, SHORT, model)
     got = np.array([ns.actuate(*omega[i], *tilt[i], *rate[i], *cmd[i]) for i in range(n)])

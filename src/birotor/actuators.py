@@ -111,12 +111,25 @@ def params_of(m: ActuatorModel, shape: tuple[int, ...] = ()) -> ActuatorParams:
 
 
 class ActuatorState(NamedTuple):
-    """Rotor speeds (rad/s), tilts (rad) and the second-order servo's velocity states (rad/s);
-    NaN before the first step (the actuators then start at the first command)."""
+    """Rotor speeds (rad/s), tilts (rad) and the second-order servo's velocity states (rad/s),
+    each a pair ``(rotor 1, rotor 2)`` of arrays of the batch's shape; NaN before the first step
+    (the actuators then start at the first command).  Pairs, not ``(..., 2)`` arrays: XLA fuses
+    what feeds a ``stack`` into it, and does not vectorise a fused concatenation."""
 
-    omega: Array  # (..., 2)
-    tilt: Array  # (..., 2)
-    rate: Array  # (..., 2)
+    omega: tuple[Array, Array]
+    tilt: tuple[Array, Array]
+    rate: tuple[Array, Array]
+
+    @classmethod
+    def from_arrays(cls, omega: Any, tilt: Any, rate: Any) -> ActuatorState:
+        """From ``(..., 2)`` arrays (rotor 1 and rotor 2 on the last axis)."""
+        pair = lambda x: (jnp.asarray(x)[..., 0], jnp.asarray(x)[..., 1])
+        return cls(pair(omega), pair(tilt), pair(rate))
+
+    def arrays(self) -> tuple[Array, Array, Array]:
+        """``(omega, tilt, rate)`` as ``(..., 2)`` arrays."""
+        o, t, r = (jnp.stack(p, -1) for p in self)
+        return o, t, r
 
 
 def _first_order(x: Array, c: Array, tau: Any, h: float, ideal: bool) -> tuple[Array, Array]:
@@ -184,7 +197,7 @@ def advance(m: ActuatorModel, a: ActuatorState, cmd: Actuators, h: float, tilt_m
     out = []
     # rotor by rotor, on arrays of the batch's shape: no (..., 2) arrays and broadcasts in the loop
     for j, (c_o, c_t) in enumerate(((cmd.omega1, cmd.tilt1), (cmd.omega2, cmd.tilt2))):
-        w0, t0, v0 = a.omega[..., j], a.tilt[..., j], a.rate[..., j]
+        w0, t0, v0 = a.omega[j], a.tilt[j], a.rate[j]
         omega, omega_mean = _first_order(w0, c_o, p.motor_tau, h, m.motor_tau == 0)
         rate = v0
         if m.servo == "second":
@@ -205,7 +218,7 @@ def advance(m: ActuatorModel, a: ActuatorState, cmd: Actuators, h: float, tilt_m
                 tilt, tilt_mean = _first_order_limited(t0, c_t, tau, p.tilt_rate_max, h, not first)
         out.append((omega, tilt, rate, omega_mean, tilt_mean))
     (o1, t1, r1, om1, tm1), (o2, t2, r2, om2, tm2) = out
-    st = ActuatorState(jnp.stack([o1, o2], -1), jnp.stack([t1, t2], -1), jnp.stack([r1, r2], -1))
+    st = ActuatorState((o1, o2), (t1, t2), (r1, r2))
     return st, Actuators(om1, om2, tm1, tm2)
 
 
@@ -245,16 +258,17 @@ class ActuatedPlant(AbstractPlant):
 
     def init(self, x0: State) -> ActuatedState:
         ps = self.inner.init(x0)
-        nan = jnp.full(jnp.shape(x0.x) + (2,), jnp.nan)
-        return ActuatedState(ps, ActuatorState(nan, nan, jnp.zeros_like(nan)))
+        nan = jnp.full(jnp.shape(x0.x), jnp.nan)
+        zero = jnp.zeros_like(nan)
+        return ActuatedState(ps, ActuatorState((nan, nan), (nan, nan), (zero, zero)))
 
     def _step(self, ps: ActuatedState, cmd: Actuators, t: Array, dt: float, substeps: int,
               active: Array | None, ext: External | None) -> ActuatedState:
         a = ps.act
-        c_omega = jnp.stack([cmd.omega1, cmd.omega2], -1)
-        c_tilt = jnp.stack([cmd.tilt1, cmd.tilt2], -1)
-        fresh = jnp.isnan(a.omega)  # the first step: start at the command
-        a = ActuatorState(jnp.where(fresh, c_omega, a.omega), jnp.where(fresh, c_tilt, a.tilt), a.rate)
+        fresh = jnp.isnan(a.omega[0])  # the first step: start at the command
+        pick = lambda c, x: jnp.where(fresh, c, x)
+        a = ActuatorState((pick(cmd.omega1, a.omega[0]), pick(cmd.omega2, a.omega[1])),
+                          (pick(cmd.tilt1, a.tilt[0]), pick(cmd.tilt2, a.tilt[1])), a.rate)
         inner = ps.inner
         h = dt / substeps
         for i in range(substeps):
