@@ -176,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", default="off,on", help="which cases: off, on or off,on")
     ap.add_argument("--trig", default="xla", choices=("xla", "fast"),
                     help="the JAX loop's sin/cos/atan2 ([sim] trig: birotor.trig)")
+    ap.add_argument("--workers", type=int, default=0,
+                    help="also fly each JAX batch as W chunks on a local Dask cluster of W worker "
+                         "processes, as `birotor montecarlo --workers W` does (0: not)")
     ap.add_argument("--no-numba", action="store_true")
     ap.add_argument("--no-numpy", action="store_true")
     args = ap.parse_args(argv)
@@ -187,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from birotor.actuators import actuator_model
     from birotor.experiment import resolve
-    from birotor.montecarlo.runner import Study, _vehicles, run_chunk
+    from birotor.montecarlo.runner import Study, _vehicles, chunk_task, local_cluster, run_chunk
     from birotor.montecarlo.uncertainty import uncertainty_from_mapping
     from birotor.sensors import key_data
 
@@ -219,6 +222,11 @@ def main(argv: list[str] | None = None) -> int:
         print("  memory    /proc/self/clear_refs not writable: peaks are the process's peak so far")
     print()
 
+    client = None
+    if args.workers:
+        from dask.distributed import Client
+
+        client = Client(local_cluster(args.workers))
     res: dict[tuple[str, int, str], dict] = {}  # (case, n, who) -> {rate, t, peak, ...}
     checks: list[str] = []
     scaling: list[str] = []
@@ -294,6 +302,24 @@ def main(argv: list[str] | None = None) -> int:
                   f"({best / steps * 1e9:6.0f} ns/traj-step; first call {first:.1f} s; incl. ~{t_py:.2f} s "
                   f"per-run Python: vehicle draws, checks, keys)  peak {peak:.0f} MiB (+{grow:.0f})"
                   f"  others {oth:.2f} CPU")
+            if client is not None:  # ---- JAX on W worker processes, one chunk of N/W each ----
+                wst = Study(spec, n, unc, chunk=-(-n // args.workers))
+                payload = client.scatter([wst.payload()], broadcast=True)[0]
+                fly = lambda wst=wst, payload=payload: client.gather(
+                    [client.submit(chunk_task, payload, c, pure=False) for c in range(wst.n_chunks)])
+                t0 = time.perf_counter()
+                fly()
+                first_w = time.perf_counter() - t0
+                best_w, outs = best_of(args.repeat, fly)
+                wI = np.concatenate([np.stack([np.asarray(o["rows"][k], dtype=float) for k in METRICS], 1)
+                                     for o in outs])
+                same = "bit for bit" if np.array_equal(wI, jI) else f"max rel. diff {rel(wI, jI):.1e}"
+                res[case, n, "JAX workers"] = dict(t=best_w, rate=steps / best_w)
+                print(f"  {case:>3}  N = {n:6d}  JAX x{args.workers} {best_w:7.3f} s  "
+                      f"{steps / best_w / 1e6:7.3f} M traj-steps/s "
+                      f"({best_w / steps * 1e9:6.0f} ns/traj-step; "
+                      f"{wst.n_chunks} chunks of {wst.chunk} on {args.workers} worker processes, first call "
+                      f"{first_w:.1f} s; Table 4 integrals vs one process: {same})")
             x0 = np.zeros((n, 12))
             seeds = np.arange(n, dtype=np.int64)
             # ---- numba ----------------------------------------------------------------------
@@ -303,10 +329,12 @@ def main(argv: list[str] | None = None) -> int:
                 peak, grow, oth = mem.end()
                 res[case, n, "numba"] = dict(t=best_n, rate=steps / best_n, peak=peak, grow=grow, I=nI, S=nS,
                                              oth=oth)
+                jw = res.get((case, n, "JAX workers"))
                 print(f"  {case:>3}  N = {n:6d}  numba  {best_n:8.3f} s  {steps / best_n / 1e6:7.3f} M "
                       f"traj-steps/s ({best_n / steps * 1e9:6.0f} ns/traj-step, {numba.get_num_threads()} "
-                      f"threads)  JAX/numba {best_n / best:.2f}  peak {peak:.0f} MiB (+{grow:.0f})  "
-                      f"others {oth:.2f} CPU")
+                      f"threads)  JAX/numba {best_n / best:.2f}"
+                      + (f" (JAX x{args.workers}/numba {best_n / jw['t']:.2f})" if jw else "")
+                      + f"  peak {peak:.0f} MiB (+{grow:.0f})  others {oth:.2f} CPU")
                 if n == max(sizes) and numba.get_num_threads() > 1:  # what the threads give here
                     threads = numba.get_num_threads()
                     numba.set_num_threads(1)
@@ -446,6 +474,16 @@ def main(argv: list[str] | None = None) -> int:
     for line in checks:
         print(line)
     print(f"  verdict: {'AGREE' if ok_all else 'DISAGREE'}")
+    if client is not None:
+        print(f"JAX on {args.workers} worker processes (M traj-steps/s; its rate over numba's):")
+        for n in sizes:
+            for case in cases:
+                jw, nb = res.get((case, n, "JAX workers")), res.get((case, n, "numba"))
+                print(f"  {n:6d}  {case:<4}{jw['rate'] / 1e6:8.3f}"
+                      + (f"{jw['rate'] / nb['rate']:8.2f}" if nb else ""))
+        cluster = client.cluster
+        client.close()
+        cluster.close()
     try:
         load = " / ".join(f"{v:.2f}" for v in os.getloadavg())
     except OSError:
