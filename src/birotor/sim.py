@@ -337,7 +337,8 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
     """The two pure halves of a control step of one run, around the plant's own step.
 
     ``decide(plant, carry, k, ref, key) -> Pending``: observe, measure (``sensors``), controller,
-    allocation, saturation.  ``settle(plant, carry, k, ref, pending, ps_new, key) -> (carry, row)``:
+    allocation, saturation.  ``settle(plant, carry, k, ref, pending, ps_new, key) -> (carry, row)``
+    (``key``: the run's :class:`Streams`):
     status, integrals, the turbulence filters (``wind``), row.  The scan's body is
     ``settle(..., decide(...), plant.step_active(..., external(...)))``; the replay of a failed
     step (:func:`_replay`) runs :func:`decide_step` and the plant's step the same way.
@@ -345,7 +346,7 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
     dt = cfg.dt
     layout = layout_for(controller)
 
-    def decide(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample, key: Array) -> Pending:
+    def decide(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample, key: Streams) -> Pending:
         s = plant.observe(c.plant_state)
         if sensors.ideal:
             y, sense = s, c.sense
@@ -356,7 +357,7 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"], each, sense, du)
 
     def settle(plant: AbstractPlant, c: Carry, k: Array, ref: RefSample, p: Pending,
-               ps_new: Any, key: Array) -> tuple[Carry, Array]:
+               ps_new: Any, key: Streams) -> tuple[Carry, Array]:
         alive = c.status <= Status.SATURATED
         s, info, clipped = p.s, p.info, p.clipped
         s_new = plant.observe(ps_new)
@@ -464,7 +465,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
     start = _make_start(controller, reference, sensors, wind, dt)
     finish = _make_finish(controller, reference, cfg)
 
-    def step(plant: AbstractPlant, key: Array, carry: Carry, xs: tuple[Array, RefSample]
+    def step(plant: AbstractPlant, key: Streams, carry: Carry, xs: tuple[Array, RefSample]
              ) -> tuple[Carry, Array]:
         k, ref = xs
         p = decide(plant, carry, k, ref, key)
