@@ -350,46 +350,45 @@ def vehicle_tables(draw: Any) -> dict[str, Any]:
 
 
 @st.composite
-def waypoint_texts(draw: Any) -> str:
-    header = draw(st.sampled_from(["t,x,y,z"] * 4 + ["t,x,y,z,psi"] * 2 + [
-        " t , x , y , z ", "t,x,y", "x,y,z,t", "", "t,x,y,z,psi,extra", "\ufefft,x,y,z"]))
+def csv_texts(draw: Any, headers: list[str], junk: list[str], starts: list[float], steps: list[float],
+              span: float, ints: bool = False) -> str:
+    """Near-valid numeric CSVs of a time column and ``len(header) - 1`` values: mostly good rows
+    (increasing times, values within ``+-span``), with junk cells, short or long rows, repeated
+    or decreasing times, and any line ending."""
+    header = draw(st.sampled_from(headers))
     ncol = max(1, len(header.split(",")))
-    nums = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr),
-                     st.integers(-(10**6), 10**6).map(str),
-                     st.sampled_from(["", "abc", "1e999", "0x10", "1_0", "nan", "-0", "1" * 400,
-                                      "\"1,2\"", "x" * 200_000]))
+    nums = st.floats(allow_nan=True, allow_infinity=True).map(repr)
+    if ints:
+        nums = nums | st.integers(-(10**6), 10**6).map(str)
+    nums = nums | st.sampled_from(junk)
     rows = []
-    t = draw(st.sampled_from([0.0, 0.0, -5.0, 1.0, 60.0, -100.0]))
+    t = draw(st.sampled_from(starts))
     for _ in range(draw(st.integers(0, 8) | st.integers(2, 5))):
         if draw(st.integers(0, 9)):
-            t += draw(st.sampled_from([0.5, 2.0, 10.0, 1.0, 3.0, 1e-9, -1.0, 0.0]))
+            t += draw(st.sampled_from(steps))
             row = [repr(t)] + [draw(nums) if draw(st.integers(0, 30)) == 0 else
-                               repr(draw(st.floats(-50, 50))) for _ in range(ncol - 1)]
+                               repr(draw(st.floats(-span, span))) for _ in range(ncol - 1)]
         else:
             row = [draw(nums) for _ in range(draw(st.integers(0, ncol + 1)))]
         rows.append(",".join(row))
     return "\n".join([header, *rows]) + draw(st.sampled_from(["", "\n", "\r\n"]))
 
 
-@st.composite
-def load_profile_texts(draw: Any) -> str:
+def waypoint_texts() -> st.SearchStrategy[str]:
+    return csv_texts(
+        ["t,x,y,z"] * 4 + ["t,x,y,z,psi"] * 2 + [" t , x , y , z ", "t,x,y", "x,y,z,t", "",
+                                                 "t,x,y,z,psi,extra", "\ufefft,x,y,z"],
+        ["", "abc", "1e999", "0x10", "1_0", "nan", "-0", "1" * 400, "\"1,2\"", "x" * 200_000],
+        [0.0, 0.0, -5.0, 1.0, 60.0, -100.0], [0.5, 2.0, 10.0, 1.0, 3.0, 1e-9, -1.0, 0.0], 50.0, ints=True)
+
+
+def load_profile_texts() -> st.SearchStrategy[str]:
     """External-load profiles (``[wind] load_file``): near-valid CSVs, as for the waypoints."""
-    header = draw(st.sampled_from(["t,fx,fy,fz"] * 3 + ["t,fx,fy,fz,mx,my,mz"] * 3 + [
-        " t , fx , fy , fz ", "t,fx,fy", "fx,fy,fz,t", "", "t,x,y,z", "\ufefft,fx,fy,fz"]))
-    ncol = max(1, len(header.split(",")))
-    nums = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr),
-                     st.sampled_from(["", "abc", "1e999", "2e6", "-2e6", "nan", "-0", "1" * 400]))
-    rows = []
-    t = draw(st.sampled_from([0.0, 0.0, -1.0, 0.5, 2e7]))
-    for _ in range(draw(st.integers(0, 6) | st.integers(2, 4))):
-        if draw(st.integers(0, 9)):
-            t += draw(st.sampled_from([0.1, 1.0, 1e-7, 1e-6, -1.0, 0.0]))
-            row = [repr(t)] + [draw(nums) if draw(st.integers(0, 30)) == 0 else
-                               repr(draw(st.floats(-100, 100))) for _ in range(ncol - 1)]
-        else:
-            row = [draw(nums) for _ in range(draw(st.integers(0, ncol + 1)))]
-        rows.append(",".join(row))
-    return "\n".join([header, *rows]) + draw(st.sampled_from(["", "\n", "\r\n"]))
+    return csv_texts(
+        ["t,fx,fy,fz"] * 3 + ["t,fx,fy,fz,mx,my,mz"] * 3 + [" t , fx , fy , fz ", "t,fx,fy", "fx,fy,fz,t",
+                                                           "", "t,x,y,z", "\ufefft,fx,fy,fz"],
+        ["", "abc", "1e999", "2e6", "-2e6", "nan", "-0", "1" * 400],
+        [0.0, 0.0, -1.0, 0.5, 2e7], [0.1, 1.0, 1e-7, 1e-6, -1.0, 0.0], 100.0)
 
 
 def prop_load_profile(text: str, data: st.DataObject) -> None:

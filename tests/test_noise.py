@@ -45,8 +45,11 @@ def test_uniform_is_the_52_high_bits_plus_half_an_ulp_strictly_inside_0_1():
     j = (hi << np.uint64(20)) | lo
     np.testing.assert_array_equal(u, (j.astype(np.float64) + 0.5) * 2.0**-52)
     assert np.all((u > 0) & (u < 1))
-    # the extreme counters give the extreme uniforms, never 0 or 1
-    assert 0 < (0 + 0.5) * 2.0**-52 and (2**52 - 1 + 0.5) * 2.0**-52 < 1
+    # the extreme blocks give the extreme uniforms, never 0 or 1
+    with jax.enable_x64(True):
+        lo = float(noise.bits_to_uniform(jnp.uint32(0), jnp.uint32(0)))
+        hi = float(noise.bits_to_uniform(jnp.uint32(2**32 - 1), jnp.uint32(2**32 - 1)))
+    assert lo == 2.0**-53 and hi == 1.0 - 2.0**-53
 
 
 def test_normals_are_standard_normal_and_independent():
@@ -64,9 +67,8 @@ def test_normals_are_standard_normal_and_independent():
     assert np.abs(c - np.eye(12)).max() < 5 / np.sqrt(len(z))
     # and the pair's radius and angle are independent: the squared normals of a pair too
     assert abs(np.corrcoef(z[:, 0] ** 2, z[:, 1] ** 2)[0, 1]) < 5 / np.sqrt(len(z))
-    # tails: 52-bit uniforms reach past 8 sigma, and the sample's extremes are where they should be
-    assert np.sqrt(-2 * np.log(0.5 * 2.0**-52)) > 8
-    assert 3.5 < np.abs(flat).max() < 7
+    # the sample's extremes are where 240,000 normals put them (P(max |z| > 5.5) is about 1 %)
+    assert 3.5 < np.abs(flat).max() < 5.5
 
 
 def test_a_draw_depends_on_key_step_and_index_only():

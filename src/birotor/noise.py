@@ -73,6 +73,11 @@ def uniform(words: tuple[Array, Array], k: Array, b: int) -> Array:
     shape = jnp.broadcast_shapes(jnp.shape(k0), jnp.shape(k))
     y0, y1 = threefry2x32(k0, k1, jnp.broadcast_to(jnp.asarray(k).astype(jnp.uint32), shape),
                           jnp.full(shape, b, dtype=jnp.uint32))
+    return bits_to_uniform(y0, y1)
+
+
+def bits_to_uniform(y0: Array, y1: Array) -> Array:
+    """``(j + 1/2) 2^-52`` from the 52 high bits ``j`` of the 64-bit block ``(y0, y1)``."""
     j = (y0.astype(jnp.uint64) << jnp.uint64(20)) | (y1 >> jnp.uint32(12)).astype(jnp.uint64)
     one_two = jax.lax.bitcast_convert_type(j | jnp.uint64(0x3FF0000000000000), jnp.float64)  # [1, 2)
     return (one_two - 1.0) + _HALF
@@ -89,4 +94,4 @@ def normals(words: tuple[Array, Array], k: Array, n: int) -> list[Array]:
     return out[:n]
 
 
-__all__ = ["normals", "stream_words", "threefry2x32", "uniform"]
+__all__ = ["bits_to_uniform", "normals", "stream_words", "threefry2x32", "uniform"]
