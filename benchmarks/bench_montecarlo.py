@@ -314,6 +314,9 @@ def main(argv: list[str] | None = None) -> int:
                 wI = np.concatenate([np.stack([np.asarray(o["rows"][k], dtype=float) for k in METRICS], 1)
                                      for o in outs])
                 same = "bit for bit" if np.array_equal(wI, jI) else f"max rel. diff {rel(wI, jI):.1e}"
+                if rel(wI, jI) > TOL_RUN:  # the workers must fly the single process's runs
+                    same += " DISAGREE"
+                    ok_all = False
                 res[case, n, "JAX workers"] = dict(t=best_w, rate=steps / best_w)
                 print(f"  {case:>3}  N = {n:6d}  JAX x{args.workers} {best_w:7.3f} s  "
                       f"{steps / best_w / 1e6:7.3f} M traj-steps/s "

@@ -133,6 +133,10 @@ _PLAUSIBLE: dict[str, list[Any]] = {
     "delay_steps": [0, 3, 1000, 1001], "mean": [[3.0, 0.0, 0.0], [1e3, 0, 0], [1.0]],
     "turbulence": ["light", "moderate", "severe", "none", "storm"], "w20": [7.7, 0.0, -1.0],
     "gust": [[0.0, 0.0, 2.0]], "force": [[0.0, 1.0, 0.0]], "load_end": ["inf", 1.0, 0.0],
+    "load_profile": [[[0, 0, 0, 0], [1, 1, 2, 3]], [[0, 0, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0, 1]], [],
+                     [[0, 0, 0]], [[1, 0, 0, 0], [0.5, 0, 0, 0]]],
+    "load_file": ["/nonexistent.csv", "", "a\x00.csv"],
+    "allocation": ["clip", "priority", "yaw-first"], "trig": ["xla", "fast", "XLA"],
 }
 
 
@@ -499,8 +503,7 @@ def prop_uncertainty_file(table: dict[str, Any], data: st.DataObject) -> None:
 @st.composite
 def wind_tables(draw: Any) -> dict[str, Any]:
     keys = _VALID_KEYS["wind"] + ["wind", "speed"]
-    return {draw(st.sampled_from(keys)): draw(near_valid(k)) for k in draw(st.lists(st.sampled_from(keys),
-                                                                                     max_size=5))}
+    return {k: draw(near_valid(k)) for k in draw(st.lists(st.sampled_from(keys), max_size=5))}
 
 
 def prop_wind_file(table: dict[str, Any], data: st.DataObject) -> None:

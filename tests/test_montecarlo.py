@@ -306,3 +306,18 @@ def test_actuator_number_drawn_where_the_model_does_not_use_it_is_refused(name, 
                                  birotor.paper_vehicle(), "u.toml", ActuatorModel(**actuators))
     msg = str(e.value)
     assert msg.startswith(f"u.toml [parameters.{name}]") and why in msg and "\n" not in msg, msg
+
+
+def test_drawn_actuator_number_that_leaves_the_nominal_structure_is_invalid():
+    """A drawn ``motor_tau = 0`` would make a lagging motor ideal: the run is recorded invalid
+    with a one-line reason; a valid draw gives the nominal model with the drawn number."""
+    from birotor.actuators import ActuatorModel
+
+    unc = uncertainty_from_mapping({"parameters": {"motor_tau": {"dist": "uniform", "low": 0.0,
+                                                                 "high": 0.03}}},
+                                   birotor.paper_vehicle(), "u.toml", ActuatorModel(motor_tau=0.02))
+    nominal = ActuatorModel(motor_tau=0.02)
+    model, why = unc.actuators(nominal, {"motor_tau": 0.0})
+    assert model is None and "motor_tau = 0 leaves a lagging motor" in why and "\n" not in why
+    model, why = unc.actuators(nominal, {"motor_tau": 0.01})
+    assert why == "" and model == ActuatorModel(motor_tau=0.01)

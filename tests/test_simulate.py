@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import birotor
+import birotor.trig
 from birotor.metrics import POSITION
 from birotor.sim import SimConfig, Status, _compiled, simulate, simulate_batch, stack_vehicles
 
@@ -229,8 +230,13 @@ def test_priority_allocation_flies_where_clipping_fails(cbfl, vehicle):
     assert np.abs(pri.actuators[pri.valid][:, 2:]).max() <= 0.3
     # what was given up is mostly yaw torque u3
     assert pri.unallocated_max[2] > 1.0 and pri.unallocated_rms[2] > 3 * pri.unallocated_rms[[0, 1, 3]].max()
-    free = simulate(cbfl, ref, SimConfig(duration=3.0, allocation="priority"))  # no limits: no loss
-    assert np.all(free.unallocated_rms == 0.0) and np.all(free.unallocated_max == 0.0)
+    # finite limits never reached: "priority" runs its bisection and gives nothing up
+    roomy = simulate(cbfl, ref, SimConfig(duration=3.0, allocation="priority"),
+                     plant=dataclasses.replace(vehicle, tilt_max=1.5, omega_max=5000.0))
+    assert roomy.status_enum() is Status.OK and np.all(roomy.clipped_steps == 0)
+    assert np.all(roomy.unallocated_rms == 0.0) and np.all(roomy.unallocated_max == 0.0)
+    free = simulate(cbfl, ref, SimConfig(duration=3.0, allocation="priority"))
+    np.testing.assert_allclose(roomy.state, free.state, rtol=1e-9, atol=1e-9)
 
 
 def test_batch_equals_loop_with_limits(cbfl, vehicle, rng):
@@ -263,7 +269,11 @@ def test_fast_trig_flies_the_same_run_to_round_off(cbfl):
     xla = simulate(cbfl, ref, SHORT)
     one = simulate(cbfl, ref, SimConfig(duration=3.0, trig="fast"))
     assert one.status_enum() is xla.status_enum() is Status.OK
+    assert not np.array_equal(one.state, xla.state)  # another implementation did fly it
     np.testing.assert_allclose(one.state, xla.state, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="trig must be one of"):
+        with birotor.trig.using("XLA"):
+            pass
     for k in xla.metrics:
         assert float(one.metrics[k]) == pytest.approx(float(xla.metrics[k]), rel=1e-9)
 

@@ -230,6 +230,9 @@ def test_load_profile_file_gives_the_constant_load_bit_for_bit(tmp_path):
     ("t,fx,fy,fz\n0,1,2,3\n1,nan,2,3\n", "line 3: 'fx' must be finite, got nan"),
     ("t,fx,fy,fz\n-1,1,2,3\n1,1,2,3\n", "'t' must be in [0, 1e+07] s"),
     ("t,fx,fy,fz\n0,1,2,3\n1,2,3\n", "line 3: expected 4 values, got 3"),
+    ("", "empty load profile"),
+    ("t,fx,fy,fz\n", "needs 2 to 100000 rows, got 0"),
+    ("t,fx,fy,fz\n0,1,2,3\n5e-7,1,2,3\n", "at least 1e-6 s"),
 ])
 def test_bad_load_profile_file_is_one_line(tmp_path, text, why):
     (tmp_path / "load.csv").write_text(text)
@@ -243,3 +246,5 @@ def test_load_file_and_profile_together_are_refused():
     assert_table_refused("wind", {"load_file": "a.csv", "load_profile": [[0, 0, 0, 0], [1, 0, 0, 0]]},
                          "not both")
     assert_table_refused("wind", {"load_profile": [[0, 0, 0]]}, "needs 2 to 100000 rows")
+    assert_table_refused("wind", {"load_profile": "x"}, "list of rows")
+    assert_table_refused("wind", {"load_profile": [[0, 0, 0, 0], [1, 0, 0, 0, 0]]}, "row 2")

@@ -127,12 +127,14 @@ def saturate_each(act: Actuators, v: Vehicle) -> tuple[Actuators, Actuators]:
 def saturate(act: Actuators, v: Vehicle) -> tuple[Actuators, Array]:
     """:func:`saturate_each`, with one boolean: true where anything was clipped."""
     out, each = saturate_each(act, v)
-    return out, each.omega1 | each.omega2 | each.tilt1 | each.tilt2
+    return out, _any(each)
 
 
-def _cos_limit(v: Vehicle) -> Array:
-    """``cos(tilt_max)`` (``-1`` for no limit, ``tilt_max >= pi``)."""
-    return jnp.where(v.tilt_max >= jnp.pi, -1.0, trig.cos(jnp.minimum(v.tilt_max, jnp.pi)))
+def _tilt_limit(v: Vehicle) -> tuple[Array, Array, Array]:
+    """``(t, sin t, cos t)`` of ``t = min(tilt_max, pi)`` (``cos t = -1``: no limit)."""
+    t = jnp.minimum(v.tilt_max, jnp.pi)
+    st, ct = trig.sincos(t)
+    return t, st, ct
 
 
 def _within(R: tuple[Array, ...], v: Vehicle, cmax: Array) -> Actuators:
@@ -153,16 +155,21 @@ def _all(ok: Actuators) -> Array:
     return ok.omega1 & ok.omega2 & ok.tilt1 & ok.tilt2
 
 
+def _any(flags: Actuators) -> Array:
+    return flags.omega1 | flags.omega2 | flags.tilt1 | flags.tilt2
+
+
 def yaw_scale(u: Inputs, nominal: Vehicle, limits: Vehicle,
-              iterations: int = PRIORITY_ITERATIONS) -> tuple[Array, Actuators]:
+              iterations: int = PRIORITY_ITERATIONS, cmax: Array | None = None) -> tuple[Array, Actuators]:
     """The yaw scale ``lam`` of the ``"priority"`` allocation, and which actuators the demand
     ``u`` itself would drive past their limits.
 
     ``lam = 1`` if ``u`` is within the limits, else the largest ``lam`` in ``[0, 1]`` (to
     ``2**-iterations``, always on the feasible side) for which ``(u1, u2, lam u3, u4)`` is, and
     0 if none is.  ``R`` is linear in ``u``, so each bisection step is a few multiply-adds.
+    ``cmax`` is ``cos(min(tilt_max, pi))`` if the caller has it.
     """
-    cmax = _cos_limit(limits)  # once, not in every bisection step
+    cmax = _tilt_limit(limits)[2] if cmax is None else cmax  # once, not in every bisection step
     R = _inverse(u, nominal)
     over = jax.tree_util.tree_map(jnp.logical_not, _within(R, limits, cmax))
     zero = jnp.zeros_like(u.u3)
@@ -174,7 +181,7 @@ def yaw_scale(u: Inputs, nominal: Vehicle, limits: Vehicle,
         mid = 0.5 * (lo + hi)
         ok = _all(_within(tuple(a + mid * b for a, b in zip(R0, dR, strict=True)), limits, cmax))
         lo, hi = jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
-    feasible = ~(over.omega1 | over.omega2 | over.tilt1 | over.tilt2)
+    feasible = ~_any(over)
     return jnp.where(feasible, 1.0, jnp.where(ok0, lo, 0.0)), over
 
 
@@ -190,23 +197,22 @@ def allocate(u: Inputs, nominal: Vehicle, limits: Vehicle, mode: str = "clip"
     the clipped tilts (eq. 33-34 read backwards: ``c_i w_i^2 = R_i``, ``s_i w_i^2 = R_{i+2}``
     for an unclipped tilt, ``cos(tilt_max)``, ``sin(tilt_max)`` for a clipped one).
     """
+    tmax, st, ct = _tilt_limit(limits)
     if mode == "clip":
         ua = u
         act, exceeded = saturate_each(actuators_from_inputs(u, nominal), limits)
     elif mode == "priority":
-        lam, exceeded = yaw_scale(u, nominal, limits)
+        lam, exceeded = yaw_scale(u, nominal, limits, cmax=ct)
         ua = Inputs(u.u1, u.u2, lam * u.u3, u.u4)
         act, _ = saturate_each(actuators_from_inputs(ua, nominal), limits)
     else:
         raise ValueError(f"allocation mode {mode!r} is not one of {ALLOCATIONS}")
-    any_ = exceeded.omega1 | exceeded.omega2 | exceeded.tilt1 | exceeded.tilt2
+    any_ = _any(exceeded)
     # the unallocated wrench is a side output: the barrier keeps XLA from fusing its arithmetic
     # into the main path's loops (the flight's own bits are kept only by not forming it at all
     # when no vehicle has a limit: birotor.sim.has_limits)
     u_, ua_, act_ = jax.lax.optimization_barrier((u, ua, act))
     R1, R2, R3, R4 = _inverse(ua_, nominal)
-    tmax = jnp.minimum(limits.tilt_max, jnp.pi)
-    st, ct = trig.sincos(tmax)
 
     def rotor(Rc: Array, Rs: Array, w: Array, tilt: Array) -> tuple[Array, Array]:
         r = jnp.sqrt(Rc * Rc + Rs * Rs)
@@ -219,6 +225,7 @@ def allocate(u: Inputs, nominal: Vehicle, limits: Vehicle, mode: str = "clip"
     X1, X3 = rotor(R1, R3, act_.omega1, act_.tilt1)
     X2, X4 = rotor(R2, R4, act_.omega2, act_.tilt2)
     b, d, bl = nominal.b, nominal.d, nominal.b * nominal.l
+    # eq. (31): the wrench of X
     got = (b * (X3 + X4), b * (X1 + X2), -d * (X1 - X2) - bl * (X3 - X4), bl * (X1 - X2) - d * (X3 - X4))
     unallocated = jnp.stack([jnp.where(any_, a - g, 0.0) for a, g in zip(u_, got, strict=True)], -1)
     return act, exceeded, unallocated

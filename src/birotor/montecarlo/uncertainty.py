@@ -159,8 +159,10 @@ class Uncertainty:
             m = dataclasses.replace(nominal, **drawn)
         except ConfigError as exc:
             return None, f"the drawn actuators are not valid: {exc}"
-        if (m.motor_tau == 0) != (nominal.motor_tau == 0):
-            return None, "the drawn actuators are not valid: motor_tau = 0 would make the motor ideal"
+        for k in drawn:  # the structure a drawn number needs must survive its draw (_NEEDS)
+            what, ok = _NEEDS[k]
+            if not ok(m):
+                return None, f"the drawn actuators are not valid: {k} = {drawn[k]:g} leaves {what}"
         return m, ""
 
 

@@ -836,7 +836,7 @@ class Engine:
         state is written into ``out`` (13 float64).  Returns the fault code."""
         with _LOCK:
             code = self._load_values(xs, act)
-            if ext is not None and not math.isfinite(sum(ext)):
+            if ext is not None and not all(map(math.isfinite, ext)):
                 code |= FAULT_NONFINITE_INPUT
             if code or n == 0:
                 out[:] = xs

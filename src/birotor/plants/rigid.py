@@ -124,8 +124,9 @@ class RigidPlant(AbstractPlant):
             rate = (tilt - prev) / dt
             h1 = v.Jr * act.omega1 * rate[0]
             h2 = -v.Jr * act.omega2 * rate[1]
-            m_tilt = -(h1 * jnp.stack([trig.cos(act.tilt1), 0.0, -trig.sin(act.tilt1)])
-                       + h2 * jnp.stack([trig.cos(act.tilt2), 0.0, -trig.sin(act.tilt2)]))
+            s1, c1 = trig.sincos(act.tilt1)
+            s2, c2 = trig.sincos(act.tilt2)
+            m_tilt = -(h1 * jnp.stack([c1, 0.0, -s1]) + h2 * jnp.stack([c2, 0.0, -s2]))
         if ext is not None:
             m_tilt = m_tilt + ext.torque
         force_b = jnp.stack([w.u1, jnp.zeros_like(w.u1), w.u2])  # eq. (13): (u1, 0, u2) in B
