@@ -137,6 +137,7 @@ _PLAUSIBLE: dict[str, list[Any]] = {
                      [[0, 0, 0]], [[1, 0, 0, 0], [0.5, 0, 0, 0]]],
     "load_file": ["/nonexistent.csv", "", "a\x00.csv"],
     "allocation": ["clip", "priority", "yaw-first"], "trig": ["xla", "fast", "XLA"],
+    "series": ["full", "error", "none", "all"],
 }
 
 

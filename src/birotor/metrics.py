@@ -24,14 +24,24 @@ METRIC_KEYS: tuple[str, ...] = (
 )
 
 
+def distance(e: Any) -> np.ndarray:
+    """``|e|`` over the last axis (of length 3), always summed in the same order: the order of a
+    NumPy reduction depends on the memory layout, and arrays from XLA come in several."""
+    return np.linalg.norm(np.ascontiguousarray(e, dtype=float), axis=-1)
+
+
 def finish_metrics(
-    acc: tuple[Any, ...], end_time: Any, final_error: Any, state: Any, ref: Any, valid: Any
+    acc: tuple[Any, ...], end_time: Any, final_error: Any, max_error2: Any, max_error_at: Any
 ) -> dict[str, np.ndarray]:
-    """Complete the metrics (the rows of Table 4) from the in-loop integrals and the logged rows.
+    """Complete the metrics (the rows of Table 4) from what the loop accumulated.
 
     ``rms_position_error`` is ``sqrt(int_e_sq / T)`` over the valid time ``T``;
     ``final_position_error`` is the distance to the reference at the end of the run (the last
-    valid state); ``max_position_error`` the largest distance over the valid logged rows.
+    valid state); ``max_position_error`` the largest distance over the valid logged rows (every
+    ``log_every``-th step; ``-inf`` if none is valid).  The loop keeps the error vector
+    ``max_error_at`` (``(..., 3)``) of the row whose squared error ``max_error2`` is largest, and
+    its norm is taken here, as over the rows of a :class:`~birotor.sim.Result`.  It is computed
+    whether or not the rows are logged, so a run's metrics do not depend on ``series``.
     """
     out = {k: np.asarray(v, dtype=float) for k, v in zip(METRIC_KEYS[:5], acc, strict=True)}
     out["int_e_sq"] = out["int_ex_sq"] + out["int_ey_sq"] + out["int_ez_sq"]
@@ -39,9 +49,7 @@ def finish_metrics(
     with np.errstate(invalid="ignore", divide="ignore"):
         out["rms_position_error"] = np.where(T > 0, np.sqrt(out["int_e_sq"] / np.where(T > 0, T, 1)),
                                              np.nan)
-    pos = np.asarray(state)[..., list(POSITION)]
-    err = np.linalg.norm(pos - np.asarray(ref)[..., :3], axis=-1)
-    v = np.asarray(valid, dtype=bool)
     out["final_position_error"] = np.asarray(final_error, dtype=float)
-    out["max_position_error"] = np.max(np.where(v, err, -np.inf), axis=-1)
+    err = distance(max_error_at)
+    out["max_position_error"] = np.where(np.asarray(max_error2) >= 0, err, -np.inf)
     return out

@@ -54,7 +54,7 @@ from birotor.conventions import (
     state_from_array,
 )
 from birotor.dynamics import actuator_wrench
-from birotor.metrics import METRIC_KEYS
+from birotor.metrics import METRIC_KEYS, POSITION, distance
 from birotor.plants import AbstractPlant, External, PaperPlant, as_plant
 from birotor.recorder import layout_for
 from birotor.references import RefSample
@@ -98,6 +98,9 @@ class Status(enum.IntEnum):
     def __format__(self, spec: str) -> str:
         return format(str(self), spec)
 
+
+#: What a logged row keeps (``SimConfig.series``).
+SERIES: tuple[str, ...] = ("full", "error", "none")
 
 #: The envelope of a run: (what, state indices, SimConfig limit, unit).  Used by the traced
 #: check in the loop, by the check of the initial state, and to explain a diverged run.
@@ -159,6 +162,10 @@ class SimConfig(Validated):
     trig : the loop's ``sin``, ``cos``, ``atan2`` (:mod:`birotor.trig`): ``"xla"`` (default;
         batches equal single runs bit for bit) or ``"fast"`` (:mod:`birotor.fastmath`: faster
         for large batches, slower for single runs; batches equal single runs to round-off).
+    series : what each logged row keeps: ``"full"`` (default: state, reference, inputs,
+        actuators, the controller's info), ``"error"`` (the distance to the reference only) or
+        ``"none"`` (no rows).  The metrics, status and final state do not depend on it; a
+        Monte-Carlo study flies ``"error"``, which keeps its memory small.
     """
 
     duration: float = param(50.0, gt=0, le=1e7, why="a run lasts a positive time, at most 1e7 s")
@@ -177,6 +184,7 @@ class SimConfig(Validated):
     max_unrolled: int = param(MAX_UNROLLED, ge=1, le=10**5, why="resource guard")
     allocation: str = param("clip", choices=ALLOCATIONS)
     trig: str = param("xla", choices=TRIGS)
+    series: str = param("full", choices=SERIES)
 
     @property
     def n_steps(self) -> int:
@@ -217,8 +225,10 @@ class SimConfig(Validated):
 class Result:
     """Everything a run computed, as NumPy arrays (a leading batch axis for batches).
 
-    ``t, state, ref, inputs, actuators, info[key], valid`` are per logged row; ``inputs`` and
-    ``actuators`` are what the plant received over the step starting at that row.  ``ref``
+    ``t, state, ref, inputs, actuators, info[key], valid, position_error`` are per logged row;
+    ``inputs`` and ``actuators`` are what the plant received over the step starting at that row.
+    With ``SimConfig.series = "error"`` only ``t, valid, position_error`` have rows, with
+    ``"none"`` none has (the other fields are the same).  ``ref``
     holds ``(x_r, y_r, z_r, psi_r)``.  ``metrics`` holds the Table 4 integrals over the valid
     part of the run (accumulated at every control step, whatever ``log_every``).
     """
@@ -230,6 +240,8 @@ class Result:
     actuators: np.ndarray
     info: dict[str, np.ndarray]
     valid: np.ndarray
+    #: (..., rows) distance to the reference ``|p - p_r|`` at each logged row (valid or not)
+    position_error: np.ndarray
     final_state: np.ndarray
     status: np.ndarray
     end_time: np.ndarray
@@ -292,6 +304,8 @@ class Carry(NamedTuple):
     sense: Any = ()  # the sensors' state (birotor.sensors; () for ideal sensors)
     air: Any = ()  # the turbulence filters' state (birotor.wind; () without turbulence)
     unalloc: Any = ()  # ((4,) sum of dt * du^2, (4,) max |du|) of the unallocated wrench du
+    #: the logged, valid step of largest squared position error so far: (e^2, e_x, e_y, e_z)
+    emax: Any = ()
 
 
 class Pending(NamedTuple):
@@ -386,6 +400,10 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         incr = (u.u1 * u.u1, u.u2 * u.u2, e[0] * e[0], e[1] * e[1], e[2] * e[2])
         # only steps whose result is kept count, so the integrals cover [0, end_time] exactly
         acc = tuple(a + jnp.where(advance, dt * d, 0.0) for a, d in zip(c.acc, incr, strict=True))
+        # the largest error over the rows that are logged and valid (metrics.finish_metrics)
+        e2 = incr[2] + incr[3] + incr[4]
+        larger = ok_step & (k % cfg.log_every == 0) & (e2 > c.emax[0])
+        emax = tuple(jnp.where(larger, a, b) for a, b in zip((e2, *e), c.emax, strict=True))
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
         du = jnp.where(advance, p.unalloc, 0.0)
         unalloc = (c.unalloc[0] + dt * du * du, jnp.maximum(c.unalloc[1], jnp.abs(du)))
@@ -393,9 +411,11 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         if wind.turbulent:  # the Dryden filters, one control period on
             air = keep(wind_advance(dryden_of(wind, dt), c.air, key.wind, k), c.air)
         nxt = Carry(keep(ps_new, c.plant_state), keep(p.cstate, c.cstate), status, end_k, n_sat, acc,
-                    n_clip, fault_code, keep(p.sense, c.sense), air, unalloc)
+                    n_clip, fault_code, keep(p.sense, c.sense), air, unalloc, emax)
         # time, reference and validity are rebuilt after the loop from its inputs and end step
-        return nxt, layout.row(s, u, p.act, info)
+        if cfg.series == "full":
+            return nxt, layout.row(s, u, p.act, info)
+        return nxt, (jnp.stack(e) if cfg.series == "error" else None)
 
     return decide, settle
 
@@ -414,20 +434,29 @@ def _make_start(controller: AbstractController, reference: Any, sensors: SensorM
         z4 = jnp.zeros(jnp.shape(z) + (4,), z.dtype)
         return Carry(ps0, cs0, jnp.asarray(Status.OK, dtype=jnp.int32), i0, i0,
                      tuple(z for _ in METRIC_KEYS[:5]), jnp.zeros(jnp.shape(i0) + (4,), jnp.int32), i0,
-                     sense0, air0, (z4, z4))
+                     sense0, air0, (z4, z4), (jnp.full_like(z, -jnp.inf), z, z, z))
 
     return start
 
 
 def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig):
     """``finish(plant, carry, rows, refs) -> dict of arrays``: a run's outputs from its last carry,
-    its logged rows and the reference sampled at every step."""
+    its logged rows (``cfg.series``: the full rows, the position error vectors, or ``None``) and
+    the reference sampled at every step."""
     dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     layout = layout_for(controller)
 
-    def finish(plant: AbstractPlant, carry: Carry, rows: Array, refs: RefSample) -> dict[str, Any]:
+    def finish(plant: AbstractPlant, carry: Carry, rows: Array | None, refs: RefSample) -> dict[str, Any]:
         ks = jnp.arange(n_steps)
+        err_rows = jnp.zeros((0, 3))
+        if cfg.series != "full":  # the per-row outputs have no rows (but t and valid, for "error")
+            if rows is not None:
+                err_rows = rows
+            else:
+                ks = ks[:0]
+            refs = jax.tree_util.tree_map(lambda a: a[:0], refs)
+            rows = jnp.zeros((0, layout.n_columns), jnp.result_type(float))
         s_end = plant.observe(carry.plant_state)
         status, end_k = carry.status, carry.end_k
         ref_end = reference.sample(end_k * dt)
@@ -447,7 +476,8 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
             "unallocated_max": carry.unalloc[1],
             "final_error": final_err, "fault": carry.fault,
             "cstate_end": carry.cstate, "plant_end": carry.plant_state, "sense_end": carry.sense,
-            "air_end": carry.air,
+            "air_end": carry.air, "error_rows": err_rows,
+            "max_error2": carry.emax[0], "max_error_at": jnp.stack(carry.emax[1:]),
         }
 
     return finish
@@ -485,7 +515,7 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
         # the reference does not depend on the run: sampled once, outside the loop
         ks = jnp.arange(n_steps)
         refs = reference.sample(ks * dt)
-        if le == 1:
+        if le == 1 or cfg.series == "none":  # one scan: nothing logged, or every step
             carry, rows = jax.lax.scan(stepf, carry0, (ks, refs), unroll=cfg.unroll)
         else:
             blocks = jax.tree_util.tree_map(lambda a: a.reshape(n_rows, le), (ks, refs))
@@ -647,8 +677,12 @@ def _to_result(out: dict[str, Any], reasons: np.ndarray) -> Result:
     o.pop("sense_end")
     o.pop("air_end")
     o.pop("fault")
-    metrics = finish_metrics(acc, o["end_time"], o.pop("final_error"), o["state"], o["ref"],
-                             o["valid"])
+    metrics = finish_metrics(acc, o["end_time"], o.pop("final_error"), o.pop("max_error2"),
+                             o.pop("max_error_at"))
+    # the distance to the reference per row: from the full rows, or the loop's error vectors
+    e_rows = o.pop("error_rows")
+    if np.shape(o["state"])[-2] > 0:
+        e_rows = np.asarray(o["state"])[..., list(POSITION)] - np.asarray(o["ref"])[..., :3]
     T = np.asarray(o["end_time"], dtype=float)[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
         u_rms = np.where(T > 0, np.sqrt(np.asarray(o.pop("unallocated_sq")) / np.where(T > 0, T, 1.0)), 0.0)
@@ -656,7 +690,7 @@ def _to_result(out: dict[str, Any], reasons: np.ndarray) -> Result:
         t=np.asarray(o["t"]), state=np.asarray(o["state"]), ref=np.asarray(o["ref"]),
         inputs=np.asarray(o["inputs"]), actuators=np.asarray(o["actuators"]),
         info={k: np.asarray(v) for k, v in o["info"].items()},
-        valid=np.asarray(o["valid"]),
+        valid=np.asarray(o["valid"]), position_error=distance(e_rows),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),
         end_time=np.asarray(o["end_time"]), saturated_steps=np.asarray(o["saturated_steps"]),
         clipped_steps=np.asarray(o["clipped_steps"]), unallocated_rms=u_rms,
@@ -719,7 +753,7 @@ def check_resources(controller: AbstractController, cfg: SimConfig, n_runs: int 
     if not math.isclose(controller.dt, cfg.dt):
         raise ConfigError(f"{source}: controller dt ({controller.dt}) differs from simulation dt "
                           f"({cfg.dt})")
-    n_cols = layout_for(controller).n_columns
+    n_cols = {"full": layout_for(controller).n_columns, "error": 3, "none": 0}[cfg.series]
     size = n_runs * (cfg.n_steps // cfg.log_every) * n_cols * 8
     if size > MAX_LOG_BYTES:
         least = math.ceil(size / MAX_LOG_BYTES) * cfg.log_every

@@ -38,7 +38,7 @@ from birotor.config import ConfigError
 from birotor.conventions import ACTUATOR_NAMES, INPUT_NAMES
 from birotor.experiment import RunSpec, dump_json, resolve
 from birotor.files import atomic_path
-from birotor.metrics import METRIC_KEYS, POSITION
+from birotor.metrics import METRIC_KEYS
 from birotor.montecarlo.uncertainty import Uncertainty, uncertainty_from_mapping
 from birotor.sensors import key_data
 from birotor.sim import SimConfig, simulate_batch, stack_vehicles
@@ -89,6 +89,13 @@ class Study:
     @property
     def seed(self) -> int:
         return self.spec.seed
+
+    @property
+    def sim(self) -> SimConfig:
+        """The settings the runs fly with: the run's, logging only the position error (for the
+        kept series; nothing without them).  One compiled batch serves every chunk, and the
+        metrics do not depend on what is logged."""
+        return dataclasses.replace(self.spec.sim, series="error" if self.keep_series else "none")
 
     @property
     def n_chunks(self) -> int:
@@ -174,7 +181,7 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
         plant = plant.replace_params(acts + [actuator_model(spec.the_plant)] * (k - len(acts)))
     x0 = np.tile(np.asarray(spec.x0, dtype=float), (k, 1))
     keys = np.stack([key_data(study.seed, i) for i in runs] + [key_data(study.seed, 0)] * (k - len(runs)))
-    res = simulate_batch(spec.controller, spec.trajectory, spec.sim, plant, x0, sensors=spec.sensors,
+    res = simulate_batch(spec.controller, spec.trajectory, study.sim, plant, x0, sensors=spec.sensors,
                          keys=keys, wind=spec.wind)
     m = len(runs)
     statuses = res.statuses()
@@ -196,11 +203,9 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
     for key in METRIC_KEYS:
         rows[key] = nan(res.metrics[key])
     keep = [j for j, i in enumerate(runs) if i < study.keep_series and not invalid[j]]
-    t = np.asarray(res.t, dtype=float)[0]  # the same logged times in every run
+    t = spec.sim.dt * np.arange(0, spec.sim.n_steps, spec.sim.log_every)  # the logged times
     if keep:
-        pos = np.asarray(res.state)[keep][..., list(POSITION)]
-        err = np.linalg.norm(pos - np.asarray(res.ref)[keep][..., 0:3], axis=-1)
-        err = np.where(np.asarray(res.valid)[keep], err, np.nan)
+        err = np.where(np.asarray(res.valid)[keep], np.asarray(res.position_error)[keep], np.nan)
     else:
         err = np.zeros((0, t.shape[-1]))
     return {"rows": rows, "series_run": np.asarray([runs[j] for j in keep], dtype=np.int64),
