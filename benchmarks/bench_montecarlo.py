@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     cases = [c for c in ("off", "on") if c in args.cases.split(",")]
     for case in cases:
         sections = {"vehicle": {"gamma_x": 0.5, "gamma_y": 0.5, "gamma_z": 0.5},
-                    "sim": {"duration": args.duration, "trig": args.trig,
+                    "sim": {"duration": args.duration, "trig": args.trig, "unroll": 1,  # as a study
                             "log_every": math.gcd(100, round(args.duration * 1000))},
                     **(ON if case == "on" else {})}
         spec = resolve(sections)
