@@ -10,7 +10,7 @@ import pytest
 import birotor
 import birotor.trig
 from birotor.metrics import POSITION
-from birotor.sim import SimConfig, Status, _compiled, simulate, simulate_batch, stack_vehicles
+from birotor.sim import SimConfig, Status, _jitted, simulate, simulate_batch, stack_vehicles
 
 SHORT = SimConfig(duration=3.0)
 
@@ -53,7 +53,7 @@ def test_batch_equals_loop_exactly(cbfl, vehicle, rng):
 def test_same_config_is_bit_identical(cbfl):
     ref = birotor.make_reference("circle")
     a = simulate(cbfl, ref, SHORT)
-    _compiled.cache_clear()  # recompile from scratch
+    _jitted.cache_clear()  # recompile from scratch
     b = simulate(cbfl, ref, SHORT)
     np.testing.assert_array_equal(a.state, b.state)
     np.testing.assert_array_equal(a.actuators, b.actuators)
@@ -291,8 +291,7 @@ def test_fast_trig_batch_equals_single_runs_to_round_off(cbfl, rng):
         np.testing.assert_allclose(batch.state[i], one.state, rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("series", ["error", "none"])
-def test_runs_without_series_give_the_same_results(cbfl, rng, series):
+def test_runs_without_series_give_the_same_results(cbfl, rng):
     """``sim.series = "error"`` logs only the distance to the reference and ``"none"`` no rows;
     every other output is the same bit for bit: metrics (``max_position_error`` included, which
     the loop tracks at the logged steps), status, reason (a failed step is replayed instead of
@@ -303,26 +302,27 @@ def test_runs_without_series_give_the_same_results(cbfl, rng, series):
     x0[:3, POSITION] = rng.normal(scale=0.5, size=(3, 3))
     x0[3, 0], x0[3, 1] = 24.9, 5.0  # leaves the envelope between two logged rows
     a = simulate_batch(cbfl, ref, cfg, x0=x0)
-    b = simulate_batch(cbfl, ref, dataclasses.replace(cfg, series=series), x0=x0)
-    rows = 300 if series == "error" else 0
-    assert b.state.shape == (4, 0, 12) and b.inputs.shape == (4, 0, 4) and b.t.shape == (4, rows)
-    assert b.valid.shape == b.position_error.shape == (4, rows)
-    if rows:  # the loop's own error vectors: XLA may contract the state's last add differently
-        np.testing.assert_allclose(b.position_error, a.position_error, rtol=1e-14, atol=1e-14)
-        np.testing.assert_array_equal(b.valid, a.valid)
-    assert a.statuses() == b.statuses() and a.statuses()[3] is Status.DIVERGED
-    assert list(a.reasons) == list(b.reasons) and "position |x|" in b.reason(3)
-    for name in ("final_state", "end_time", "saturated_steps", "clipped_steps", "unallocated_max"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
-    for k in a.metrics:
-        np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
     # the distance per row, from the rows
     err = np.linalg.norm(a.state[..., list(POSITION)] - a.ref[..., :3], axis=-1)
     np.testing.assert_array_equal(a.position_error, err)
     # (the loop's own error vector: XLA may recompute the reference in each of its consumers)
     np.testing.assert_allclose(a.metrics["max_position_error"], np.where(a.valid, err, -np.inf).max(-1),
                                rtol=1e-14)
-    one = simulate(cbfl, ref, dataclasses.replace(cfg, series=series), x0=x0[3])
+    for series in ("error", "none"):
+        b = simulate_batch(cbfl, ref, dataclasses.replace(cfg, series=series), x0=x0)
+        rows = 300 if series == "error" else 0
+        assert b.state.shape == (4, 0, 12) and b.inputs.shape == (4, 0, 4) and b.t.shape == (4, rows)
+        assert b.valid.shape == b.position_error.shape == (4, rows)
+        if rows:  # the loop's own error vectors: XLA may contract the state's last add differently
+            np.testing.assert_allclose(b.position_error, a.position_error, rtol=1e-14, atol=1e-14)
+            np.testing.assert_array_equal(b.valid, a.valid)
+        assert a.statuses() == b.statuses() and a.statuses()[3] is Status.DIVERGED
+        assert list(a.reasons) == list(b.reasons) and "position |x|" in b.reason(3)
+        for name in ("final_state", "end_time", "saturated_steps", "clipped_steps", "unallocated_max"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        for k in a.metrics:
+            np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=f"{series}: {k}")
+    one = simulate(cbfl, ref, dataclasses.replace(cfg, series="none"), x0=x0[3])
     assert one.state.shape == (0, 12) and one.reason() == b.reason(3)
     assert float(one.metrics["max_position_error"]) == b.metrics["max_position_error"][3]
 

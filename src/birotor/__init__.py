@@ -6,7 +6,7 @@ Public API (everything else is internal):
 from importlib.metadata import PackageNotFoundError, version
 
 from birotor.config import ConfigError
-from birotor.controllers import CONTROLLERS, AbstractController, make_controller, register
+from birotor.controllers import CONTROLLERS, AbstractController, make_controller, register, stack_controllers
 from birotor.conventions import Actuators, Inputs, State, StateIndex
 from birotor.plants import PLANTS, AbstractPlant, make_plant, register_plant
 from birotor.references import (
@@ -19,7 +19,7 @@ from birotor.references import (
     make_reference,
     waypoints_from_arrays,
 )
-from birotor.sim import Result, SimConfig, Status, simulate, simulate_batch, stack_vehicles
+from birotor.sim import Result, SimConfig, Status, make_flight, simulate, simulate_batch, stack_vehicles
 from birotor.vehicle import Vehicle, load_vehicle, paper_vehicle
 
 try:
@@ -32,6 +32,6 @@ __all__ = [
     "Hover", "Inputs", "Paraboloid", "Result", "SimConfig", "State", "StateIndex", "Status",
     "Vehicle", "Waypoints", "load_vehicle", "load_waypoints", "make_controller",
     "make_plant", "make_reference", "paper_vehicle", "PLANTS", "register", "register_plant",
-    "simulate", "simulate_batch",
+    "make_flight", "simulate", "simulate_batch", "stack_controllers",
     "stack_vehicles", "waypoints_from_arrays", "__version__",
 ]

@@ -43,7 +43,7 @@ from jax import Array
 from birotor import noise, trig, xla_ffi
 from birotor.allocation import ALLOCATIONS, actuators_from_inputs, allocate, saturate_each
 from birotor.config import ConfigError, Validated, param, shorten
-from birotor.controllers.base import AbstractController
+from birotor.controllers.base import AbstractController, controller_batch_size
 from birotor.conventions import (
     N_STATES,
     STATE_NAMES,
@@ -483,35 +483,49 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
     return finish
 
 
-def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
-              sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL, limited: bool = True):
-    """Build the single-run function ``run(plant, x0, key) -> dict of arrays`` (pure, jittable;
-    ``key`` is the run's raw key, 2 uint32: its streams drive the sensor noise and the
-    turbulence)."""
+def make_flight(reference: Any, cfg: SimConfig, sensors: SensorModel = IDEAL_SENSORS,
+                wind: WindModel = STILL, limited: bool = True):
+    """The pure closed-loop flight ``flight(controller, plant, x0, key) -> dict of arrays``.
+
+    ``controller`` is a pytree (its gains are leaves, :class:`~birotor.controllers.base.
+    AbstractController`), so one jitted ``flight`` flies any gain set of the same structure
+    without compiling again, ``jax.vmap`` flies a batch of gain sets, and ``jax.grad`` of an
+    output (``out["acc"]``: the Table 4 integrals ``int u1^2, int u2^2, int ex^2, int ey^2,
+    int ez^2``) differentiates the whole flight with respect to the gains.  ``plant`` is an
+    :class:`~birotor.plants.AbstractPlant`, ``x0`` a :class:`~birotor.conventions.State`,
+    ``key`` the run's raw key (2 uint32: its streams drive the sensor noise and the turbulence);
+    ``limited``: whether the vehicle has actuator limits (:func:`has_limits`).  Run it under
+    :data:`float64`.  :func:`simulate` and :func:`simulate_batch` fly this function.
+
+    For gradients, jit the gradient and fly ``cfg.unroll = 1``: XLA compiles the reverse pass
+    of a loop body unrolled four times slowly and in many GB (a 0.5 s CBFL flight: 30 s and
+    1.2 GB with ``unroll = 1``; more than 12 GB with the default 4, not jitted).
+    """
     dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     n_rows = n_steps // le
-    decide, settle = _make_step(controller, cfg, sensors, wind, limited)
-    start = _make_start(controller, reference, sensors, wind, dt)
-    finish = _make_finish(controller, reference, cfg)
 
-    def step(plant: AbstractPlant, key: Streams, carry: Carry, xs: tuple[Array, RefSample]
-             ) -> tuple[Carry, Array]:
-        k, ref = xs
-        p = decide(plant, carry, k, ref, key)
-        ext = external(wind, dryden_of(wind, dt), plant, carry.air, k * dt)
-        ps_new = plant.step_active(carry.plant_state, p.act, k * dt, cfg.dt, cfg.substeps,
-                                   carry.status <= Status.SATURATED, ext)
-        return settle(plant, carry, k, ref, p, ps_new, key)
-
-    def run(plant: AbstractPlant, x0: State, key: Array) -> dict[str, Any]:
+    def flight(controller: AbstractController, plant: AbstractPlant, x0: State, key: Array) -> dict[str, Any]:
         with trig.using(cfg.trig):  # read while JAX traces the loop
-            return _run(plant, x0, key)
+            return _flight(controller, plant, x0, key)
 
-    def _run(plant: AbstractPlant, x0: State, key: Array) -> dict[str, Any]:
+    def _flight(controller: AbstractController, plant: AbstractPlant, x0: State, key: Array
+                ) -> dict[str, Any]:
+        decide, settle = _make_step(controller, cfg, sensors, wind, limited)
+        start = _make_start(controller, reference, sensors, wind, dt)
+        finish = _make_finish(controller, reference, cfg)
+
+        def step(key: Streams, carry: Carry, xs: tuple[Array, RefSample]) -> tuple[Carry, Array]:
+            k, ref = xs
+            p = decide(plant, carry, k, ref, key)
+            ext = external(wind, dryden_of(wind, dt), plant, carry.air, k * dt)
+            ps_new = plant.step_active(carry.plant_state, p.act, k * dt, cfg.dt, cfg.substeps,
+                                       carry.status <= Status.SATURATED, ext)
+            return settle(plant, carry, k, ref, p, ps_new, key)
+
         key = jax.random.wrap_key_data(key)
         carry0 = start(plant, x0, key)
-        stepf = functools.partial(step, plant, streams(key))
+        stepf = functools.partial(step, streams(key))
         # the reference does not depend on the run: sampled once, outside the loop
         ks = jnp.arange(n_steps)
         refs = reference.sample(ks * dt)
@@ -528,7 +542,13 @@ def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
             carry, rows = jax.lax.scan(block, carry0, blocks)
         return finish(plant, carry, rows, refs)
 
-    return run
+    return flight
+
+
+def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
+              sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL, limited: bool = True):
+    """``run(plant, x0, key)``: :func:`make_flight` with this controller."""
+    return functools.partial(make_flight(reference, cfg, sensors, wind, limited), controller)
 
 
 #: Batches are padded to a multiple of this many runs (see :func:`_run_batch`).
@@ -536,13 +556,33 @@ BATCH_MULTIPLE = 8
 
 
 @functools.lru_cache(maxsize=32)
+def _jitted(reference: Any, cfg: SimConfig, batched: bool, sensors: SensorModel = IDEAL_SENSORS,
+            wind: WindModel = STILL, limited: bool = True,
+            static_controller: AbstractController | None = None):
+    """The jitted flight, ``vmap``-ed when ``batched``; ``jit`` traces it again for each kind of
+    plant and each controller structure, never for new gains.
+
+    With ``static_controller`` its gains are compile-time constants and the function is
+    ``(plant, x0, key)``; without, it is ``(controller, plant, x0, key)`` and a batched flight
+    takes a stacked controller (one gain set per run).  One controller flies with constant
+    gains: XLA contracts products of run-time gains into FMAs differently in a batch's vector
+    code and a single run's scalar code, so only constant gains keep a batch equal to a loop
+    of single runs bit for bit (docs/controllers.md, "Gains as data").
+    """
+    flight = make_flight(reference, cfg, sensors, wind, limited)
+    if static_controller is not None:
+        run = functools.partial(flight, static_controller)
+        return jax.jit(jax.vmap(run) if batched else run)
+    return jax.jit(jax.vmap(flight) if batched else flight)
+
+
 def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, batched: bool,
               sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL, limited: bool = True):
-    """The jitted run (``vmap``-ed when ``batched``) for one (controller, reference, settings,
-    sensors, wind, whether any vehicle has limits); ``jit`` traces it again for each kind of
-    plant."""
-    run = _make_run(controller, reference, cfg, sensors, wind, limited)
-    return jax.jit(jax.vmap(run) if batched else run)
+    """The jitted run ``(plant, x0, key)`` of this controller: its gains as constants, or as data
+    for a stacked batch of gain sets (:func:`_jitted`)."""
+    if controller_batch_size(controller) is None:
+        return _jitted(reference, cfg, batched, sensors, wind, limited, controller)
+    return functools.partial(_jitted(reference, cfg, batched, sensors, wind, limited), controller)
 
 
 def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
@@ -563,14 +603,16 @@ def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
         xs = jax.tree_util.tree_map(rep, xs)
         plant = jax.tree_util.tree_map(rep, plant)
         keys = rep(keys)
+        if controller_batch_size(controller) is not None:  # a batch of gain sets
+            controller = jax.tree_util.tree_map(rep, controller)
     limited = has_limits(plant.vehicle)
     out = xla_ffi.call(_compiled(controller, reference, cfg, True, sensors, wind, limited), plant, xs, keys)
     return jax.tree_util.tree_map(lambda a: a[:n], out) if pad else out
 
 
-def _replay(controller: AbstractController, reference: Any, cfg: SimConfig, sensors: SensorModel,
-            wind: WindModel, plant: AbstractPlant, ps: Any, cs: Any, sense: Any, air: Any, key: Array,
-            k: Array, limited: bool = True) -> tuple[State, dict[str, Array]]:
+def _replay(reference: Any, cfg: SimConfig, sensors: SensorModel, wind: WindModel, limited: bool,
+            controller: AbstractController, plant: AbstractPlant, ps: Any, cs: Any, sense: Any, air: Any,
+            key: Array, k: Array) -> tuple[State, dict[str, Array]]:
     """The step that ended a run, again from its last valid state: ``(next state, info)``."""
     with trig.using(cfg.trig):
         return _replay_traced(controller, reference, cfg, sensors, wind, plant, ps, cs, sense, air, key,
@@ -590,10 +632,14 @@ def _replay_traced(controller: AbstractController, reference: Any, cfg: SimConfi
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_replay(controller: AbstractController, reference: Any, cfg: SimConfig,
-                     sensors: SensorModel, wind: WindModel, limited: bool = True):
-    return jax.jit(jax.vmap(functools.partial(_replay, controller, reference, cfg, sensors, wind,
-                                              limited=limited)))
+def _compiled_replay(reference: Any, cfg: SimConfig, sensors: SensorModel, wind: WindModel,
+                     limited: bool = True, static_controller: AbstractController | None = None):
+    """The jitted, batched :func:`_replay`: ``(controller, ...)`` for stacked gain sets, or with
+    one controller's gains as constants (as :func:`_jitted`)."""
+    replay = functools.partial(_replay, reference, cfg, sensors, wind, limited)
+    if static_controller is not None:
+        return jax.jit(jax.vmap(functools.partial(replay, static_controller)))
+    return jax.jit(jax.vmap(replay))
 
 
 def _plant_step(cfg: SimConfig, wind: WindModel, plant: AbstractPlant, ps: Any, act: Actuators,
@@ -640,7 +686,13 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
             info.setdefault(kk, np.full(failed.size, np.nan))[logged] = np.asarray(v)[sel, rows]
     if (~logged).any():
         sel = failed[~logged]
-        nxt, inf = _compiled_replay(controller, reference, cfg, sensors, wind, has_limits(plant.vehicle))(
+        limited = has_limits(plant.vehicle)
+        if controller_batch_size(controller) is None:
+            replay = _compiled_replay(reference, cfg, sensors, wind, limited, controller)
+        else:
+            replay = functools.partial(_compiled_replay(reference, cfg, sensors, wind, limited),
+                                       take(controller, sel))
+        nxt, inf = replay(
             take(pl_all, sel), take(out["plant_end"], sel), take(out["cstate_end"], sel),
             take(out["sense_end"], sel), take(out["air_end"], sel), jnp.asarray(keys[sel]),
             jnp.asarray(k_end[~logged]))
@@ -811,6 +863,9 @@ def simulate(
         raise ConfigError(f"simulate needs one initial state of 12 entries, got shape {xs.shape} "
                           "(use simulate_batch for several)")
     _check_run(controller, reference, cfg, xs)
+    if controller_batch_size(controller) is not None:
+        raise ConfigError("simulate flies one controller; a stacked batch of gain sets "
+                          "(stack_controllers) goes to simulate_batch")
     plant = as_plant(plant, controller.vehicle)
     if not plant.vehicle.is_single:
         raise ConfigError(f"plant must be one Vehicle of numbers (a stacked batch of vehicles goes "
@@ -838,7 +893,10 @@ def simulate_batch(
     :func:`stack_vehicles`) or a plant of such a vehicle (``make_plant("rigid", stacked)``),
     or ``None`` for the controller's vehicle in every run.  ``sensors`` as for :func:`simulate`;
     ``keys`` the runs' raw keys ``(n, 2)`` uint32 (:func:`birotor.sensors.key_data`; default
-    run ``i`` gets ``key_data(0, i)``).
+    run ``i`` gets ``key_data(0, i)``).  ``controller`` is one controller for every run, or a
+    batch of ``n`` gain sets (:func:`~birotor.controllers.stack_controllers`): run ``i`` then
+    flies gain set ``i``, and the batch equals a loop of single runs bit for bit.  A new gain
+    set of the same structure reuses the compiled batch.
 
     Returns
     -------
@@ -864,6 +922,10 @@ def simulate_batch(
     if n is not None and n != nb:
         raise ConfigError(f"simulate_batch: n={n} but x0 holds {nb} initial states")
     _check_run(controller, reference, cfg, xs, nb)
+    n_ctrl = controller_batch_size(controller)
+    if n_ctrl is not None and n_ctrl != nb:
+        raise ConfigError(f"simulate_batch: the controller holds {n_ctrl} gain sets "
+                          f"(stack_controllers) but x0 holds {nb} initial states")
     if plants is None:
         plants = stack_vehicles([controller.vehicle] * nb)
     if not isinstance(plants, (Vehicle, AbstractPlant)):

@@ -8,9 +8,12 @@ from birotor.controllers.base import (
     CONTROLLERS,
     INFO_KEYS,
     AbstractController,
+    controller_batch_size,
     gains_to_dict,
     make_controller,
     register,
+    register_gains,
+    stack_controllers,
 )
 from birotor.controllers.bs import Backstepping, BSGains
 from birotor.controllers.cascade import CascadeController
@@ -20,5 +23,5 @@ from birotor.controllers.fl import FeedbackLinearization, FLGains
 __all__ = [
     "BSGains", "Backstepping", "CBFL", "CBFLGains", "CONTROLLERS", "CascadeController",
     "FLGains", "FeedbackLinearization", "INFO_KEYS", "AbstractController", "gains_to_dict",
-    "make_controller", "register",
+    "controller_batch_size", "make_controller", "register", "register_gains", "stack_controllers",
 ]

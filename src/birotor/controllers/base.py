@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
+import jax
 from jax import Array
 
-from birotor.config import Bound, ConfigError, build, check_float, shorten, suggest
+from birotor.config import Bound, ConfigError, build, check_float, shorten, source_of, suggest
 from birotor.conventions import Inputs, State
 from birotor.references import RefSample
 from birotor.vehicle import Vehicle
@@ -45,7 +47,21 @@ def logged_info_keys(controller: AbstractController) -> tuple[str, ...]:
 
 
 class AbstractController(abc.ABC):
-    """Base class of all controllers (abstract-or-final: subclasses are final)."""
+    """Base class of all controllers (abstract-or-final: subclasses are final).
+
+    **A controller is a pytree** (every subclass is registered): its leaves are its gains, when
+    its gains class is registered as a pytree (:func:`register_gains`), and what it derives from
+    them (:meth:`_derived`); its vehicle, period, options and structure (:meth:`_static`) are
+    static.  So a new gain set of the same structure reuses a compiled flight, a batch of gain
+    sets (:func:`stack_controllers`) flies as a batch of plants does, and ``jax.grad`` of a
+    flight's metric with respect to the controller gives the gradient with respect to its
+    gains.  A gains class that is not a pytree stays static (each gain set compiles anew).
+    """
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        jax.tree_util.register_pytree_node(cls, _flatten_controller,
+                                           functools.partial(_unflatten_controller, cls))
 
     name: ClassVar[str]
     gains_class: ClassVar[type]
@@ -70,6 +86,31 @@ class AbstractController(abc.ABC):
 
     def check(self, vehicle: Vehicle) -> None:  # noqa: B027 - optional hook
         """Reject a vehicle the controller cannot handle (raise :class:`ConfigError`)."""
+
+    # -- the pytree: what is derived from the gains (leaves) and the structure (static) --------
+    def _derived(self) -> Any:
+        """Arrays computed from the gains at construction (pytree leaves beside the gains)."""
+        return ()
+
+    def _static(self) -> Any:
+        """The structure fixed at construction (hashable; part of the compiled flight's key)."""
+        return ()
+
+    def _restore(self, static: Any, derived: Any) -> None:  # noqa: B027 - optional hook
+        """Set what :meth:`_static` and :meth:`_derived` returned on a rebuilt controller."""
+
+    def replace_gains(self, **gains: Any) -> AbstractController:
+        """This controller with some gains (or options) replaced, checked as any gains and with
+        what is derived from them recomputed: ``ctrl.replace_gains(kp=(3.0, 3.0, 2.0))``."""
+        name = getattr(self, "name", type(self).__name__)
+        fields = [f.name for f in dataclasses.fields(self.gains)]
+        for key in gains:
+            if key not in fields:
+                raise ConfigError(f"{name}: unknown gain {shorten(key)}{suggest(key, fields)}; "
+                                  f"the gains of {name} are {', '.join(fields)}")
+        with source_of(f"{name} gains"):
+            new = dataclasses.replace(self.gains, **gains)
+        return type(self)(self.vehicle, new, self.dt)
 
     def singular_reason(self, info: Mapping[str, Any]) -> str:
         """One line explaining why the step whose logged ``info`` this is was singular.
@@ -134,6 +175,78 @@ def make_controller(
     cls = CONTROLLERS[name]
     gains = build(cls.gains_class, {} if params is None else params, source)
     return cls(vehicle, gains, dt, source)
+
+
+def _flatten_controller(c: AbstractController) -> tuple[tuple, tuple]:
+    dynamic = getattr(type(c.gains), "_birotor_pytree", False)
+    return ((c.gains if dynamic else None, c._derived()),
+            (c.vehicle, c.dt, None if dynamic else c.gains, c._static()))
+
+
+def _unflatten_controller(cls: type, aux: tuple, children: tuple) -> AbstractController:
+    obj = object.__new__(cls)
+    obj.vehicle, obj.dt, static_gains, static = aux
+    gains, derived = children
+    obj.gains = gains if static_gains is None else static_gains
+    obj._restore(static, derived)
+    return obj
+
+
+def register_gains(cls: type) -> type:
+    """Register a frozen gains dataclass as a pytree: the fields declared with ``gain=True``
+    (:func:`birotor.controllers.cascade.gain_param`) are its leaves, the others (options) static.
+    A rebuilt gains object (leaves that are arrays or tracers) is not checked again."""
+    fields = dataclasses.fields(cls)
+    leaves = tuple(f.name for f in fields if f.metadata.get("gain"))
+    static = tuple(f.name for f in fields if not f.metadata.get("gain"))
+
+    def flatten(g: Any) -> tuple[tuple, tuple]:
+        return tuple(getattr(g, n) for n in leaves), tuple(getattr(g, n) for n in static)
+
+    def unflatten(aux: tuple, children: tuple) -> Any:
+        obj = object.__new__(cls)
+        for n, v in (*zip(leaves, children, strict=True), *zip(static, aux, strict=True)):
+            object.__setattr__(obj, n, v)
+        return obj
+
+    jax.tree_util.register_pytree_node(cls, flatten, unflatten)
+    cls._birotor_pytree = True
+    return cls
+
+
+def stack_controllers(controllers: list[AbstractController]) -> AbstractController:
+    """One controller whose gains are arrays of shape ``(n,)``: a batch of gain sets for
+    :func:`birotor.sim.simulate_batch` (run ``i`` flies ``controllers[i]``).  They must share
+    their class, vehicle, period, options and structure (which loops integrate)."""
+    if not controllers or not all(isinstance(c, AbstractController) for c in controllers):
+        raise ConfigError(f"stack_controllers needs a non-empty list of controllers, got "
+                          f"{shorten(controllers)}")
+    leaves0, tree = jax.tree_util.tree_flatten(controllers[0])
+    for i, c in enumerate(controllers[1:], 1):
+        if jax.tree_util.tree_structure(c) != tree:
+            raise ConfigError(f"stack_controllers: controller {i} differs from controller 0 in "
+                              "more than its gains (class, vehicle, dt, options, or which loops "
+                              "integrate: ki = 0 or not)")
+    import numpy as np
+
+    cols = zip(*(jax.tree_util.tree_leaves(c) for c in controllers), strict=True)
+    return jax.tree_util.tree_unflatten(tree, [np.stack([np.asarray(v, dtype=float) for v in col])
+                                               for col in cols])
+
+
+def controller_batch_size(controller: AbstractController) -> int | None:
+    """The number of gain sets of a stacked controller (:func:`stack_controllers`), or ``None``
+    for one controller."""
+    import numpy as np
+
+    sizes = {np.shape(leaf)[0] if np.ndim(leaf) else None
+             for leaf in jax.tree_util.tree_leaves(controller.gains)}
+    if sizes <= {None}:
+        return None
+    if len(sizes) != 1:
+        raise ConfigError(f"a stacked controller's gains must all have one leading size, got "
+                          f"{sorted(map(str, sizes))}")
+    return sizes.pop()
 
 
 def gains_to_dict(gains: Any) -> dict[str, Any]:

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 
-from birotor.controllers.base import register
+from birotor.controllers.base import register, register_gains
 from birotor.controllers.cascade import BS_WHY, CascadeController, Law, LoopOptions, bs_laws, gain_param
 
 H, K, Q = 3.0, 2.0, 0.5
 
 
+@register_gains
 @dataclasses.dataclass(frozen=True)
 class BSGains(LoopOptions):
     """``c = (c1, ..., c12)``: pairs for ``x, y, z, phi, theta, psi`` (eq. 67, 72, 74)."""

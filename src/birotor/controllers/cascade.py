@@ -83,8 +83,10 @@ FILTER_STABLE_WDT = 2.0 * (math.sqrt(2.0) - 1.0)
 
 
 def gain_param(default: Any, *, gt: float | None = None, ge: float | None = None, why: str) -> Any:
-    """A gain field: its lower bound (``gt`` or ``ge``) and the common cap :data:`GAIN_MAX`."""
-    return param(default, gt=gt, ge=ge, le=GAIN_MAX, why=f"{why}; {GAIN_MAX_WHY}")
+    """A gain field: its lower bound (``gt`` or ``ge``) and the common cap :data:`GAIN_MAX`.
+    Gain fields are the leaves of the gains pytree (:func:`~birotor.controllers.base.register_gains`)."""
+    f = param(default, gt=gt, ge=ge, le=GAIN_MAX, why=f"{why}; {GAIN_MAX_WHY}")
+    return dataclasses.field(default=f.default, metadata={**f.metadata, "gain": True})
 
 
 #: Reason of the bound on backstepping gains (section 4.4).
@@ -128,13 +130,20 @@ class Law(NamedTuple):
     """The law on one double-integrator loop: ``kind`` is ``"fl"`` or ``"bs"``.
 
     For ``"fl"``: ``(a, b, ki) = (kP, kD, kI)`` of eq. (57).  For ``"bs"``: ``(a, b) =
-    (c_{2i-1}, c_{2i})`` of eq. (67); ``ki`` is unused.
+    (c_{2i-1}, c_{2i})`` of eq. (67); ``ki`` is unused.  ``integral`` says whether the loop
+    integrates its error (structure, fixed when the controller is built); ``None``: ``ki != 0``
+    (concrete gains).
     """
 
     kind: str
-    a: float
-    b: float
-    ki: float = 0.0
+    a: Any
+    b: Any
+    ki: Any = 0.0
+    integral: bool | None = None
+
+    @property
+    def has_integral(self) -> bool:
+        return bool(float(self.ki) != 0.0) if self.integral is None else self.integral
 
 
 def fl_laws(kp: tuple[float, ...], kd: tuple[float, ...], ki: tuple[float, ...]) -> tuple[Law, ...]:
@@ -178,9 +187,9 @@ def apply_law(
         b = backstep(x, x_dot, r, r_dot, r_ddot, law.a, law.b)
         return b.acc, b.V
     e, ed = r - x, r_dot - x_dot
-    acc = fl_acceleration(e, ed, e_int, r_ddot, law.a, law.b, law.ki)
-    z = (e_int, e, ed) if law.ki else (e, ed)
-    V = sum(float(P[i, j]) * z[i] * z[j] for i in range(len(z)) for j in range(len(z)))
+    acc = fl_acceleration(e, ed, e_int, r_ddot, law.a, law.b, law.ki, law.has_integral)
+    z = (e_int, e, ed) if law.has_integral else (e, ed)
+    V = sum(P[i, j] * z[i] * z[j] for i in range(len(z)) for j in range(len(z)))
     return acc, V
 
 
@@ -255,8 +264,26 @@ class CascadeController(AbstractController):
                 f"{self.name}: 'filter_bandwidth' = {g.filter_bandwidth!r} rad/s with dt = "
                 f"{self.dt!r} s makes the command filter unstable: filter_bandwidth x dt must be "
                 f"below {FILTER_STABLE_WDT:.4f}")
+        self._integral = (tuple(w.has_integral for w in self.outer_laws),
+                          tuple(w.has_integral for w in self.inner_laws))
         self._P_outer = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.outer_laws)
         self._P_inner = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.inner_laws)
+
+    # the pytree (AbstractController): the Lyapunov matrices are leaves, the integral structure static
+    def _derived(self) -> Any:
+        return (self._P_outer, self._P_inner)
+
+    def _static(self) -> Any:
+        return self._integral
+
+    def _restore(self, static: Any, derived: Any) -> None:
+        self._integral = static
+        self._P_outer, self._P_inner = derived
+
+    def laws(self, which: int) -> tuple[Law, Law, Law]:
+        """The outer (``which = 0``) or inner (1) laws, with the structure fixed at construction."""
+        laws = self.outer_laws if which == 0 else self.inner_laws
+        return tuple(w._replace(integral=f) for w, f in zip(laws, self._integral[which], strict=True))
 
     def singular_reason(self, info: Mapping[str, Any]) -> str:
         """``u_z <= 0``: eq. (51)-(55) need an upward vertical force to compute the commands."""
@@ -287,7 +314,7 @@ class CascadeController(AbstractController):
         pos, vel = (s.x, s.y, s.z), (s.x_dot, s.y_dot, s.z_dot)
         gam = (v.gamma_x, v.gamma_y, v.gamma_z)
         F, V = [], []
-        for i, law in enumerate(self.outer_laws):
+        for i, law in enumerate(self.laws(0)):
             a, Vi = apply_law(law, self._P_outer[i], pos[i], vel[i], ref.p[i], ref.v[i], ref.a[i],
                               cs.e_int[i])
             F.append(v.m * a + gam[i] * vel[i])
@@ -304,7 +331,7 @@ class CascadeController(AbstractController):
         ``cmd_d``, ``cmd_dd``; ``e_int`` is the error integral (used by FL laws with ``ki``).
         """
         angle, rate = ((s.phi, s.phi_dot), (s.theta, s.theta_dot), (s.psi, s.psi_dot))[axis]
-        return apply_law(self.inner_laws[axis], self._P_inner[axis], angle, rate, cmd, cmd_d,
+        return apply_law(self.laws(1)[axis], self._P_inner[axis], angle, rate, cmd, cmd_d,
                          cmd_dd, e_int)
 
     def pitch_input(self, u2: Array, acc_theta: Array, dr: Drift, co: Coefficients) -> Array:
@@ -385,11 +412,11 @@ class CascadeController(AbstractController):
         # controller-state updates
         # error integrals of eq. (57), advanced only on loops with integral action
         pos, cmds = (s.x, s.y, s.z), (ac.phi, ac.theta, ref.psi)
-        e_int = tuple(cs.e_int[i] + dt * (ref.p[i] - pos[i]) if law.ki else cs.e_int[i]
-                      for i, law in enumerate(self.outer_laws))
-        e_int_att = tuple(cs.e_int_att[i] + dt * (cmds[i] - a) if law.ki else cs.e_int_att[i]
+        e_int = tuple(cs.e_int[i] + dt * (ref.p[i] - pos[i]) if law.has_integral else cs.e_int[i]
+                      for i, law in enumerate(self.laws(0)))
+        e_int_att = tuple(cs.e_int_att[i] + dt * (cmds[i] - a) if law.has_integral else cs.e_int_att[i]
                           for i, (a, law) in enumerate(zip((s.phi, s.theta, s.psi),
-                                                           self.inner_laws, strict=True)))
+                                                           self.laws(1), strict=True)))
         if g.cmd_derivatives == "filter":
             f = cs.filt
             fp, fpd = filter_update(f.phi, f.phi_d, ac.phi, g.filter_bandwidth, dt)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from birotor.controllers.base import register
+from birotor.controllers.base import register, register_gains
 from birotor.controllers.cascade import (
     BS_WHY,
     KI_WHY,
@@ -26,6 +26,7 @@ from birotor.controllers.laws import GAIN_MAX, check_hurwitz
 F3 = tuple[float, float, float]
 
 
+@register_gains
 @dataclasses.dataclass(frozen=True)
 class CBFLGains(LoopOptions):
     """Gains of Table 3 (defaults).

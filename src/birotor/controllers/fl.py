@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from birotor.controllers.base import register
+from birotor.controllers.base import register, register_gains
 from birotor.controllers.cascade import (
     KI_WHY,
     PD_WHY,
@@ -31,6 +31,7 @@ from birotor.controllers.laws import GAIN_MAX, check_hurwitz
 F3 = tuple[float, float, float]
 
 
+@register_gains
 @dataclasses.dataclass(frozen=True)
 class FLGains(LoopOptions):
     """PD(+I) gains of eq. (57) for position (``kp, kd, ki``) and attitude (``*_att``)."""

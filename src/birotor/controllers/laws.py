@@ -29,15 +29,19 @@ GAIN_MAX_WHY = "the cap 1e6 keeps gain x error products finite; useful gains are
 
 
 def fl_acceleration(
-    e: Array, e_dot: Array, e_int: Array, a_ref: Array, kp: float, kd: float, ki: float
+    e: Array, e_dot: Array, e_int: Array, a_ref: Array, kp: float, kd: float, ki: float,
+    integral: bool | None = None,
 ) -> Array:
     """Desired acceleration of eq. (57): ``a_r + kD e' + kP e + kI int(e)``, ``e = x_r - x``.
 
     Substituted into the double integrator it gives eq. (59), whose characteristic polynomial
-    is eq. (61): ``s^3 + kD s^2 + kP s + kI``.
+    is eq. (61): ``s^3 + kD s^2 + kP s + kI``.  ``integral``: whether the loop integrates
+    (default: ``ki != 0``, for concrete gains); without it no integral term is traced.
     """
     acc = a_ref + kd * e_dot + kp * e
-    return acc + ki * e_int if ki else acc  # no integral term traced when kI = 0
+    if integral is None:
+        integral = bool(ki)
+    return acc + ki * e_int if integral else acc
 
 
 class Backstep(NamedTuple):
