@@ -54,6 +54,22 @@ def test_simulate_writes_outputs(tmp_path, capsys):
     assert "simulate_s" in run["timing"]
 
 
+@pytest.mark.parametrize("series", ["error", "none"])
+def test_simulate_without_full_rows_writes_no_time_series(tmp_path, capsys, series):
+    """``sim.series`` other than "full": the metrics and run.json are written (the same
+    metrics), timeseries.csv is not (and one of an earlier run in the folder is removed)."""
+    out = tmp_path / "run"
+    args = ["simulate", "--duration", "1", "--log-every", "5", "--out", str(out)]
+    assert _run(args, capsys)[0] == 0
+    full = json.loads((out / "metrics.json").read_text())
+    code, stdout, _ = _run([*args, "--set", f"sim.series={series}"], capsys)
+    assert code == 0 and "(completed)" in stdout
+    assert not (out / "timeseries.csv").exists()
+    assert json.loads((out / "metrics.json").read_text()) == full
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["sim"]["series"] == series and run["timeseries"].startswith("none: sim.series")
+
+
 def test_csv_round_trips_exactly(tmp_path, capsys, vehicle):
     out = tmp_path / "run"
     assert _run(["simulate", "--trajectory", "circle", "--duration", "1", "--out", str(out)],

@@ -297,7 +297,8 @@ def write_outputs(
     out: str | Path, spec: RunSpec, res: Result, timing: dict[str, float],
     argv: list[str] | None = None,
 ) -> Path:
-    """Write ``timeseries.csv``, ``metrics.json`` and ``run.json`` into ``out``."""
+    """Write ``timeseries.csv`` (when ``sim.series = "full"``), ``metrics.json`` and ``run.json``
+    into ``out``."""
     d = prepare_out(out)
     try:
         return _write(d, spec, res, timing, argv)
@@ -308,18 +309,23 @@ def write_outputs(
 def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
            argv: list[str] | None) -> Path:
     t0 = time.perf_counter()
-    table = timeseries_table(spec, res)
-    # each file atomically (a temporary name, then a rename); '%.17g' round-trips every float64
-    with atomic_path(d / "timeseries.csv") as tmp:
-        np.savetxt(tmp, table, fmt="%.17g", delimiter=",",
-                   header=",".join(timeseries_columns(spec)), comments="")
+    if spec.sim.series == "full":
+        table = timeseries_table(spec, res)
+        # each file atomically (a temporary name, then a rename); '%.17g' round-trips every float64
+        with atomic_path(d / "timeseries.csv") as tmp:
+            np.savetxt(tmp, table, fmt="%.17g", delimiter=",",
+                       header=",".join(timeseries_columns(spec)), comments="")
+        series = "timeseries.csv"
+    else:  # no full rows were logged: no time series (and none of an earlier run in the folder)
+        (d / "timeseries.csv").unlink(missing_ok=True)
+        series = f"none: sim.series = {spec.sim.series!r} logs no full rows"
     status = status_dict(res)
     metrics = {k: float(v) for k, v in res.metrics.items()}
     atomic_write_text(d / "metrics.json", dump_json({**metrics, **status}))
     timing = {**timing, "write_s": time.perf_counter() - t0}
     run_info = {
         "config": spec.to_dict(), "seed": spec.seed, "versions": versions(), **status,
-        "timing": timing, "argv": argv if argv is not None else sys.argv,
+        "timing": timing, "argv": argv if argv is not None else sys.argv, "timeseries": series,
     }
     (d / "waypoints.csv").unlink(missing_ok=True)  # of an earlier run in the same folder
     if isinstance(spec.trajectory, Waypoints) and spec.trajectory.file:
