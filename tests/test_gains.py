@@ -40,7 +40,8 @@ def test_controller_is_a_pytree_of_its_gains(vehicle):
     c = birotor.make_controller("fl", vehicle)
     leaves, tree = jax.tree_util.tree_flatten(c)
     back = jax.tree_util.tree_unflatten(tree, leaves)
-    assert back == c and back.gains == c.gains
+    assert back == c and back.gains == c.gains and back._integral == c._integral
+    assert all(np.array_equal(p, q) for p, q in zip(back._P_inner, c._P_inner, strict=True))
     g = jax.tree_util.tree_leaves(c.gains)
     assert len(g) == 18  # kp, kd, ki, kp_att, kd_att, ki_att: three each
     # options and structure are static: another loop option or integral action is another tree
@@ -73,6 +74,7 @@ def test_new_gains_reuse_the_compiled_flight(vehicle, ref):
     r1 = simulate_batch(stack_controllers([a, b]), ref, SHORT, x0=x0s)
     f = _jitted(ref, SHORT, True, IDEAL, STILL, False)
     traces, misses = f._cache_size(), _jitted.cache_info().misses
+    assert traces >= 1  # the very function the batch flew
     r2 = simulate_batch(stack_controllers([b, b.replace_gains(kd=(2.5, 2.5, 3.0))]), ref, SHORT, x0=x0s)
     assert f._cache_size() == traces and _jitted.cache_info().misses == misses
     np.testing.assert_array_equal(r1.state[1], r2.state[0])  # gain set b, in either batch
@@ -109,6 +111,8 @@ def test_stacked_controllers_are_checked(vehicle, ref):
         stack_controllers([a, birotor.make_controller("fl", vehicle)])
     with pytest.raises(ConfigError, match="non-empty list"):
         stack_controllers([])
+    with pytest.raises(ConfigError, match="non-empty list"):
+        stack_controllers(a)
     s = stack_controllers([a, a])
     with pytest.raises(ConfigError, match="simulate_batch"):
         simulate(s, ref, SHORT)
@@ -168,3 +172,32 @@ def test_fuzz_replace_gains_is_checked(vehicle, name, field, values):
         return
     assert all(np.isfinite(v) and abs(v) <= 1e6 for v in jax.tree_util.tree_leaves(new.gains))
     assert jax.tree_util.tree_structure(new) == jax.tree_util.tree_structure(c) or field in ("ki",)
+
+
+def test_a_controller_after_a_gradient_step_is_checked_and_flies(vehicle, ref):
+    """Gains that became arrays (``tree_map`` over the controller, as a gradient step does) are
+    rebuilt and checked by ``simulate``: the same run as the plain controller, and a step that
+    breaks eq. (61) is one ConfigError line."""
+    c = birotor.make_controller("fl", vehicle)
+    as_arrays = jax.tree_util.tree_map(jnp.asarray, c)
+    a = simulate(c, ref, SHORT, x0=_x0())
+    b = simulate(as_arrays, ref, SHORT, x0=_x0())
+    np.testing.assert_array_equal(a.state, b.state)
+    bad = jax.tree_util.tree_map(lambda g: -g, as_arrays)
+    with pytest.raises(ConfigError, match="eq. \\(61\\)"):
+        simulate(bad, ref, SHORT)
+
+
+def test_make_flight_refuses_what_it_cannot_fly(vehicle, ref):
+    flight = make_flight(ref, SHORT, limited=False)
+    ctrl = birotor.make_controller("cbfl", vehicle, dt=2e-3)
+    with float64():
+        x0, key = state_from_array(jnp.zeros(12)), jnp.asarray(key_data(0))
+        with pytest.raises(ConfigError, match="controller dt"):
+            flight(ctrl, as_plant(None, vehicle), x0, key)
+        with pytest.raises(ConfigError, match="a plant"):
+            flight(birotor.make_controller("cbfl", vehicle), vehicle, x0, key)
+        with pytest.raises(ConfigError, match="State"):
+            flight(birotor.make_controller("cbfl", vehicle), as_plant(None, vehicle), np.zeros(12), key)
+    with pytest.raises(ConfigError, match="SimConfig"):
+        make_flight(ref, {"dt": 1e-3})

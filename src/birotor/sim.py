@@ -43,7 +43,7 @@ from jax import Array
 from birotor import noise, trig, xla_ffi
 from birotor.allocation import ALLOCATIONS, actuators_from_inputs, allocate, saturate_each
 from birotor.config import ConfigError, Validated, param, shorten
-from birotor.controllers.base import AbstractController, controller_batch_size
+from birotor.controllers.base import AbstractController, concrete_controller, controller_batch_size
 from birotor.conventions import (
     N_STATES,
     STATE_NAMES,
@@ -501,11 +501,22 @@ def make_flight(reference: Any, cfg: SimConfig, sensors: SensorModel = IDEAL_SEN
     of a loop body unrolled four times slowly and in many GB (a 0.5 s CBFL flight: 30 s and
     1.2 GB with ``unroll = 1``; more than 12 GB with the default 4, not jitted).
     """
+    _check_types(None, reference, cfg)
     dt = cfg.dt
     n_steps, le = cfg.n_steps, cfg.log_every
     n_rows = n_steps // le
 
     def flight(controller: AbstractController, plant: AbstractPlant, x0: State, key: Array) -> dict[str, Any]:
+        # checked while JAX traces (what is checked is static: types, the period)
+        if not isinstance(controller, AbstractController) or not isinstance(plant, AbstractPlant):
+            raise ConfigError(f"make_flight: flight(controller, plant, x0, key) takes a controller and a "
+                              f"plant (birotor.make_plant), got {shorten(controller)}, {shorten(plant)}")
+        if not isinstance(x0, State):
+            raise ConfigError(f"make_flight: x0 must be a birotor.conventions.State "
+                              f"(state_from_array), got {shorten(x0)}")
+        if not math.isclose(controller.dt, cfg.dt):
+            raise ConfigError(f"make_flight: controller dt ({controller.dt}) differs from simulation "
+                              f"dt ({cfg.dt})")
         with trig.using(cfg.trig):  # read while JAX traces the loop
             return _flight(controller, plant, x0, key)
 
@@ -543,12 +554,6 @@ def make_flight(reference: Any, cfg: SimConfig, sensors: SensorModel = IDEAL_SEN
         return finish(plant, carry, rows, refs)
 
     return flight
-
-
-def _make_run(controller: AbstractController, reference: Any, cfg: SimConfig,
-              sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL, limited: bool = True):
-    """``run(plant, x0, key)``: :func:`make_flight` with this controller."""
-    return functools.partial(make_flight(reference, cfg, sensors, wind, limited), controller)
 
 
 #: Batches are padded to a multiple of this many runs (see :func:`_run_batch`).
@@ -787,8 +792,8 @@ def _check_run(controller: AbstractController, reference: Any, cfg: SimConfig, x
     check_initial_state(xs, cfg)
 
 
-def _check_types(controller: AbstractController, reference: Any, cfg: SimConfig) -> None:
-    if not isinstance(controller, AbstractController):
+def _check_types(controller: AbstractController | None, reference: Any, cfg: SimConfig) -> None:
+    if controller is not None and not isinstance(controller, AbstractController):
         raise ConfigError(f"controller must be an AbstractController (make_controller), got "
                           f"{shorten(controller)}")
     if not callable(getattr(reference, "sample", None)):
@@ -863,6 +868,7 @@ def simulate(
         raise ConfigError(f"simulate needs one initial state of 12 entries, got shape {xs.shape} "
                           "(use simulate_batch for several)")
     _check_run(controller, reference, cfg, xs)
+    controller = concrete_controller(controller)
     if controller_batch_size(controller) is not None:
         raise ConfigError("simulate flies one controller; a stacked batch of gain sets "
                           "(stack_controllers) goes to simulate_batch")
@@ -895,8 +901,9 @@ def simulate_batch(
     ``keys`` the runs' raw keys ``(n, 2)`` uint32 (:func:`birotor.sensors.key_data`; default
     run ``i`` gets ``key_data(0, i)``).  ``controller`` is one controller for every run, or a
     batch of ``n`` gain sets (:func:`~birotor.controllers.stack_controllers`): run ``i`` then
-    flies gain set ``i``, and the batch equals a loop of single runs bit for bit.  A new gain
-    set of the same structure reuses the compiled batch.
+    flies gain set ``i``: its result does not depend on the other gain sets, and equals the single
+    run of its gain set to round-off (1e-12).  A new gain set of the same structure reuses the
+    compiled batch.
 
     Returns
     -------
@@ -922,6 +929,7 @@ def simulate_batch(
     if n is not None and n != nb:
         raise ConfigError(f"simulate_batch: n={n} but x0 holds {nb} initial states")
     _check_run(controller, reference, cfg, xs, nb)
+    controller = concrete_controller(controller)
     n_ctrl = controller_batch_size(controller)
     if n_ctrl is not None and n_ctrl != nb:
         raise ConfigError(f"simulate_batch: the controller holds {n_ctrl} gain sets "

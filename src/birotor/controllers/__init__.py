@@ -8,6 +8,7 @@ from birotor.controllers.base import (
     CONTROLLERS,
     INFO_KEYS,
     AbstractController,
+    concrete_controller,
     controller_batch_size,
     gains_to_dict,
     make_controller,
@@ -16,12 +17,13 @@ from birotor.controllers.base import (
     stack_controllers,
 )
 from birotor.controllers.bs import Backstepping, BSGains
-from birotor.controllers.cascade import CascadeController
+from birotor.controllers.cascade import CascadeController, gain_param
 from birotor.controllers.cbfl import CBFL, CBFLGains
 from birotor.controllers.fl import FeedbackLinearization, FLGains
 
 __all__ = [
     "BSGains", "Backstepping", "CBFL", "CBFLGains", "CONTROLLERS", "CascadeController",
     "FLGains", "FeedbackLinearization", "INFO_KEYS", "AbstractController", "gains_to_dict",
-    "controller_batch_size", "make_controller", "register", "register_gains", "stack_controllers",
+    "concrete_controller", "controller_batch_size", "gain_param", "make_controller", "register",
+    "register_gains", "stack_controllers",
 ]

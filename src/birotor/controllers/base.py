@@ -88,6 +88,10 @@ class AbstractController(abc.ABC):
         """Reject a vehicle the controller cannot handle (raise :class:`ConfigError`)."""
 
     # -- the pytree: what is derived from the gains (leaves) and the structure (static) --------
+    #: attributes that :meth:`_derived` and :meth:`_static` carry (any other attribute a
+    #: subclass sets travels as static data, so it must be hashable)
+    _pytree_attrs: ClassVar[tuple[str, ...]] = ()
+
     def _derived(self) -> Any:
         """Arrays computed from the gains at construction (pytree leaves beside the gains)."""
         return ()
@@ -177,15 +181,24 @@ def make_controller(
     return cls(vehicle, gains, dt, source)
 
 
+#: Attributes every controller has, carried by the pytree itself.
+_CORE = ("vehicle", "gains", "dt")
+
+
 def _flatten_controller(c: AbstractController) -> tuple[tuple, tuple]:
     dynamic = getattr(type(c.gains), "_birotor_pytree", False)
+    # a subclass's own attributes (set in its __init__) travel as static data
+    extra = tuple(sorted((k, v) for k, v in vars(c).items()
+                         if k not in _CORE and k not in c._pytree_attrs))
     return ((c.gains if dynamic else None, c._derived()),
-            (c.vehicle, c.dt, None if dynamic else c.gains, c._static()))
+            (c.vehicle, c.dt, None if dynamic else c.gains, c._static(), extra))
 
 
 def _unflatten_controller(cls: type, aux: tuple, children: tuple) -> AbstractController:
     obj = object.__new__(cls)
-    obj.vehicle, obj.dt, static_gains, static = aux
+    obj.vehicle, obj.dt, static_gains, static, extra = aux
+    for k, v in extra:
+        setattr(obj, k, v)
     gains, derived = children
     obj.gains = gains if static_gains is None else static_gains
     obj._restore(static, derived)
@@ -218,9 +231,13 @@ def stack_controllers(controllers: list[AbstractController]) -> AbstractControll
     """One controller whose gains are arrays of shape ``(n,)``: a batch of gain sets for
     :func:`birotor.sim.simulate_batch` (run ``i`` flies ``controllers[i]``).  They must share
     their class, vehicle, period, options and structure (which loops integrate)."""
-    if not controllers or not all(isinstance(c, AbstractController) for c in controllers):
+    if (not isinstance(controllers, (list, tuple)) or not controllers
+            or not all(isinstance(c, AbstractController) for c in controllers)):
         raise ConfigError(f"stack_controllers needs a non-empty list of controllers, got "
                           f"{shorten(controllers)}")
+    if not getattr(type(controllers[0].gains), "_birotor_pytree", False):
+        raise ConfigError(f"stack_controllers: the gains of {type(controllers[0]).__name__} are not "
+                          "data (register its gains class with birotor.controllers.register_gains)")
     leaves0, tree = jax.tree_util.tree_flatten(controllers[0])
     for i, c in enumerate(controllers[1:], 1):
         if jax.tree_util.tree_structure(c) != tree:
@@ -232,6 +249,32 @@ def stack_controllers(controllers: list[AbstractController]) -> AbstractControll
     cols = zip(*(jax.tree_util.tree_leaves(c) for c in controllers), strict=True)
     return jax.tree_util.tree_unflatten(tree, [np.stack([np.asarray(v, dtype=float) for v in col])
                                                for col in cols])
+
+
+def concrete_controller(controller: AbstractController, source: str = "controller") -> AbstractController:
+    """``controller`` with plain-number gains, checked: one whose gains are arrays (after a
+    gradient step, ``tree_map`` over the controller) is rebuilt through its gains class, so its
+    gains pass the same checks as any.  A stacked batch (:func:`stack_controllers`) must be
+    finite."""
+    import numpy as np
+
+    leaves = jax.tree_util.tree_leaves(controller.gains)
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in leaves):
+        return controller
+    if any(isinstance(v, jax.core.Tracer) for v in leaves):
+        raise ConfigError(f"{source}: gains are JAX tracers: simulate and simulate_batch cannot be "
+                          "traced; use birotor.make_flight inside jit, vmap or grad")
+    arrays = [np.asarray(v) for v in leaves]
+    if not all(a.dtype.kind in "fiu" for a in arrays):
+        raise ConfigError(f"{source}: gains must be numbers, got {shorten(leaves)}")
+    if controller_batch_size(controller) is not None:
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            raise ConfigError(f"{source}: a stacked controller's gains must be finite")
+        return controller
+    tree = jax.tree_util.tree_structure(controller.gains)
+    g = jax.tree_util.tree_unflatten(tree, [float(a) for a in arrays])
+    values = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
+    return controller.replace_gains(**values)
 
 
 def controller_batch_size(controller: AbstractController) -> int | None:

@@ -264,10 +264,16 @@ class CascadeController(AbstractController):
                 f"{self.name}: 'filter_bandwidth' = {g.filter_bandwidth!r} rad/s with dt = "
                 f"{self.dt!r} s makes the command filter unstable: filter_bandwidth x dt must be "
                 f"below {FILTER_STABLE_WDT:.4f}")
+
+    def __init__(self, vehicle: Vehicle, gains: Any, dt: float, source: str | None = None) -> None:
+        super().__init__(vehicle, gains, dt, source)
+        # the structure (which loops integrate) and the Lyapunov matrices, from concrete gains
         self._integral = (tuple(w.has_integral for w in self.outer_laws),
                           tuple(w.has_integral for w in self.inner_laws))
         self._P_outer = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.outer_laws)
         self._P_inner = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.inner_laws)
+
+    _pytree_attrs: ClassVar[tuple[str, ...]] = ("_integral", "_P_outer", "_P_inner")
 
     # the pytree (AbstractController): the Lyapunov matrices are leaves, the integral structure static
     def _derived(self) -> Any:

@@ -106,7 +106,9 @@ class Study:
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved study, JSON-friendly (its run, the draws, the chunking)."""
-        return {"run": self.spec.to_dict(), "n": self.n, "seed": self.seed, "chunk": self.chunk,
+        run = self.spec.to_dict()
+        run["sim"] = dataclasses.asdict(self.sim)  # what the runs fly (what they log included)
+        return {"run": run, "n": self.n, "seed": self.seed, "chunk": self.chunk,
                 "keep_series": self.keep_series, "uncertainty": self.uncertainty.to_dict()}
 
     def payload(self) -> dict[str, Any]:
