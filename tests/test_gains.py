@@ -122,24 +122,31 @@ def test_stacked_controllers_are_checked(vehicle, ref):
         a.replace_gains(kp=(-1.0, 2.0, 2.0))
 
 
-def test_gradient_through_the_flight_matches_central_differences(vehicle, ref):
-    """``jax.grad`` of the flight's ``int e^2`` (Table 4) with respect to CBFL's gains agrees
-    with central finite differences of the same compiled flight to 1e-6 relative."""
+def _grad_case(vehicle, ref, checkpoint):
     cfg = SimConfig(duration=0.5, log_every=500, unroll=1, series="none")
     ctrl = birotor.make_controller("cbfl", vehicle)
     plant = as_plant(None, vehicle)
-    flight = make_flight(ref, cfg, limited=False)
+    flight = make_flight(ref, cfg, limited=False, checkpoint=checkpoint)
+    x0 = state_from_array(jnp.asarray(_x0()))
+    key = jnp.asarray(key_data(0))
+
+    def cost(c):
+        acc = flight(c, plant, x0, key)["acc"]
+        return acc[2] + acc[3] + acc[4]
+
+    return ctrl, cost
+
+
+def test_gradient_through_the_flight_matches_central_differences(vehicle, ref):
+    """``jax.grad`` of the flight's ``int e^2`` (Table 4) with respect to CBFL's gains, every
+    step checkpointed (as for long flights), agrees with central finite differences of the
+    plain compiled flight to 1e-6 relative."""
     with float64():
-        x0 = state_from_array(jnp.asarray(_x0()))
-        key = jnp.asarray(key_data(0))
-
-        def cost(c):
-            acc = flight(c, plant, x0, key)["acc"]
-            return acc[2] + acc[3] + acc[4]
-
+        ctrl, cost = _grad_case(vehicle, ref, checkpoint=True)
+        _, plain = _grad_case(vehicle, ref, checkpoint=False)
         value, grad = jax.jit(jax.value_and_grad(cost))(ctrl)
-        f = jax.jit(cost)
-        assert np.isclose(float(f(ctrl)), float(value), rtol=1e-12)
+        f = jax.jit(plain)
+        assert float(f(ctrl)) == float(value)
         for name, i in (("kp", 0), ("kd", 2), ("c", 1)):
             g = float(getattr(grad.gains, name)[i])
             v0 = getattr(ctrl.gains, name)
@@ -149,6 +156,19 @@ def test_gradient_through_the_flight_matches_central_differences(vehicle, ref):
             fd = (float(f(up)) - float(f(dn))) / (2 * h)
             assert np.isfinite(g) and g != 0.0, name
             assert abs(g - fd) <= 1e-6 * abs(fd), (name, g, fd)
+
+
+@pytest.mark.slow  # one more compilation of a reverse pass (about 20 s)
+def test_checkpointed_gradient_equals_the_plain_one(vehicle, ref):
+    with float64():
+        ctrl, cost = _grad_case(vehicle, ref, checkpoint=True)
+        _, plain = _grad_case(vehicle, ref, checkpoint=False)
+        v1, g1 = jax.jit(jax.value_and_grad(cost))(ctrl)
+        v2, g2 = jax.jit(jax.value_and_grad(plain))(ctrl)
+    assert float(v1) == float(v2)
+    pairs = zip(jax.tree_util.tree_leaves(g1.gains), jax.tree_util.tree_leaves(g2.gains), strict=True)
+    for a, b in pairs:
+        np.testing.assert_allclose(float(a), float(b), rtol=1e-12, atol=1e-300)
 
 
 _GAIN_VALUES = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**7, 10**7),

@@ -484,7 +484,7 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
 
 
 def make_flight(reference: Any, cfg: SimConfig, sensors: SensorModel = IDEAL_SENSORS,
-                wind: WindModel = STILL, limited: bool = True):
+                wind: WindModel = STILL, limited: bool = True, checkpoint: bool = False):
     """The pure closed-loop flight ``flight(controller, plant, x0, key) -> dict of arrays``.
 
     ``controller`` is a pytree (its gains are leaves, :class:`~birotor.controllers.base.
@@ -500,6 +500,9 @@ def make_flight(reference: Any, cfg: SimConfig, sensors: SensorModel = IDEAL_SEN
     For gradients, jit the gradient and fly ``cfg.unroll = 1``: XLA compiles the reverse pass
     of a loop body unrolled four times slowly and in many GB (a 0.5 s CBFL flight: 30 s and
     1.2 GB with ``unroll = 1``; more than 12 GB with the default 4, not jitted).
+    ``checkpoint``: each control step is a ``jax.checkpoint``, so the reverse pass keeps only
+    the carry of every step and computes the rest again (less memory for long flights, about
+    one more forward pass of time; the values are the same).
     """
     _check_types(None, reference, cfg)
     dt = cfg.dt
@@ -537,6 +540,8 @@ def make_flight(reference: Any, cfg: SimConfig, sensors: SensorModel = IDEAL_SEN
         key = jax.random.wrap_key_data(key)
         carry0 = start(plant, x0, key)
         stepf = functools.partial(step, streams(key))
+        if checkpoint:
+            stepf = jax.checkpoint(stepf)
         # the reference does not depend on the run: sampled once, outside the loop
         ks = jnp.arange(n_steps)
         refs = reference.sample(ks * dt)
