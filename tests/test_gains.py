@@ -221,3 +221,44 @@ def test_make_flight_refuses_what_it_cannot_fly(vehicle, ref):
             flight(birotor.make_controller("cbfl", vehicle), as_plant(None, vehicle), np.zeros(12), key)
     with pytest.raises(ConfigError, match="SimConfig"):
         make_flight(ref, {"dt": 1e-3})
+
+
+@dataclasses.dataclass(frozen=True)
+class _HoverGains:
+    k: float = 2.0
+
+
+class _Hover(birotor.AbstractController):
+    """A user's controller (not registered, gains not data, an attribute of its own): hover
+    thrust plus a PD on altitude, nothing else."""
+
+    gains_class = _HoverGains
+
+    def __init__(self, vehicle, gains, dt):
+        super().__init__(vehicle, gains, dt)
+        self.weight = vehicle.m * vehicle.g
+
+    def init(self, state, ref):
+        return ()
+
+    def step(self, t, s, ref, cs):
+        from birotor.controllers.cascade import hover_inputs
+
+        u = hover_inputs(self.vehicle)
+        uz = self.weight + self.gains.k * (ref.p[2] - s.z) - self.gains.k * s.z_dot
+        scale = uz / self.weight
+        z = jnp.zeros_like(s.x)
+        info = {k: z for k in ("phi_cmd", "theta_cmd", "V_phi", "V_theta", "V_psi")}
+        info.update(singular=z > 1.0, cmd_limited=z > 1.0)
+        return birotor.Inputs(u.u1 * scale, u.u2 * scale, z, z), cs, info
+
+
+def test_a_users_controller_with_static_gains_and_its_own_attributes_flies(vehicle):
+    ctrl = _Hover(vehicle, _HoverGains(), 1e-3)
+    back = jax.tree_util.tree_unflatten(*reversed(jax.tree_util.tree_flatten(ctrl)))
+    assert back.weight == ctrl.weight and back.gains == ctrl.gains
+    assert jax.tree_util.tree_leaves(ctrl) == []  # its gains are static: nothing is data
+    res = simulate(ctrl, birotor.make_reference("hover"), SimConfig(duration=0.5))
+    assert res.status_enum() is birotor.Status.OK
+    with pytest.raises(ConfigError, match="not data"):
+        stack_controllers([ctrl, ctrl])

@@ -258,6 +258,8 @@ def concrete_controller(controller: AbstractController, source: str = "controlle
     finite."""
     import numpy as np
 
+    if not getattr(type(controller.gains), "_birotor_pytree", False):
+        return controller  # gains that are not data are static: checked when they were built
     leaves = jax.tree_util.tree_leaves(controller.gains)
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in leaves):
         return controller
