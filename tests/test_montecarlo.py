@@ -321,3 +321,17 @@ def test_drawn_actuator_number_that_leaves_the_nominal_structure_is_invalid():
     assert model is None and "motor_tau = 0 leaves a lagging motor" in why and "\n" not in why
     model, why = unc.actuators(nominal, {"motor_tau": 0.01})
     assert why == "" and model == ActuatorModel(motor_tau=0.01)
+
+
+def test_cli_study_defaults_are_the_users_unless_unset_and_recorded(capsys):
+    """A study flies unroll = 1 and at most 1000 logged rows where the user set nothing, keeps
+    what the user set, and logs only errors (none without kept series); the resolved study
+    says so."""
+    def study(*args):
+        assert main(["montecarlo", "--n", "4", "--dry-run", "--out", "unused", *args]) == 0
+        return json.loads(capsys.readouterr().out)["run"]["sim"]
+
+    sim = study()
+    assert (sim["unroll"], sim["series"], sim["log_every"]) == (1, "error", 50)
+    sim = study("--keep-series", "0", "--set", "sim.unroll=3", "--log-every", "10")
+    assert (sim["unroll"], sim["series"], sim["log_every"]) == (3, "none", 10)

@@ -402,7 +402,8 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         acc = tuple(a + jnp.where(advance, dt * d, 0.0) for a, d in zip(c.acc, incr, strict=True))
         # the largest error over the rows that are logged and valid (metrics.finish_metrics)
         e2 = incr[2] + incr[3] + incr[4]
-        larger = ok_step & (k % cfg.log_every == 0) & (e2 > c.emax[0])
+        logged = ok_step if cfg.log_every == 1 else ok_step & (k % cfg.log_every == 0)
+        larger = logged & (e2 > c.emax[0])
         emax = tuple(jnp.where(larger, a, b) for a, b in zip((e2, *e), c.emax, strict=True))
         keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(advance, a, b), new, old)
         du = jnp.where(advance, p.unalloc, 0.0)
@@ -590,9 +591,15 @@ def _compiled(controller: AbstractController, reference: Any, cfg: SimConfig, ba
               sensors: SensorModel = IDEAL_SENSORS, wind: WindModel = STILL, limited: bool = True):
     """The jitted run ``(plant, x0, key)`` of this controller: its gains as constants, or as data
     for a stacked batch of gain sets (:func:`_jitted`)."""
+    return _bind(_jitted, (reference, cfg, batched, sensors, wind, limited), controller)
+
+
+def _bind(cached: Any, args: tuple, controller: AbstractController):
+    """``cached(*args, static_controller)`` for one controller (its gains compiled in), or
+    ``cached(*args)`` with a stacked controller bound as its first argument (gains as data)."""
     if controller_batch_size(controller) is None:
-        return _jitted(reference, cfg, batched, sensors, wind, limited, controller)
-    return functools.partial(_jitted(reference, cfg, batched, sensors, wind, limited), controller)
+        return cached(*args, controller)
+    return functools.partial(cached(*args), controller)
 
 
 def _run_batch(controller: AbstractController, reference: Any, cfg: SimConfig,
@@ -696,12 +703,9 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
             info.setdefault(kk, np.full(failed.size, np.nan))[logged] = np.asarray(v)[sel, rows]
     if (~logged).any():
         sel = failed[~logged]
-        limited = has_limits(plant.vehicle)
-        if controller_batch_size(controller) is None:
-            replay = _compiled_replay(reference, cfg, sensors, wind, limited, controller)
-        else:
-            replay = functools.partial(_compiled_replay(reference, cfg, sensors, wind, limited),
-                                       take(controller, sel))
+        batched_ctrl = controller_batch_size(controller) is not None
+        replay = _bind(_compiled_replay, (reference, cfg, sensors, wind, has_limits(plant.vehicle)),
+                       take(controller, sel) if batched_ctrl else controller)
         nxt, inf = replay(
             take(pl_all, sel), take(out["plant_end"], sel), take(out["cstate_end"], sel),
             take(out["sense_end"], sel), take(out["air_end"], sel), jnp.asarray(keys[sel]),

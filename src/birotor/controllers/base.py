@@ -24,6 +24,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import jax
+import numpy as np
 from jax import Array
 
 from birotor.config import Bound, ConfigError, build, check_float, shorten, source_of, suggest
@@ -50,12 +51,13 @@ class AbstractController(abc.ABC):
     """Base class of all controllers (abstract-or-final: subclasses are final).
 
     **A controller is a pytree** (every subclass is registered): its leaves are its gains, when
-    its gains class is registered as a pytree (:func:`register_gains`), and what it derives from
-    them (:meth:`_derived`); its vehicle, period, options and structure (:meth:`_static`) are
-    static.  So a new gain set of the same structure reuses a compiled flight, a batch of gain
-    sets (:func:`stack_controllers`) flies as a batch of plants does, and ``jax.grad`` of a
-    flight's metric with respect to the controller gives the gradient with respect to its
-    gains.  A gains class that is not a pytree stays static (each gain set compiles anew).
+    its gains class is registered as a pytree (:func:`register_gains`), and the arrays it
+    derives from them (the attributes named in :attr:`_leaf_attrs`); its vehicle, period,
+    options and every other attribute (its structure) are static.  So a new gain set of the
+    same structure reuses a compiled flight, a batch of gain sets (:func:`stack_controllers`)
+    flies as a batch of plants does, and ``jax.grad`` of a flight's metric with respect to the
+    controller gives the gradient with respect to its gains.  A gains class that is not a
+    pytree stays static (each gain set compiles anew).
     """
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -87,21 +89,10 @@ class AbstractController(abc.ABC):
     def check(self, vehicle: Vehicle) -> None:  # noqa: B027 - optional hook
         """Reject a vehicle the controller cannot handle (raise :class:`ConfigError`)."""
 
-    # -- the pytree: what is derived from the gains (leaves) and the structure (static) --------
-    #: attributes that :meth:`_derived` and :meth:`_static` carry (any other attribute a
-    #: subclass sets travels as static data, so it must be hashable)
-    _pytree_attrs: ClassVar[tuple[str, ...]] = ()
-
-    def _derived(self) -> Any:
-        """Arrays computed from the gains at construction (pytree leaves beside the gains)."""
-        return ()
-
-    def _static(self) -> Any:
-        """The structure fixed at construction (hashable; part of the compiled flight's key)."""
-        return ()
-
-    def _restore(self, static: Any, derived: Any) -> None:  # noqa: B027 - optional hook
-        """Set what :meth:`_static` and :meth:`_derived` returned on a rebuilt controller."""
+    #: attributes holding arrays derived from the gains: pytree leaves beside the gains.  Any
+    #: other attribute a subclass sets travels as static data (so it must be hashable), part of
+    #: the compiled flight's key.
+    _leaf_attrs: ClassVar[tuple[str, ...]] = ()
 
     def replace_gains(self, **gains: Any) -> AbstractController:
         """This controller with some gains (or options) replaced, checked as any gains and with
@@ -185,23 +176,26 @@ def make_controller(
 _CORE = ("vehicle", "gains", "dt")
 
 
+def _gains_are_data(gains: Any) -> bool:
+    return getattr(type(gains), "_birotor_pytree", False)
+
+
 def _flatten_controller(c: AbstractController) -> tuple[tuple, tuple]:
-    dynamic = getattr(type(c.gains), "_birotor_pytree", False)
+    data = _gains_are_data(c.gains)
     # a subclass's own attributes (set in its __init__) travel as static data
     extra = tuple(sorted((k, v) for k, v in vars(c).items()
-                         if k not in _CORE and k not in c._pytree_attrs))
-    return ((c.gains if dynamic else None, c._derived()),
-            (c.vehicle, c.dt, None if dynamic else c.gains, c._static(), extra))
+                         if k not in _CORE and k not in c._leaf_attrs))
+    return ((c.gains if data else None, tuple(getattr(c, a) for a in c._leaf_attrs)),
+            (c.vehicle, c.dt, None if data else c.gains, extra))
 
 
 def _unflatten_controller(cls: type, aux: tuple, children: tuple) -> AbstractController:
     obj = object.__new__(cls)
-    obj.vehicle, obj.dt, static_gains, static, extra = aux
-    for k, v in extra:
-        setattr(obj, k, v)
+    obj.vehicle, obj.dt, static_gains, extra = aux
     gains, derived = children
     obj.gains = gains if static_gains is None else static_gains
-    obj._restore(static, derived)
+    for k, v in (*extra, *zip(cls._leaf_attrs, derived, strict=True)):
+        setattr(obj, k, v)
     return obj
 
 
@@ -235,17 +229,15 @@ def stack_controllers(controllers: list[AbstractController]) -> AbstractControll
             or not all(isinstance(c, AbstractController) for c in controllers)):
         raise ConfigError(f"stack_controllers needs a non-empty list of controllers, got "
                           f"{shorten(controllers)}")
-    if not getattr(type(controllers[0].gains), "_birotor_pytree", False):
+    if not _gains_are_data(controllers[0].gains):
         raise ConfigError(f"stack_controllers: the gains of {type(controllers[0]).__name__} are not "
                           "data (register its gains class with birotor.controllers.register_gains)")
-    leaves0, tree = jax.tree_util.tree_flatten(controllers[0])
+    tree = jax.tree_util.tree_structure(controllers[0])
     for i, c in enumerate(controllers[1:], 1):
         if jax.tree_util.tree_structure(c) != tree:
             raise ConfigError(f"stack_controllers: controller {i} differs from controller 0 in "
                               "more than its gains (class, vehicle, dt, options, or which loops "
                               "integrate: ki = 0 or not)")
-    import numpy as np
-
     cols = zip(*(jax.tree_util.tree_leaves(c) for c in controllers), strict=True)
     return jax.tree_util.tree_unflatten(tree, [np.stack([np.asarray(v, dtype=float) for v in col])
                                                for col in cols])
@@ -256,9 +248,7 @@ def concrete_controller(controller: AbstractController, source: str = "controlle
     gradient step, ``tree_map`` over the controller) is rebuilt through its gains class, so its
     gains pass the same checks as any.  A stacked batch (:func:`stack_controllers`) must be
     finite."""
-    import numpy as np
-
-    if not getattr(type(controller.gains), "_birotor_pytree", False):
+    if not _gains_are_data(controller.gains):
         return controller  # gains that are not data are static: checked when they were built
     leaves = jax.tree_util.tree_leaves(controller.gains)
     if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in leaves):
@@ -282,8 +272,6 @@ def concrete_controller(controller: AbstractController, source: str = "controlle
 def controller_batch_size(controller: AbstractController) -> int | None:
     """The number of gain sets of a stacked controller (:func:`stack_controllers`), or ``None``
     for one controller."""
-    import numpy as np
-
     sizes = {np.shape(leaf)[0] if np.ndim(leaf) else None
              for leaf in jax.tree_util.tree_leaves(controller.gains)}
     if sizes <= {None}:

@@ -273,18 +273,8 @@ class CascadeController(AbstractController):
         self._P_outer = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.outer_laws)
         self._P_inner = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.inner_laws)
 
-    _pytree_attrs: ClassVar[tuple[str, ...]] = ("_integral", "_P_outer", "_P_inner")
-
-    # the pytree (AbstractController): the Lyapunov matrices are leaves, the integral structure static
-    def _derived(self) -> Any:
-        return (self._P_outer, self._P_inner)
-
-    def _static(self) -> Any:
-        return self._integral
-
-    def _restore(self, static: Any, derived: Any) -> None:
-        self._integral = static
-        self._P_outer, self._P_inner = derived
+    #: the Lyapunov matrices are leaves (derived from the gains); ``_integral`` is structure
+    _leaf_attrs: ClassVar[tuple[str, ...]] = ("_P_outer", "_P_inner")
 
     def laws(self, which: int) -> tuple[Law, Law, Law]:
         """The outer (``which = 0``) or inner (1) laws, with the structure fixed at construction."""

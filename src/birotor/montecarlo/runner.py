@@ -205,7 +205,7 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
     for key in METRIC_KEYS:
         rows[key] = nan(res.metrics[key])
     keep = [j for j, i in enumerate(runs) if i < study.keep_series and not invalid[j]]
-    t = spec.sim.dt * np.arange(0, spec.sim.n_steps, spec.sim.log_every)  # the logged times
+    t = np.asarray(res.t, dtype=float)[0]  # the same logged times in every run (none unlogged)
     if keep:
         err = np.where(np.asarray(res.valid)[keep], np.asarray(res.position_error)[keep], np.nan)
     else:
