@@ -8,6 +8,7 @@ controller is flown on the paper's paths, eq. (90) and (91).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 
@@ -22,7 +23,7 @@ from birotor.cli import main
 from birotor.config import field_bound, shorten
 from birotor.controllers import AbstractController, BSGains, CBFLGains, FLGains
 from birotor.controllers.base import logged_info_keys
-from birotor.controllers.cascade import hover_inputs
+from birotor.controllers.cascade import BSLaw, Cascade, CascadeController, LoopLaw, hover_inputs
 from birotor.controllers.laws import attitude_commands, backstep, fl_acceleration
 from birotor.conventions import State, StateIndex
 from birotor.dynamics import rotation_matrix
@@ -284,7 +285,7 @@ def _inner_loop_run(ctrl, x0, cmd, n_steps, dt=1e-3):
     and the largest fixed-point residual of ``sigma``.
     """
     v = ctrl.vehicle
-    laws = ctrl.inner_laws
+    laws = ctrl.laws(1)
     zero3 = (0.0, 0.0, 0.0)
 
     def control(s, sigma):
@@ -298,9 +299,9 @@ def _inner_loop_run(ctrl, x0, cmd, n_steps, dt=1e-3):
                                      (s.psi, s.psi_dot))):
             w = laws[i]
             e = cmd[i] - a
-            if w.kind == "bs":
-                e2 = ad - w.a * e
-                res.append(-w.a * e * e - w.b * e2 * e2)
+            if isinstance(w, BSLaw):
+                e2 = ad - w.c1 * e
+                res.append(-w.c1 * e * e - w.c2 * e2 * e2)
             else:
                 res.append(-(e * e + ad * ad))
         return tuple(res)
@@ -511,3 +512,54 @@ def test_command_filter_int_e_sq(vehicle, controllers):
     # the regression pin (provenance above): 0.1 % is 0.19, a sixth of the filter's gain
     # over neglecting the derivatives (1.16), so a change that matters shows
     assert J == pytest.approx(189.0, rel=1e-3)
+
+
+# --- a user's law is a new class, composed in a Cascade ------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _PolePlacement(LoopLaw):
+    """A user's law: PD placed by natural frequency and damping, ``kP = wn^2``, ``kD = 2 zeta wn``,
+    with the energy ``(wn^2 e^2 + e'^2) / 2`` as its ``V``."""
+
+    wn: float
+    zeta: float
+
+    def acceleration(self, x, x_dot, r, r_dot, r_ddot, e_int, derived):
+        e, ed = r - x, r_dot - x_dot
+        return r_ddot + 2.0 * self.zeta * self.wn * ed + self.wn**2 * e, 0.5 * (self.wn**2 * e * e + ed * ed)
+
+
+class _PolePlacedCBFL(CascadeController):
+    """CBFL's inner loop under an outer loop of the user's law."""
+
+    gains_class = CBFLGains
+
+    def cascade(self) -> Cascade:
+        wn, zeta = (1.2, 1.2, 1.5), (0.9, 0.9, 1.0)
+        return Cascade(outer=tuple(_PolePlacement(wn[i], zeta[i]) for i in range(3)),
+                       inner=BSLaw.axes(self.gains.c))
+
+
+def test_a_users_law_composes_into_a_cascade_and_flies_as_the_equivalent_pd(vehicle):
+    ctrl = _PolePlacedCBFL(vehicle, CBFLGains(), 1e-3)
+    kp = tuple(w**2 for w in (1.2, 1.2, 1.5))
+    kd = tuple(2 * z * w for w, z in zip((1.2, 1.2, 1.5), (0.9, 0.9, 1.0), strict=True))
+    pd = birotor.make_controller("cbfl", vehicle, {"kp": list(kp), "kd": list(kd)})
+    ref = birotor.make_reference("paraboloid")
+    cfg = SimConfig(duration=3.0, log_every=10)
+    a, b = simulate(ctrl, ref, cfg), simulate(pd, ref, cfg)
+    assert a.status_enum() is birotor.Status.OK
+    np.testing.assert_allclose(np.asarray(a.state), np.asarray(b.state), rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(np.asarray(a.info["V_phi"]), np.asarray(b.info["V_phi"]), rtol=1e-9,
+                               atol=1e-12)
+    assert not np.allclose(np.asarray(a.info["V_x"]), np.asarray(b.info["V_x"]))  # its own V
+
+
+def test_cascade_refuses_what_is_not_six_laws(vehicle):
+    class _Bad(_PolePlacedCBFL):
+        def cascade(self):
+            return Cascade(outer=BSLaw.axes(self.gains.c), inner=("fl", "fl", "fl"))
+
+    with pytest.raises(TypeError, match="must return Cascade"):
+        _Bad(vehicle, CBFLGains(), 1e-3)

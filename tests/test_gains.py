@@ -41,7 +41,7 @@ def test_controller_is_a_pytree_of_its_gains(vehicle):
     leaves, tree = jax.tree_util.tree_flatten(c)
     back = jax.tree_util.tree_unflatten(tree, leaves)
     assert back == c and back.gains == c.gains and back._integral == c._integral
-    assert all(np.array_equal(p, q) for p, q in zip(back._P_inner, c._P_inner, strict=True))
+    assert all(np.array_equal(p, q) for p, q in zip(back._derived[1], c._derived[1], strict=True))
     g = jax.tree_util.tree_leaves(c.gains)
     assert len(g) == 18  # kp, kd, ki, kp_att, kd_att, ki_att: three each
     # options and structure are static: another loop option or integral action is another tree

@@ -17,12 +17,13 @@ from birotor.controllers.base import (
     stack_controllers,
 )
 from birotor.controllers.bs import Backstepping, BSGains
-from birotor.controllers.cascade import CascadeController, gain_param
+from birotor.controllers.cascade import BSLaw, Cascade, CascadeController, FLLaw, LoopLaw, gain_param
 from birotor.controllers.cbfl import CBFL, CBFLGains
 from birotor.controllers.fl import FeedbackLinearization, FLGains
 
 __all__ = [
-    "BSGains", "Backstepping", "CBFL", "CBFLGains", "CONTROLLERS", "CascadeController",
+    "BSGains", "BSLaw", "Backstepping", "CBFL", "CBFLGains", "CONTROLLERS", "Cascade",
+    "CascadeController", "FLLaw", "LoopLaw",
     "FLGains", "FeedbackLinearization", "INFO_KEYS", "AbstractController", "gains_to_dict",
     "concrete_controller", "controller_batch_size", "gain_param", "make_controller", "register",
     "register_gains", "stack_controllers",

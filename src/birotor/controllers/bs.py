@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 from birotor.controllers.base import register, register_gains
-from birotor.controllers.cascade import BS_WHY, CascadeController, Law, LoopOptions, bs_laws, gain_param
+from birotor.controllers.cascade import BS_WHY, BSLaw, Cascade, CascadeController, LoopOptions, gain_param
 
 H, K, Q = 3.0, 2.0, 0.5
 
@@ -32,10 +32,6 @@ class Backstepping(CascadeController):
 
     gains_class = BSGains
 
-    @property
-    def outer_laws(self) -> tuple[Law, Law, Law]:
-        return bs_laws(self.gains.c[:6])  # type: ignore[return-value]
-
-    @property
-    def inner_laws(self) -> tuple[Law, Law, Law]:
-        return bs_laws(self.gains.c[6:])  # type: ignore[return-value]
+    def cascade(self) -> Cascade:
+        g = self.gains
+        return Cascade(outer=BSLaw.axes(g.c[:6]), inner=BSLaw.axes(g.c[6:]))

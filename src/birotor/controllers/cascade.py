@@ -19,6 +19,10 @@ controller        outer loop            inner loop
 ``fl``            feedback lin. (PD)    feedback lin. (PD)
 ================  ====================  =====================
 
+In code each is a :class:`Cascade` of :class:`LoopLaw` objects (:class:`FLLaw`, :class:`BSLaw`):
+``CBFL.cascade()`` is ``Cascade(outer=FLLaw.axes(kp, kd, ki), inner=BSLaw.axes(c))``; a new
+law is a new :class:`LoopLaw` subclass.
+
 On a double integrator, backstepping with gains ``(c1, c2)`` *is* PD feedback linearization
 with ``kP = 1 + c1 c2`` and ``kD = c1 + c2`` (expand eq. 84); ``docs/controllers.md`` explains
 the consequence for the paper's comparison.
@@ -61,6 +65,7 @@ from birotor.controllers.base import AbstractController
 from birotor.controllers.laws import (
     GAIN_MAX,
     GAIN_MAX_WHY,
+    AttitudeCommand,
     attitude_commands,
     backstep,
     fl_acceleration,
@@ -126,43 +131,112 @@ class LoopOptions(Validated):
         "a fraction of m g; a floor of m g or more would forbid the vehicle to descend"))
 
 
-class Law(NamedTuple):
-    """The law on one double-integrator loop: ``kind`` is ``"fl"`` or ``"bs"``.
+class LoopLaw(abc.ABC):
+    """The law on one double-integrator loop ``x'' = w`` of the cascade (section 4).
 
-    For ``"fl"``: ``(a, b, ki) = (kP, kD, kI)`` of eq. (57).  For ``"bs"``: ``(a, b) =
-    (c_{2i-1}, c_{2i})`` of eq. (67); ``ki`` is unused.  ``integral`` says whether the loop
-    integrates its error (structure, fixed when the controller is built); ``None``: ``ki != 0``
-    (concrete gains).
+    A controller of the paper is a :class:`Cascade` of six such laws; a new law is a new
+    subclass.  It gives the desired second derivative of ``x`` and a Lyapunov function of its
+    error (:meth:`acceleration`).  Its gains are its fields: concrete numbers when the controller
+    is built, arrays or tracers when the flight runs with gains as data.
     """
 
-    kind: str
-    a: Any
-    b: Any
+    @property
+    def has_integral(self) -> bool:
+        """Whether the loop integrates its error (then :meth:`acceleration` gets the integral)."""
+        return False
+
+    def with_integral(self, flag: bool) -> LoopLaw:
+        """This law with its structure (integral action or not) fixed, as the controller has it."""
+        return self
+
+    def derive(self) -> Any:
+        """Arrays derived from concrete gains once, when the controller is built (NumPy is fine
+        here), and handed to :meth:`acceleration` as ``derived``; ``None`` when there are none."""
+        return None
+
+    @abc.abstractmethod
+    def acceleration(
+        self, x: Array, x_dot: Array, r: Array, r_dot: Array, r_ddot: Array, e_int: Array,
+        derived: Any,
+    ) -> tuple[Array, Array]:
+        """Desired ``x''`` tracking ``r`` (with ``r'``, ``r''``), and the loop's ``V``.
+        ``e_int`` is the integral of ``r - x`` (zero unless :attr:`has_integral`)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class FLLaw(LoopLaw):
+    """Feedback linearization with PD(+I) gains on one loop, eq. (57)-(61).
+
+    ``x'' = r'' + kD e' + kP e + kI int(e)`` with ``e = r - x``; ``V = z^T P z`` with ``P`` of
+    :func:`lyapunov_matrix`.  ``integral``: whether the loop integrates (``None``: ``ki != 0``).
+    """
+
+    kp: Any
+    kd: Any
     ki: Any = 0.0
     integral: bool | None = None
+
+    @classmethod
+    def axes(cls, kp: Any, kd: Any, ki: Any) -> tuple[FLLaw, FLLaw, FLLaw]:
+        """Three laws from per-axis gains ``kp, kd, ki``."""
+        return tuple(cls(kp[i], kd[i], ki[i]) for i in range(3))  # type: ignore[return-value]
 
     @property
     def has_integral(self) -> bool:
         return bool(float(self.ki) != 0.0) if self.integral is None else self.integral
 
+    def with_integral(self, flag: bool) -> FLLaw:
+        return dataclasses.replace(self, integral=flag)
 
-def fl_laws(kp: tuple[float, ...], kd: tuple[float, ...], ki: tuple[float, ...]) -> tuple[Law, ...]:
-    """Feedback-linearization laws (eq. 57) for three axes."""
-    return tuple(Law("fl", kp[i], kd[i], ki[i]) for i in range(3))
+    def derive(self) -> np.ndarray:
+        return lyapunov_matrix(self)
+
+    def acceleration(self, x, x_dot, r, r_dot, r_ddot, e_int, derived):  # type: ignore[no-untyped-def]
+        """Eq. (57) through :func:`~birotor.controllers.laws.fl_acceleration`, ``V = z^T P z``."""
+        e, ed = r - x, r_dot - x_dot
+        acc = fl_acceleration(e, ed, e_int, r_ddot, self.kp, self.kd, self.ki, self.has_integral)
+        z = (e_int, e, ed) if self.has_integral else (e, ed)
+        P = derived
+        V = sum(P[i, j] * z[i] * z[j] for i in range(len(z)) for j in range(len(z)))
+        return acc, V
 
 
-def bs_laws(c: tuple[float, ...]) -> tuple[Law, ...]:
-    """Backstepping laws (eq. 67) for three axes from ``(c_1, c_2, ..., c_6)`` pairs."""
-    return tuple(Law("bs", c[2 * i], c[2 * i + 1]) for i in range(3))
+@dataclasses.dataclass(frozen=True)
+class BSLaw(LoopLaw):
+    """Backstepping with gains ``(c_{2i-1}, c_{2i})`` on one loop, eq. (67)-(82).
+
+    Through :func:`~birotor.controllers.laws.backstep`; ``V`` of eq. (78).
+    """
+
+    c1: Any
+    c2: Any
+
+    @classmethod
+    def axes(cls, c: Any) -> tuple[BSLaw, BSLaw, BSLaw]:
+        """Three laws from ``(c_1, c_2, ..., c_6)``: one pair per axis."""
+        return tuple(cls(c[2 * i], c[2 * i + 1]) for i in range(3))  # type: ignore[return-value]
+
+    def acceleration(self, x, x_dot, r, r_dot, r_ddot, e_int, derived):  # type: ignore[no-untyped-def]
+        """Eq. (67) (eq. 84, 86, 88 on attitude) and ``V`` of eq. (78)."""
+        b = backstep(x, x_dot, r, r_dot, r_ddot, self.c1, self.c2)
+        return b.acc, b.V
 
 
-def lyapunov_matrix(law: Law) -> np.ndarray:
+class Cascade(NamedTuple):
+    """The laws of a cascade controller: ``outer`` on ``x, y, z``, ``inner`` on ``phi, theta,
+    psi``.  CBFL is ``Cascade(outer=FLLaw.axes(kp, kd, ki), inner=BSLaw.axes(c))``."""
+
+    outer: tuple[LoopLaw, LoopLaw, LoopLaw]
+    inner: tuple[LoopLaw, LoopLaw, LoopLaw]
+
+
+def lyapunov_matrix(law: FLLaw) -> np.ndarray:
     """``P`` with ``A^T P + P A = -I`` for the error dynamics of an FL loop, eq. (59)-(61).
 
     The state is ``(e, e')`` without integral action, ``(int e, e, e')`` with it; ``V = z^T P z``
     decreases as ``V' = -|z|^2`` along the exact closed loop.
     """
-    kp, kd, ki = law.a, law.b, law.ki
+    kp, kd, ki = law.kp, law.kd, law.ki
     if ki:
         A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-ki, -kp, -kd]])
     else:
@@ -172,25 +246,6 @@ def lyapunov_matrix(law: Law) -> np.ndarray:
     M = np.kron(np.eye(n), A.T) + np.kron(A.T, np.eye(n))
     P = np.linalg.solve(M, -np.eye(n).reshape(-1)).reshape(n, n)
     return 0.5 * (P + P.T)
-
-
-def apply_law(
-    law: Law, P: np.ndarray | None, x: Array, x_dot: Array, r: Array, r_dot: Array,
-    r_ddot: Array, e_int: Array,
-) -> tuple[Array, Array]:
-    """Desired second derivative of ``x`` and the loop's Lyapunov function.
-
-    ``"bs"``: eq. (67) through :func:`~birotor.controllers.laws.backstep`, ``V`` of eq. (78).
-    ``"fl"``: eq. (57) through :func:`~birotor.controllers.laws.fl_acceleration`, ``V = z^T P z``.
-    """
-    if law.kind == "bs":
-        b = backstep(x, x_dot, r, r_dot, r_ddot, law.a, law.b)
-        return b.acc, b.V
-    e, ed = r - x, r_dot - x_dot
-    acc = fl_acceleration(e, ed, e_int, r_ddot, law.a, law.b, law.ki, law.has_integral)
-    z = (e_int, e, ed) if law.has_integral else (e, ed)
-    V = sum(P[i, j] * z[i] * z[j] for i in range(len(z)) for j in range(len(z)))
-    return acc, V
 
 
 class CommandFilter(NamedTuple):
@@ -233,27 +288,33 @@ def filter_update(
     return x + dt * xd_new, xd_new
 
 
-class CascadeController(AbstractController):
-    """Base of the paper's controllers; subclasses define the six loop laws.
+class AttitudeSolution(NamedTuple):
+    """Step 2 of the cascade: the attitude commands and ``u1`` that solve the algebraic loop."""
 
-    The inner loop is also available on its own, for given attitude commands and thrust
-    (:meth:`inner_loop`); :meth:`step` is built from the same pieces (:meth:`attitude_law`,
-    :meth:`pitch_input`, :meth:`roll_yaw_torques`).
+    u1: Array  # pitch input, eq. (85), consistent with the commands (decision a)
+    commands: AttitudeCommand  # roll and pitch commands and u2, eq. (51)-(55)
+    acc_theta: Array  # desired pitch acceleration for the command
+    V_theta: Array
+    u_z: Array  # vertical force demanded, eq. (64), before any floor
+    residual: Array  # |Phi(u1) - u1| after the Newton steps
+
+
+class CascadeController(AbstractController):
+    """Base of the paper's controllers; a subclass composes its six loop laws (:meth:`cascade`).
+
+    A step (:meth:`step`) is the three stages of Fig. 4: :meth:`outer_loop` (the force),
+    :meth:`solve_attitude` (commands, thrust and ``u1``, decision a) and the rest of the inner
+    loop (:meth:`roll_yaw_torques`), then :meth:`advance` (the controller's state).  The inner
+    loop is also available on its own, for given commands and thrust (:meth:`inner_loop`).
     """
 
     #: ``u_z`` is the vertical force demanded by the outer loop (eq. 64) before any floor: a
     #: singular step is one where it is ``<= 0`` (:meth:`singular_reason`).
     extra_info: ClassVar[tuple[str, ...]] = ("V_x", "V_y", "V_z", "loop_residual", "u_z")
 
-    @property
     @abc.abstractmethod
-    def outer_laws(self) -> tuple[Law, Law, Law]:
-        """Laws of the ``x, y, z`` loops."""
-
-    @property
-    @abc.abstractmethod
-    def inner_laws(self) -> tuple[Law, Law, Law]:
-        """Laws of the ``phi, theta, psi`` loops."""
+    def cascade(self) -> Cascade:
+        """The six laws, from :attr:`gains`: ``Cascade(outer=..., inner=...)``."""
 
     def check(self, vehicle: Vehicle) -> None:
         if vehicle.zc == 0:
@@ -267,19 +328,24 @@ class CascadeController(AbstractController):
 
     def __init__(self, vehicle: Vehicle, gains: Any, dt: float, source: str | None = None) -> None:
         super().__init__(vehicle, gains, dt, source)
-        # the structure (which loops integrate) and the Lyapunov matrices, from concrete gains
-        self._integral = (tuple(w.has_integral for w in self.outer_laws),
-                          tuple(w.has_integral for w in self.inner_laws))
-        self._P_outer = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.outer_laws)
-        self._P_inner = tuple(lyapunov_matrix(w) if w.kind == "fl" else None for w in self.inner_laws)
+        c = self.cascade()
+        if not (isinstance(c, Cascade) and len(c.outer) == 3 and len(c.inner) == 3
+                and all(isinstance(w, LoopLaw) for w in (*c.outer, *c.inner))):
+            raise TypeError(f"{type(self).__name__}.cascade() must return Cascade(outer=(3 laws), "
+                            f"inner=(3 laws)) of LoopLaw, not {c!r}")
+        # the structure (which loops integrate) and what the laws derive (Lyapunov matrices),
+        # from concrete gains
+        self._integral = (tuple(w.has_integral for w in c.outer),
+                          tuple(w.has_integral for w in c.inner))
+        self._derived = (tuple(w.derive() for w in c.outer), tuple(w.derive() for w in c.inner))
 
-    #: the Lyapunov matrices are leaves (derived from the gains); ``_integral`` is structure
-    _leaf_attrs: ClassVar[tuple[str, ...]] = ("_P_outer", "_P_inner")
+    #: what the laws derive from the gains are leaves; ``_integral`` is structure
+    _leaf_attrs: ClassVar[tuple[str, ...]] = ("_derived",)
 
-    def laws(self, which: int) -> tuple[Law, Law, Law]:
+    def laws(self, which: int) -> tuple[LoopLaw, LoopLaw, LoopLaw]:
         """The outer (``which = 0``) or inner (1) laws, with the structure fixed at construction."""
-        laws = self.outer_laws if which == 0 else self.inner_laws
-        return tuple(w._replace(integral=f) for w, f in zip(laws, self._integral[which], strict=True))
+        laws = self.cascade()[which]
+        return tuple(w.with_integral(f) for w, f in zip(laws, self._integral[which], strict=True))  # type: ignore[return-value]
 
     def singular_reason(self, info: Mapping[str, Any]) -> str:
         """``u_z <= 0``: eq. (51)-(55) need an upward vertical force to compute the commands."""
@@ -304,31 +370,76 @@ class CascadeController(AbstractController):
             cs = cs._replace(u1=u.u1, sigma=rotor_momentum_from_inputs(u, v))
         return cs
 
-    def position_force(self, s: State, ref: RefSample, cs: CascadeState) -> tuple[tuple, tuple]:
-        """Outer loop: ``F = m a* + gamma v (+ m g e_z)`` (eq. 57/67, 62-64) and the ``V``'s."""
+    # -- 1. the outer loop (eq. 57/67, 62-64) -----------------------------------------------
+    def outer_loop(self, s: State, ref: RefSample, cs: CascadeState) -> tuple[tuple, tuple]:
+        """``F = m a* + gamma v (+ m g e_z)`` (eq. 57/67, 62-64) and the ``V``'s of ``x, y, z``."""
         v = self.vehicle
         pos, vel = (s.x, s.y, s.z), (s.x_dot, s.y_dot, s.z_dot)
         gam = (v.gamma_x, v.gamma_y, v.gamma_z)
         F, V = [], []
         for i, law in enumerate(self.laws(0)):
-            a, Vi = apply_law(law, self._P_outer[i], pos[i], vel[i], ref.p[i], ref.v[i], ref.a[i],
-                              cs.e_int[i])
+            a, Vi = law.acceleration(pos[i], vel[i], ref.p[i], ref.v[i], ref.a[i], cs.e_int[i],
+                                     self._derived[0][i])
             F.append(v.m * a + gam[i] * vel[i])
             V.append(Vi)
         F[2] = F[2] + v.m * v.g
         return tuple(F), tuple(V)
 
-    # -- the inner loop (eq. 83-88), in pieces ----------------------------------------------
+    # -- 2. attitude commands, thrust and u1 (eq. 51-55, 85; decision a) ----------------------
+    def command_derivatives(self, s: State, cs: CascadeState) -> tuple[tuple, tuple]:
+        """Rates and accelerations of the roll and pitch commands (decision b): zero, or the
+        command filter's."""
+        if self.gains.cmd_derivatives == "filter":
+            wf, f = self.gains.filter_bandwidth, cs.filt
+            return ((f.phi_d, f.theta_d),
+                    (wf * wf * (f.phi_cmd - f.phi) - 2.0 * wf * f.phi_d,
+                     wf * wf * (f.theta_cmd - f.theta) - 2.0 * wf * f.theta_d))
+        zero = jnp.zeros_like(s.x)
+        return (zero, zero), (zero, zero)
+
+    def solve_attitude(
+        self, s: State, F: tuple[Array, Array, Array], cs: CascadeState, cmd_d: tuple,
+        cmd_dd: tuple, dr: Drift, co: Coefficients, n_newton: int,
+    ) -> AttitudeSolution:
+        """Commands, ``u2`` and ``u1`` consistent with each other (decision a).
+
+        ``u1 = Phi(u1)``: ``u1`` enters ``u_x, u_y, u_z`` (eq. 62-64, actual attitude), which
+        give the commands and ``u2`` (eq. 51-55), which give ``u1`` through the pitch law
+        (eq. 85-86).  ``n_newton`` Newton steps from the previous ``u1`` with ``loop="exact"``.
+        """
+        g, v = self.gains, self.vehicle
+        Fx, Fy, Fz = F
+        st, ct = trig.sincos(s.theta)
+        sp, cp = trig.sincos(s.psi)
+
+        def realise(u1: Array) -> tuple[Array, Any]:
+            ux = Fx - ct * cp * u1
+            uy = Fy - ct * sp * u1
+            uz = Fz + st * u1
+            ac = attitude_commands(ux, uy, uz, s.psi, g.max_tilt_cmd, g.min_thrust * v.m * v.g)
+            acc_theta, V_theta = self.attitude_law(1, s, ac.theta, cmd_d[1], cmd_dd[1],
+                                                   cs.e_int_att[1])
+            return self.pitch_input(ac.u2, acc_theta, dr, co), (ac, acc_theta, V_theta, uz)
+
+        u1 = cs.u1
+        if g.loop == "exact":
+            for _ in range(n_newton):  # Newton on u1 - Phi(u1) = 0
+                phi_u1, dphi, _ = jax.jvp(realise, (u1,), (jnp.ones_like(u1),), has_aux=True)
+                u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
+        new_u1, (ac, acc_theta, V_theta, uz) = realise(u1)
+        return AttitudeSolution(new_u1, ac, acc_theta, V_theta, uz, jnp.abs(new_u1 - u1))
+
+    # -- 3. the inner loop (eq. 83-88), in pieces ----------------------------------------------
     def attitude_law(self, axis: int, s: State, cmd: Array, cmd_d: Array, cmd_dd: Array,
                      e_int: Array) -> tuple[Array, Array]:
         """Desired angular acceleration of attitude ``axis`` (0 roll, 1 pitch, 2 yaw) and its ``V``.
 
         The law of the axis (eq. 67/84/86/88 or eq. 57) tracking ``cmd`` with derivatives
-        ``cmd_d``, ``cmd_dd``; ``e_int`` is the error integral (used by FL laws with ``ki``).
+        ``cmd_d``, ``cmd_dd``; ``e_int`` is the error integral (used by laws with integral action).
         """
         angle, rate = ((s.phi, s.phi_dot), (s.theta, s.theta_dot), (s.psi, s.psi_dot))[axis]
-        return apply_law(self.laws(1)[axis], self._P_inner[axis], angle, rate, cmd, cmd_d,
-                         cmd_dd, e_int)
+        return self.laws(1)[axis].acceleration(angle, rate, cmd, cmd_d, cmd_dd, e_int,
+                                               self._derived[1][axis])
 
     def pitch_input(self, u2: Array, acc_theta: Array, dr: Drift, co: Coefficients) -> Array:
         """``u1`` that gives pitch the acceleration ``acc_theta`` with thrust ``u2``, eq. (85)."""
@@ -359,54 +470,12 @@ class CascadeController(AbstractController):
         u3, u4 = self.roll_yaw_torques(acc_phi, acc_psi, dr)
         return Inputs(u1, u2, u3, u4), (V_phi, V_theta, V_psi)
 
-    def step(
-        self, t: Array, s: State, ref: RefSample, cs: CascadeState
-    ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
-        return self._step(t, s, ref, cs, self.gains.loop_iterations)
-
-    def _step(
-        self, t: Array, s: State, ref: RefSample, cs: CascadeState, n_newton: int
-    ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
-        g, v, dt = self.gains, self.vehicle, self.dt
-        co = coefficients(v)
-        (Fx, Fy, Fz), V_pos = self.position_force(s, ref, cs)
-        st, ct = trig.sincos(s.theta)
-        sp, cp = trig.sincos(s.psi)
-        dr = rotational_drift(s, cs.sigma[0], cs.sigma[1], co, v)  # decision (d)
-        if g.cmd_derivatives == "filter":
-            wf, f = g.filter_bandwidth, cs.filt
-            cmd_d = (f.phi_d, f.theta_d)
-            cmd_dd = (wf * wf * (f.phi_cmd - f.phi) - 2.0 * wf * f.phi_d,
-                      wf * wf * (f.theta_cmd - f.theta) - 2.0 * wf * f.theta_d)
-        else:
-            zero = jnp.zeros_like(s.x)
-            cmd_d = cmd_dd = (zero, zero)
-        # yaw does not depend on u1; roll depends on it only through phi_c (computed after)
-        acc_psi, V_psi = self.attitude_law(2, s, ref.psi, ref.psi_d, ref.psi_dd, cs.e_int_att[2])
-
-        def realise(u1: Array) -> tuple[Array, Any]:
-            # eq. (62)-(64) with the actual attitude, eq. (51)-(55), then eq. (85)-(86)
-            ux = Fx - ct * cp * u1
-            uy = Fy - ct * sp * u1
-            uz = Fz + st * u1
-            ac = attitude_commands(ux, uy, uz, s.psi, g.max_tilt_cmd, g.min_thrust * v.m * v.g)
-            acc_theta, V_theta = self.attitude_law(1, s, ac.theta, cmd_d[1], cmd_dd[1],
-                                                   cs.e_int_att[1])
-            return self.pitch_input(ac.u2, acc_theta, dr, co), (ac, V_theta, uz)
-
-        u1 = cs.u1
-        if g.loop == "exact":
-            for _ in range(n_newton):  # Newton on u1 - Phi(u1) = 0
-                phi_u1, dphi, _ = jax.jvp(realise, (u1,), (jnp.ones_like(u1),), has_aux=True)
-                u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
-        new_u1, (ac, V_theta, uz) = realise(u1)
-        residual = jnp.abs(new_u1 - u1)
-        u1 = new_u1
-        acc_phi, V_phi = self.attitude_law(0, s, ac.phi, cmd_d[0], cmd_dd[0], cs.e_int_att[0])
-        u3, u4 = self.roll_yaw_torques(acc_phi, acc_psi, dr)
-        inputs = Inputs(u1, ac.u2, u3, u4)
-        # controller-state updates
-        # error integrals of eq. (57), advanced only on loops with integral action
+    # -- the controller's state -------------------------------------------------------------
+    def advance(self, s: State, ref: RefSample, cs: CascadeState, ac: AttitudeCommand,
+                inputs: Inputs) -> CascadeState:
+        """The state after a step: error integrals of eq. (57) (advanced only on loops with
+        integral action), ``u1``, the rotor momentum of the inputs, the command filter."""
+        g, dt = self.gains, self.dt
         pos, cmds = (s.x, s.y, s.z), (ac.phi, ac.theta, ref.psi)
         e_int = tuple(cs.e_int[i] + dt * (ref.p[i] - pos[i]) if law.has_integral else cs.e_int[i]
                       for i, law in enumerate(self.laws(0)))
@@ -420,10 +489,33 @@ class CascadeController(AbstractController):
             filt = CommandFilter(fp, fpd, ft, ftd, ac.phi, ac.theta)
         else:
             filt = None
+        return CascadeState(e_int, e_int_att, inputs.u1, rotor_momentum_from_inputs(inputs, self.vehicle),
+                            filt)
+
+    def step(
+        self, t: Array, s: State, ref: RefSample, cs: CascadeState
+    ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
+        return self._step(t, s, ref, cs, self.gains.loop_iterations)
+
+    def _step(
+        self, t: Array, s: State, ref: RefSample, cs: CascadeState, n_newton: int
+    ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
+        v = self.vehicle
+        co = coefficients(v)
+        F, V_pos = self.outer_loop(s, ref, cs)  # 1.
+        dr = rotational_drift(s, cs.sigma[0], cs.sigma[1], co, v)  # decision (d)
+        cmd_d, cmd_dd = self.command_derivatives(s, cs)
+        sol = self.solve_attitude(s, F, cs, cmd_d, cmd_dd, dr, co, n_newton)  # 2.
+        ac = sol.commands
+        # 3. roll (through phi_c) and yaw (independent of u1)
+        acc_phi, V_phi = self.attitude_law(0, s, ac.phi, cmd_d[0], cmd_dd[0], cs.e_int_att[0])
+        acc_psi, V_psi = self.attitude_law(2, s, ref.psi, ref.psi_d, ref.psi_dd, cs.e_int_att[2])
+        u3, u4 = self.roll_yaw_torques(acc_phi, acc_psi, dr)
+        inputs = Inputs(sol.u1, ac.u2, u3, u4)
         info = {
-            "phi_cmd": ac.phi, "theta_cmd": ac.theta, "V_phi": V_phi, "V_theta": V_theta,
-            "V_psi": V_psi, "singular": ac.singular, "cmd_limited": ac.limited, "loop_residual": residual,
-            "V_x": V_pos[0], "V_y": V_pos[1], "V_z": V_pos[2], "u_z": uz,
+            "phi_cmd": ac.phi, "theta_cmd": ac.theta, "V_phi": V_phi, "V_theta": sol.V_theta,
+            "V_psi": V_psi, "singular": ac.singular, "cmd_limited": ac.limited,
+            "loop_residual": sol.residual, "V_x": V_pos[0], "V_y": V_pos[1], "V_z": V_pos[2],
+            "u_z": sol.u_z,
         }
-        new = CascadeState(e_int, e_int_att, u1, rotor_momentum_from_inputs(inputs, v), filt)
-        return inputs, new, info  # type: ignore[arg-type]
+        return inputs, self.advance(s, ref, cs, ac, inputs), info  # type: ignore[arg-type]

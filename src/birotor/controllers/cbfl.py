@@ -14,11 +14,11 @@ from birotor.controllers.cascade import (
     BS_WHY,
     KI_WHY,
     PD_WHY,
+    BSLaw,
+    Cascade,
     CascadeController,
-    Law,
+    FLLaw,
     LoopOptions,
-    bs_laws,
-    fl_laws,
     gain_param,
 )
 from birotor.controllers.laws import GAIN_MAX, check_hurwitz
@@ -52,10 +52,6 @@ class CBFL(CascadeController):
 
     gains_class = CBFLGains
 
-    @property
-    def outer_laws(self) -> tuple[Law, Law, Law]:
-        return fl_laws(self.gains.kp, self.gains.kd, self.gains.ki)  # type: ignore[return-value]
-
-    @property
-    def inner_laws(self) -> tuple[Law, Law, Law]:
-        return bs_laws(self.gains.c[:6])  # type: ignore[return-value]
+    def cascade(self) -> Cascade:
+        g = self.gains
+        return Cascade(outer=FLLaw.axes(g.kp, g.kd, g.ki), inner=BSLaw.axes(g.c))

@@ -20,10 +20,10 @@ from birotor.controllers.base import register, register_gains
 from birotor.controllers.cascade import (
     KI_WHY,
     PD_WHY,
+    Cascade,
     CascadeController,
-    Law,
+    FLLaw,
     LoopOptions,
-    fl_laws,
     gain_param,
 )
 from birotor.controllers.laws import GAIN_MAX, check_hurwitz
@@ -55,11 +55,6 @@ class FeedbackLinearization(CascadeController):
 
     gains_class = FLGains
 
-    @property
-    def outer_laws(self) -> tuple[Law, Law, Law]:
-        return fl_laws(self.gains.kp, self.gains.kd, self.gains.ki)  # type: ignore[return-value]
-
-    @property
-    def inner_laws(self) -> tuple[Law, Law, Law]:
+    def cascade(self) -> Cascade:
         g = self.gains
-        return fl_laws(g.kp_att, g.kd_att, g.ki_att)  # type: ignore[return-value]
+        return Cascade(outer=FLLaw.axes(g.kp, g.kd, g.ki), inner=FLLaw.axes(g.kp_att, g.kd_att, g.ki_att))
