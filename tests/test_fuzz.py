@@ -552,6 +552,64 @@ def prop_montecarlo_cli(argv: list[str]) -> None:
     _cli_property(["montecarlo", *argv, "--dry-run", "--out", str(_TMP / "mc-never-written")])
 
 
+# ---- tuning: objective files and the tune command line ----------------------------------------
+
+_OBJ_KEYS = ["error", "effort", "unallocated", "singular", "thrust_margin", "incomplete", "eror", "weights"]
+
+
+@st.composite
+def objective_tables(draw: Any) -> dict[str, Any]:
+    """Weights of a tuning objective, plausible or not, sometimes misspelt or nested."""
+    out: dict[str, Any] = {}
+    for key in draw(st.lists(st.sampled_from(_OBJ_KEYS), max_size=6)):
+        out[key] = draw(st.one_of(st.sampled_from([0.0, 0.2, 1.0, 0.99, 1.0001, -1.0, 1e6, 2e6, math.inf,
+                                                   math.nan, "1"]), st.floats(-2, 2), values))
+    if draw(st.integers(0, 8)) == 0:
+        out = {"objective": out}
+    return out
+
+
+def prop_objective_file(table: dict[str, Any], data: st.DataObject) -> None:
+    """An ``--objective`` file is refused with one line, or gives weights within their ranges."""
+    from birotor.tune import load_objective
+
+    try:
+        text = to_toml(table)
+    except TypeError:
+        return
+    path = _file(data.draw(mutated(text)), ".toml")
+    with _boundary():
+        obj = load_objective(path)
+        assert 0 <= obj.thrust_margin < 1 and obj.error >= 0 and obj.effort >= 0
+        assert obj.error > 0 or obj.effort > 0
+
+
+_TUNE_FLAGS = {
+    "--objective": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", "/etc/passwd"]),
+    "--uncertainty": _MC_FLAGS["--uncertainty"],
+    "--batch": st.sampled_from(["1", "2", "0", "257", "-3", "x"]),
+    "--iterations": st.sampled_from(["1", "200", "0", "10001", "1e3", "-5", ""]),
+    "--learning-rate": st.sampled_from(["0.05", "0", "-1", "nan", "inf", "1e300", "x"]),
+    "--clip": st.sampled_from(["1", "0", "-1", "nan", "1e-300"]),
+    "--horizons": st.sampled_from(["10,25,50", "50", "1,2", "50,10", "0,50", "a", "", ",", "1," * 20 + "50",
+                                   "nan,50", "-1,50", "25,50.0000001", "9" * 300]),
+    **{f: _FLAG_VALUES[f] for f in ("--controller", "--trajectory", "--duration", "--dt", "--seed",
+                                     "--vehicle", "--config", "--set", "--waypoints")},
+}
+tune_argvs = st.lists(
+    st.one_of(
+        st.sampled_from(sorted(_TUNE_FLAGS)).flatmap(lambda f: _TUNE_FLAGS[f].map(lambda v, f=f: [f, v])),
+        st.sampled_from([["--quiet"], ["--unknown"], ["--iterations"], ["--plant", "paper"]]),
+    ),
+    max_size=6,
+).map(lambda parts: [x for p in parts for x in p])
+
+
+def prop_tune_cli(argv: list[str]) -> None:
+    """``birotor tune``: everything is checked before anything is compiled (``--dry-run``)."""
+    _cli_property(["tune", *argv, "--dry-run", "--out", str(_TMP / "tune-never-written")])
+
+
 # ---- the tests ------------------------------------------------------------------------------
 
 def _make(prop: Any, n: int, *strategies: Any, slow: bool = False):
@@ -579,6 +637,8 @@ test_fuzz_uncertainty_files = _make(prop_uncertainty_file, 300, uncertainty_tabl
 test_fuzz_montecarlo_argv = _make(prop_montecarlo_cli, 200, mc_argvs)
 test_fuzz_wind_files = _make(prop_wind_file, 200, wind_tables(), st.data())
 test_fuzz_load_profiles = _make(prop_load_profile, 200, load_profile_texts(), st.data())
+test_fuzz_objective_files = _make(prop_objective_file, 150, objective_tables(), st.data())
+test_fuzz_tune_argv = _make(prop_tune_cli, 150, tune_argvs)
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -595,6 +655,8 @@ test_fuzz_uncertainty_files_slow = _make(prop_uncertainty_file, 3000, uncertaint
 test_fuzz_montecarlo_argv_slow = _make(prop_montecarlo_cli, 2000, mc_argvs, slow=True)
 test_fuzz_wind_files_slow = _make(prop_wind_file, 2000, wind_tables(), st.data(), slow=True)
 test_fuzz_load_profiles_slow = _make(prop_load_profile, 2000, load_profile_texts(), st.data(), slow=True)
+test_fuzz_objective_files_slow = _make(prop_objective_file, 1500, objective_tables(), st.data(), slow=True)
+test_fuzz_tune_argv_slow = _make(prop_tune_cli, 1500, tune_argvs, slow=True)
 
 
 def test_fuzz_counts_meet_the_issue():
@@ -602,12 +664,13 @@ def test_fuzz_counts_meet_the_issue():
     fast = [test_fuzz_resolve_tables, test_fuzz_config_files, test_fuzz_set_items,
             test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
             test_fuzz_waypoint_arrays, test_fuzz_reproduce_only, test_fuzz_uncertainty_files,
-            test_fuzz_montecarlo_argv, test_fuzz_wind_files, test_fuzz_load_profiles]
+            test_fuzz_montecarlo_argv, test_fuzz_wind_files, test_fuzz_load_profiles,
+            test_fuzz_objective_files, test_fuzz_tune_argv]
     slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
             test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
             test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow,
             test_fuzz_uncertainty_files_slow, test_fuzz_montecarlo_argv_slow, test_fuzz_wind_files_slow,
-            test_fuzz_load_profiles_slow]
+            test_fuzz_load_profiles_slow, test_fuzz_objective_files_slow, test_fuzz_tune_argv_slow]
     count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
                            for t in ts)
     assert count(fast) >= 2000 and count(slow) >= 20000

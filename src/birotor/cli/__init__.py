@@ -90,11 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     from birotor.cli.animate import add_parser as add_animate
     from birotor.cli.montecarlo import add_parser as add_montecarlo
+    from birotor.cli.tune import add_parser as add_tune
     from birotor.cli.validate import add_parser as add_validate
 
     add_validate(sub)
     add_animate(sub)
     add_montecarlo(sub)
+    add_tune(sub)
     return p
 
 
@@ -121,6 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             from birotor.cli.montecarlo import cmd_montecarlo
 
             return cmd_montecarlo(args, argv)
+        if args.command == "tune":
+            from birotor.cli.tune import cmd_tune
+
+            return cmd_tune(args, argv)
         if args.command == "animate":
             from birotor.cli.animate import cmd_animate
 

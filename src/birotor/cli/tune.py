@@ -1,0 +1,352 @@
+"""``birotor tune``: a controller's gains tuned by gradient descent through the simulator
+(:mod:`birotor.tune`); ``gains.toml`` (usable as ``--config``), ``history.csv``, a convergence
+figure, a before/after table and ``run.json``.
+
+The flight is configured as for ``birotor simulate`` (``--config``, the flags, ``--set``); the
+weights of the objective come from ``--objective FILE.toml``, a batch of drawn vehicles (robust
+tuning) from ``--uncertainty FILE.toml``.  Everything is checked before anything is compiled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+#: Most iterations accepted (at about 2 s each on this kind of machine, 5.5 hours).
+MAX_ITERATIONS = 10_000
+#: Most vehicles in a robust-tuning batch.
+MAX_BATCH = 256
+#: Plants whose flight JAX can differentiate.
+DIFFERENTIABLE_PLANTS = ("paper", "rigid")
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    """Add the ``tune`` sub-command."""
+    from birotor.cli import number
+    from birotor.controllers import CONTROLLERS
+    from birotor.references import TRAJECTORY_NAMES
+
+    s = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the "
+                       "simulator; gains.toml, history.csv, a convergence figure, a before/after table")
+    s._sub = "tune"  # type: ignore[attr-defined]
+    s.add_argument("--controller", help=f"one of {', '.join(sorted(CONTROLLERS))} (default cbfl)")
+    s.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORY_NAMES)} (default paraboloid)")
+    s.add_argument("--waypoints", metavar="FILE.csv", help="t,x,y,z[,psi] CSV (trajectory waypoints)")
+    s.add_argument("--vehicle", metavar="FILE.toml", help="vehicle file (default: the paper's Table 1)")
+    s.add_argument("--config", metavar="FILE", help="run config (TOML or run.json), as for simulate; "
+                   "its [controller] gains are the starting point")
+    s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a config value, e.g. controller.kp=[2,2,2] or sim.duration=20")
+    s.add_argument("--duration", type=number("--duration"), help="simulated time of a flight, s (50)")
+    s.add_argument("--dt", type=number("--dt"), help="control period, s (0.001)")
+    s.add_argument("--objective", metavar="FILE.toml", help="weights of the objective (keys error, "
+                   "effort, unallocated, singular, thrust_margin, incomplete; default docs/tuning.md)")
+    s.add_argument("--uncertainty", metavar="FILE.toml", help="distributions of vehicle parameters: "
+                   "tune on the mean cost of --batch drawn vehicles (robust tuning)")
+    s.add_argument("--batch", type=number("--batch", True, 1, MAX_BATCH + 1),
+                   help=f"vehicles drawn from --uncertainty (default 8; at most {MAX_BATCH})")
+    s.add_argument("--iterations", type=number("--iterations", True, 1, MAX_ITERATIONS + 1), default=200,
+                   help=f"gradient steps (200; at most {MAX_ITERATIONS})")
+    s.add_argument("--learning-rate", type=number("--learning-rate"), default=0.05,
+                   help="Adam's step on the log-gains (0.05: about 5 %% a step)")
+    s.add_argument("--clip", type=number("--clip"), default=1.0,
+                   help="largest global norm of a gradient (1.0)")
+    s.add_argument("--horizons", metavar="S,S,...", help="flight lengths of the stages, s, increasing, "
+                   "the last the full duration (default: a fifth, half, all of it)")
+    s.add_argument("--seed", type=number("--seed", True, 0, 2**64),
+                   help="seed of the vehicle draws and of the sensor noise and turbulence (0)")
+    s.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    s.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    s.add_argument("--dry-run", action="store_true",
+                   help="check everything, print the resolved tuning (JSON) and exit; flies nothing")
+    return s
+
+
+def parse_horizons(text: str | None, duration: float) -> tuple[tuple[float, float], ...]:
+    """The schedule ``((horizon, fraction), ...)`` of ``--horizons`` (default
+    :func:`birotor.tune.default_horizons`)."""
+    from birotor.config import ConfigError, parse_number, shorten
+    from birotor.tune import default_horizons, schedule_fractions
+
+    if text is None:
+        return default_horizons(duration)
+    parts = text.split(",")
+    if len(text) > 200 or len(parts) > 10:
+        raise ConfigError(f"--horizons: at most 10 comma-separated lengths, got {shorten(text)}")
+    try:
+        hs = [parse_number(p.strip()) for p in parts]
+    except ValueError:
+        raise ConfigError(f"--horizons must be comma-separated numbers of seconds, got "
+                          f"{shorten(text)}") from None
+    for h in hs:
+        if not (math.isfinite(h) and 0 < h <= duration * (1 + 1e-12)):
+            raise ConfigError(f"--horizons: each length must be in (0, {duration:g}] s (the duration), "
+                              f"got {h!r}")
+    if any(b <= a for a, b in zip(hs, hs[1:], strict=False)):
+        raise ConfigError(f"--horizons must increase, got {shorten(text)}")
+    if not math.isclose(hs[-1], duration):
+        raise ConfigError(f"--horizons: the last stage flies the whole flight, {duration:g} s "
+                          f"(sim.duration), got {hs[-1]:g}")
+    return tuple(zip(hs, schedule_fractions(len(hs)), strict=True))
+
+
+def _setup(args: argparse.Namespace) -> dict[str, Any]:
+    """Everything checked and resolved, nothing compiled."""
+    from birotor.cli.simulate import flag_sections
+    from birotor.config import ConfigError, check_path, parse_set
+    from birotor.experiment import load_config_file, merge, resolve
+    from birotor.tune import GainSpace, Objective, load_objective
+
+    for name in ("plant", "substeps", "log_every"):  # flag_sections reads them
+        setattr(args, name, None)
+    sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
+    sections, notes = flag_sections(args, sections)
+    sections = merge(sections, parse_set(args.set))
+    source = " + ".join(([str(args.config)] if args.config is not None else []) + ["flags"]
+                        + (["--set"] if args.set else []))
+    spec = resolve(sections, source=source)
+    if spec.the_plant.name not in DIFFERENTIABLE_PLANTS:
+        raise ConfigError(f"tune: plant {spec.the_plant.name!r} is not written in JAX, so a flight "
+                          f"on it has no gradient; tune on {' or '.join(DIFFERENTIABLE_PLANTS)}")
+    objective = load_objective(args.objective) if args.objective is not None else Objective()
+    space = GainSpace(spec.controller)  # refuses a controller it cannot keep stable
+    schedule = parse_horizons(args.horizons, spec.sim.duration)
+    if args.batch is not None and args.uncertainty is None:
+        raise ConfigError("--batch needs --uncertainty (the vehicles of the batch are drawn from it)")
+    vehicles, drawn = [spec.vehicle], []
+    if args.uncertainty is not None:
+        from birotor.actuators import actuator_model
+        from birotor.montecarlo import load_uncertainty
+
+        unc = load_uncertainty(check_path(args.uncertainty, "--uncertainty"), spec.vehicle,
+                               actuator_model(spec.the_plant))
+        if unc.draws_actuators:
+            raise ConfigError(f"{unc.source}: tune draws vehicle parameters only, not actuator ones "
+                              f"({', '.join(unc.names)})")
+        n = 8 if args.batch is None else args.batch
+        vehicles = []
+        for i in range(20 * n):
+            vals = unc.draw(spec.seed, i)
+            v, _ = unc.vehicle(spec.vehicle, vals)
+            if v is not None:
+                vehicles.append(v)
+                drawn.append({"draw": i, **vals})
+            if len(vehicles) == n:
+                break
+        if len(vehicles) < n:
+            raise ConfigError(f"{unc.source}: only {len(vehicles)} of {20 * n} draws are valid "
+                              f"vehicles; --batch {n} needs {n}")
+    return {"spec": spec, "objective": objective, "space": space, "schedule": schedule,
+            "vehicles": vehicles, "drawn": drawn, "notes": notes,
+            "uncertainty": args.uncertainty}
+
+
+def _to_toml(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (tuple, list)):
+        return "[" + ", ".join(_to_toml(v) for v in value) + "]"
+    if isinstance(value, int):
+        return str(value)
+    v = float(value)
+    return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+
+
+def gains_toml(name: str, gains: dict[str, Any], header: list[str]) -> str:
+    """A ``[controller]`` table (a config file for ``--config``) with comment lines above it."""
+    lines = [f"# {h}" for h in header] + ["", "[controller]", f"name = {_to_toml(name)}"]
+    lines += [f"{k} = {_to_toml(v)}" for k, v in gains.items()]
+    return "\n".join(lines) + "\n"
+
+
+class _Bar:
+    """Progress on stderr: iteration, stage horizon, cost, best cost of the stage, gradient norm."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled, self.tty, self.t0 = enabled, sys.stderr.isatty(), time.perf_counter()
+
+    def __call__(self, row: dict[str, Any]) -> None:
+        if not self.enabled:
+            return
+        done, total = row["iteration"] + 1, row["total"]
+        if not self.tty and done % 10 and done != total and done != 1:
+            return
+        fill = int(30 * done / max(total, 1))
+        msg = (f"[{'#' * fill}{'-' * (30 - fill)}] {done}/{total}  horizon {row['horizon']:g} s  "
+               f"cost {row['cost']:.5g} (best {row['best']:.5g})  |grad| {row['grad_norm']:.3g}  "
+               f"{time.perf_counter() - self.t0:6.0f} s")
+        sys.stderr.write(("\r" + msg.ljust(110)) if self.tty else msg + "\n")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            sys.stderr.write("\n")
+
+
+def _evaluate(spec: Any, controller: Any) -> dict[str, Any]:
+    """The full flight of ``controller`` on the nominal vehicle, as ``birotor simulate`` flies it."""
+    import numpy as np
+
+    from birotor.sim import simulate
+
+    res = simulate(controller, spec.trajectory, spec.sim, spec.the_plant, np.asarray(spec.x0),
+                   spec.sensors, spec.seed, spec.wind)
+    m = res.metrics
+    return {"status": str(res.status_enum()), "end_time": float(res.end_time),
+            "int_e_sq": float(m["int_e_sq"]), "int_u1_sq": float(m["int_u1_sq"]),
+            "int_u2_sq": float(m["int_u2_sq"]), "rms_position_error": float(m["rms_position_error"]),
+            "final_position_error": float(m["final_position_error"]),
+            "max_position_error": float(m["max_position_error"]), "reason": res.reason()}
+
+
+def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
+    """Entry point of ``birotor tune``."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from birotor.cache import enable_compile_cache
+    from birotor.config import check_path
+    from birotor.controllers import gains_to_dict
+    from birotor.conventions import state_from_array
+    from birotor.experiment import dump_json, prepare_out, versions
+    from birotor.files import atomic_write_text
+    from birotor.sensors import key_data
+    from birotor.sim import float64, stack_vehicles
+    from birotor.tune import TUNE_MIN_THRUST, tune
+
+    t_start = time.perf_counter()
+    st = _setup(args)
+    spec, objective, schedule = st["spec"], st["objective"], st["schedule"]
+    settings = {"iterations": args.iterations, "learning_rate": args.learning_rate, "clip_norm": args.clip,
+                "schedule": [{"horizon": h, "fraction": f} for h, f in schedule],
+                "thrust_floor_while_tuning": TUNE_MIN_THRUST, "batch": len(st["vehicles"]),
+                "uncertainty": st["uncertainty"], "drawn": st["drawn"]}
+    record = {"command": ["birotor", *argv], "config": spec.to_dict(), "seed": spec.seed,
+              "objective": {k: getattr(objective, k) for k in objective.__dataclass_fields__},
+              "tuning": settings, "gains_tuned": st["space"].columns()}
+    for n in st["notes"]:
+        print(f"birotor: note: {n}", file=sys.stderr)
+    check_path(args.out, "--out")
+    if args.dry_run:
+        print(dump_json(record), end="")
+        return 0
+    out = prepare_out(args.out)
+    enable_compile_cache()
+    bar = _Bar(not args.quiet)
+    batched = len(st["vehicles"]) > 1 or bool(st["drawn"])
+    with float64():
+        if batched:
+            n = len(st["vehicles"])
+            plant = spec.the_plant.replace_vehicle(stack_vehicles(st["vehicles"]))
+            x0 = state_from_array(jnp.tile(jnp.asarray(spec.x0, dtype=float), (n, 1)))
+            keys = jnp.asarray(np.stack([key_data(spec.seed, i) for i in range(n)]))
+        else:
+            plant = spec.the_plant
+            x0 = state_from_array(jnp.asarray(spec.x0, dtype=float))
+            keys = jnp.asarray(key_data(spec.seed))
+        try:
+            res = tune(spec.controller, spec.trajectory, spec.sim, plant, x0, keys, objective, batched,
+                       spec.sensors, spec.wind, args.iterations, args.learning_rate, args.clip, schedule,
+                       bar)
+        finally:
+            bar.close()
+        tune_s = time.perf_counter() - t_start
+        before, after = _evaluate(spec, spec.controller), _evaluate(spec, res.controller)
+    del jax
+    tuned_gains = gains_to_dict(res.controller.gains)
+    header = [f"birotor tune: {spec.controller_name} on {spec.trajectory.kind}, {args.iterations} "
+              f"iterations, seed {spec.seed}",
+              f"command: {' '.join(['birotor', *argv])}",
+              f"objective over {spec.sim.duration:g} s: {res.initial_cost:.6g} (start) -> "
+              f"{res.best_cost:.6g}",
+              "fly it: birotor simulate --config gains.toml (with the same trajectory and vehicle)"]
+    atomic_write_text(out / "gains.toml", gains_toml(spec.controller_name, tuned_gains, header))
+    _write_history(out / "history.csv", res)
+    _write_comparison(out, spec, before, after, res)
+    _figure(out / "convergence.png", res, spec)
+    status = "ok" if after["status"] in ("ok", "saturated") else "failed"
+    record.update({"status": status, "versions": versions(),
+                   "result": {"initial_cost": res.initial_cost, "best_cost": res.best_cost,
+                              "best_iteration": res.best_iteration, "gains": tuned_gains,
+                              "per_flight_cost": {"before": res.initial_costs, "after": res.best_costs},
+                              "stages": res.stages, "before": before, "after": after},
+                   "timing": {"tune_s": tune_s, "total_s": time.perf_counter() - t_start}})
+    atomic_write_text(out / "run.json", dump_json(record))
+    if not args.quiet:
+        print(f"{spec.controller_name} on {spec.trajectory.kind}: objective {res.initial_cost:.5g} -> "
+              f"{res.best_cost:.5g}; int e^2 {before['int_e_sq']:.4g} -> {after['int_e_sq']:.4g}; "
+              f"{after['status']}; {tune_s:.0f} s; {out}/gains.toml")
+    return 0 if status == "ok" else 1
+
+
+def _write_history(path: Path, res: Any) -> None:
+    from birotor.files import atomic_path
+
+    cols = res.space.columns()
+    keys = ["iteration", "stage", "horizon", "cost", "grad_norm", "finite", "accepted", "learning_rate",
+            "int_e_sq",
+            "int_u_sq_scaled", "unallocated", "thrust_shortfall", "incomplete", "seconds"]
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(keys + cols)
+        for row in res.history:
+            w.writerow([row[k] for k in keys] + [repr(float(g)) for g in row["gains"]])
+
+
+def _write_comparison(out: Path, spec: Any, before: dict, after: dict, res: Any) -> None:
+    from birotor.files import atomic_write_text
+
+    rows = [("objective J (tuning batch)", res.initial_cost, res.best_cost),
+            ("int e^2 (m^2 s)", before["int_e_sq"], after["int_e_sq"]),
+            ("int u1^2 (N^2 s)", before["int_u1_sq"], after["int_u1_sq"]),
+            ("int u2^2 (N^2 s)", before["int_u2_sq"], after["int_u2_sq"]),
+            ("RMS position error (m)", before["rms_position_error"], after["rms_position_error"]),
+            ("final position error (m)", before["final_position_error"], after["final_position_error"]),
+            ("max position error (m)", before["max_position_error"], after["max_position_error"])]
+    csv_lines = ["quantity,start,tuned"] + [f'"{q}",{a!r},{b!r}' for q, a, b in rows]
+    csv_lines.append(f'"status",{before["status"]},{after["status"]}')
+    atomic_write_text(out / "comparison.csv", "\n".join(csv_lines) + "\n")
+    md = [f"# {spec.controller_name} on {spec.trajectory.kind}, {spec.sim.duration:g} s: start and "
+          "tuned gains",
+          "", "| quantity | start | tuned |", "|---|---|---|"]
+    md += [f"| {q} | {a:.5g} | {b:.5g} |" for q, a, b in rows]
+    md += [f"| status | {before['status']} | {after['status']} |", ""]
+    atomic_write_text(out / "comparison.md", "\n".join(md))
+
+
+def _figure(path: Path, res: Any, spec: Any) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from birotor.files import atomic_path
+
+    it = np.array([r["iteration"] for r in res.history])
+    cost = np.array([r["cost"] for r in res.history])
+    gn = np.array([r["grad_norm"] for r in res.history])
+    stage = np.array([r["stage"] for r in res.history])
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    for s in np.unique(stage):
+        m = stage == s
+        h = res.history[int(np.argmax(m))]["horizon"]
+        a.semilogy(it[m], cost[m], ".-", ms=3, label=f"horizon {h:g} s")
+        b.semilogy(it[m], np.where(gn[m] > 0, gn[m], np.nan), ".", ms=3)
+    a.set_ylabel("objective J")
+    a.legend()
+    a.set_title(f"birotor tune: {spec.controller_name} on {spec.trajectory.kind}")
+    b.set_ylabel("gradient norm (before clipping)")
+    b.set_xlabel("iteration")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
