@@ -48,7 +48,7 @@ def main() -> None:
 
     spec = resolve({"controller": {"name": a.controller}, "trajectory": {"kind": a.trajectory},
                     "sim": {"duration": a.duration}})
-    schedule = parse_horizons(a.horizons, a.duration)
+    schedule = parse_horizons(a.horizons, a.duration, spec.sim.dt)
     with float64():
         x0 = state_from_array(jnp.asarray(spec.x0, dtype=float))
         key = jnp.asarray(key_data(0))

@@ -137,6 +137,7 @@ def _grad_case(vehicle, ref, checkpoint):
     return ctrl, cost
 
 
+@pytest.mark.slow  # the default suite checks the same gradient through tune's objective
 def test_gradient_through_the_flight_matches_central_differences(vehicle, ref):
     """``jax.grad`` of the flight's ``int e^2`` (Table 4) with respect to CBFL's gains, every
     step checkpointed (as for long flights), agrees with central finite differences of the

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from birotor.cli import main
+from birotor.experiment import dump_json
 from birotor.report.reproduce import FIGURES, ITEMS, needed_runs, parse_only
 
 
@@ -262,3 +263,76 @@ def test_reproduce_validation_and_animation_items(short_flights, tmp_path):
     # a later generation without them removes them
     assert main(["reproduce", "--only", "fig7", "--out", str(out), "--quiet"]) == 0
     assert not (out / "validation").exists() and not (out / "animation.mp4").exists()
+
+
+@pytest.fixture
+def short_tuned(short_flights, monkeypatch):
+    """The tuned item on the paraboloid only, with 4 drawn vehicles."""
+    from birotor.report import tuned as T
+
+    monkeypatch.setattr(T, "TUNED_SCENARIOS", ("paraboloid",))
+    monkeypatch.setattr(T, "VARIANTS", ("strict", "tuned"))  # the bounded runs: tests of Table 4
+    monkeypatch.setattr(T, "SPREAD_RUNS", 4)
+    return T
+
+
+def test_reproduce_tuned_item_flies_the_shipped_gains(short_tuned, tmp_path):
+    """The "tuned" item: every controller with its paper's gains, bounded, and the tuned gains
+    shipped in birotor/data/tuned (each made by the birotor tune command in its header)."""
+    T = short_tuned
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--only", "tuned", "--out", str(out), "--quiet"]) == 0
+    man = _check_manifest(out, ["tuned"])
+    assert {"tuned.md", "tuned.csv", "figures/tuned.png", "runs/paraboloid-tuned-fl/run.json",
+            "runs/paraboloid-strict-bs/run.json"} <= man["listed"]
+    rep = json.loads((out / "reproduce.json").read_text())
+    rows = rep["tuned"]["rows"]
+    assert len(rows) == 6 and {r["variant"] for r in rows} == {"strict", "tuned"}
+    assert all(r["spread_runs"] == 4 for r in rows if r["variant"] == "tuned")
+    for c in ("cbfl", "bs", "fl"):  # the tuned run flies the shipped gains
+        cfg = rep["configs"][f"paraboloid-tuned-{c}"]["controller"]
+        shipped = json.loads(dump_json(T.tuned_controller_table("paraboloid", c)))
+        assert all(cfg[k] == v for k, v in shipped.items()), (cfg, shipped)
+        cmd = T.tune_command("paraboloid", c)
+        assert cmd[:2] == ["birotor", "tune"] and c in cmd and "paraboloid" in cmd
+    html = (out / "report.html").read_text()
+    assert "id=tuned" in html and "birotor tune --controller" in html
+    md = (out / "tuned.md").read_text()
+    assert md.count("| paraboloid |") == 6
+
+
+def test_retune_needs_the_tuned_item(tmp_path, capsys):
+    assert main(["reproduce", "--only", "fig7", "--retune", "--out", str(tmp_path / "r")]) == 2
+    assert "--only tuned" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_retune_runs_the_recorded_commands_into_the_folder(monkeypatch, tmp_path):
+    import birotor.cli.tune as cli_tune
+    from birotor.report import tuned as T
+
+    calls = []
+    monkeypatch.setattr(cli_tune, "cmd_tune", lambda args, argv: calls.append((args, argv)) or 0)
+    T.retune(tmp_path / "g")
+    assert len(calls) == len(T.TUNED_SCENARIOS) * 3
+    for args, argv in calls:
+        assert argv[0] == "tune" and argv.count("--out") == 1 and argv[-1] == "--quiet"
+        assert args.out.startswith(str(tmp_path / "g")) and args.quiet
+
+
+@pytest.mark.slow
+def test_retuned_gains_land_within_tolerance_of_the_shipped(tmp_path):
+    """``reproduce --retune`` recomputes the tuned gains: one of them, CBFL on eq. (91), tuned
+    again by its recorded command, reaches an objective within 5 % of the shipped one's (the
+    same machine gives the same bits; another CPU may take other steps past a cliff)."""
+    import re
+
+    from birotor.report import tuned as T
+
+    out = tmp_path
+    assert main(T.retune_argv("paraboloid", "cbfl", out)) == 0
+    out = out / "paraboloid-cbfl"
+    pat = re.compile(r"-> ([0-9.e+-]+)")
+    shipped = float(pat.search(T.gains_file("paraboloid", "cbfl").read_text()).group(1))
+    again = float(pat.search((out / "gains.toml").read_text()).group(1))
+    assert abs(again - shipped) <= 0.05 * shipped

@@ -121,6 +121,7 @@ def test_tune_objective_gradient_matches_central_differences(vehicle):
             assert abs(g - fd) <= 1e-6 * abs(fd), (name, i, g, fd)
 
 
+@pytest.mark.slow
 def test_tune_lowers_the_objective_and_returns_a_checked_controller(vehicle):
     spec = resolve({"controller": {"name": "cbfl"}, "trajectory": {"kind": "paraboloid"},
                     "sim": {"duration": 0.4}})
@@ -128,10 +129,11 @@ def test_tune_lowers_the_objective_and_returns_a_checked_controller(vehicle):
         x0 = state_from_array(jnp.asarray(spec.x0, dtype=float))
         seen = []
         res = tune(spec.controller, spec.trajectory, spec.sim, spec.the_plant, x0,
-                   jnp.asarray(key_data(0)), iterations=6, schedule=((0.4, 1.0),),
+                   jnp.asarray(key_data(0)), iterations=8, schedule=((0.2, 0.5), (0.4, 0.5)),
                    progress=seen.append)
-    assert [r["iteration"] for r in seen] == list(range(6))
-    assert res.best_cost < res.initial_cost and res.best_iteration >= 1
+    assert [r["iteration"] for r in seen] == list(range(8))
+    assert [s["start"] for s in res.stages][0] == "continued" and len(res.stages) == 2
+    assert res.best_cost < res.initial_cost and res.best_iteration >= 5
     assert res.best_cost == min(r["cost"] for r in res.history)
     # the options are the user's again (no thrust floor), the gains plain floats, checked
     assert res.controller.gains.min_thrust == 0.0
@@ -154,7 +156,7 @@ def test_cli_tune_writes_gains_history_figure_and_table(tmp_path, capsys):
     unc = tmp_path / "u.toml"
     unc.write_text('[parameters.m]\ndist = "normal"\nmean = 5.549\nrel_std = 0.03\n')
     out = tmp_path / "t"
-    code, so, err = _cli(["tune", "--controller", "cbfl", "--duration", "0.4", "--horizons", "0.2,0.4",
+    code, so, err = _cli(["tune", "--controller", "cbfl", "--duration", "0.4", "--horizons", "0.4",
                           "--iterations", "3", "--uncertainty", str(unc), "--batch", "2",
                           "--out", str(out)], capsys)
     assert code in (0, 1), err
@@ -162,10 +164,16 @@ def test_cli_tune_writes_gains_history_figure_and_table(tmp_path, capsys):
               "run.json"):
         assert (out / f).is_file(), f
     rows = list(csv.DictReader(open(out / "history.csv")))
-    assert len(rows) == 3 and [r["horizon"] for r in rows] == ["0.2", "0.2", "0.4"]
+    assert len(rows) == 3 and [r["horizon"] for r in rows] == ["0.4"] * 3
     assert {"kp_0", "kd_2", "c_5", "cost", "grad_norm"} <= set(rows[0])
     run = json.loads((out / "run.json").read_text())
     assert run["tuning"]["batch"] == 2 and len(run["result"]["per_flight_cost"]["after"]) == 2
+    assert run["result"]["best_cost"] <= run["result"]["initial_cost"]  # never worse than the start
+    assert [d["draw"] for d in run["tuning"]["drawn"]] == [0, 1]
+    # run.json as a config flies the tuned gains; the start is beside them
+    flown = resolve(load_config_file(out / "run.json")).controller.gains.kp
+    assert flown == tuple(run["result"]["gains"]["kp"])
+    assert run["config_start"]["controller"]["kp"] == [2.0, 2.0, 2.0]
     assert run["status"] in ("ok", "failed") and run["seed"] == 0 and "jax" in run["versions"]
     cfg = load_config_file(out / "gains.toml")
     spec = resolve(cfg)
@@ -228,3 +236,34 @@ def test_a_controller_whose_gains_are_not_data_cannot_be_tuned(vehicle):
 
     with pytest.raises(ConfigError, match="not data"):
         GainSpace(Static(vehicle, Plain(), 1e-3))
+
+
+def test_integral_gain_stays_inside_the_routh_hurwitz_bound_at_extreme_coordinates(vehicle):
+    ctrl = birotor.make_controller("cbfl", vehicle, {"ki": [0.5, 0.0, 0.0], "kd": [3.0, 2.0, 3.0]})
+    space = GainSpace(ctrl)
+    for z in (40.0, 1e3):  # sigmoid(z) rounds to 1 in float64
+        th = {**space.initial(), "ki": np.array([z, 0.0, 0.0])}
+        g = space.gains(th)
+        assert float(g["ki"][0]) < float(g["kp"][0]) * float(g["kd"][0])
+        space.concrete(th)  # passes eq. (61)
+
+
+def test_tune_refuses_a_schedule_that_does_not_end_with_the_flight(vehicle):
+    spec = resolve({"controller": {"name": "cbfl"}, "sim": {"duration": 1.0}})
+    x0 = state_from_array(jnp.zeros(12))
+    for kw in ({"schedule": ((0.5, 1.0),)}, {"schedule": ()}, {"schedule": ((1.0, 0.0),)},
+               {"iterations": 0}, {"schedule": ((0.0005, 0.5), (1.0, 0.5))}):
+        with pytest.raises(ConfigError):
+            tune(spec.controller, spec.trajectory, spec.sim, spec.the_plant, x0, jnp.zeros(2), **kw)
+
+
+def test_memory_of_a_tuning_is_checked_before_compiling(tmp_path, capsys):
+    code, _, err = _cli(["tune", "--uncertainty", str(tmp_path / "missing.toml"), "--out",
+                         str(tmp_path / "x"), "--dry-run"], capsys)
+    assert code == 2
+    from birotor.sim import SimConfig
+    from birotor.tune import check_tune_memory, stage_config
+
+    with pytest.raises(ConfigError, match="GiB"):
+        check_tune_memory(stage_config(SimConfig(duration=50.0), 50.0), 20)
+    check_tune_memory(stage_config(SimConfig(duration=50.0), 50.0), 8)

@@ -31,7 +31,7 @@ integral action gets ``kI = kP kD sigmoid(.)``, inside the Routh-Hurwitz bound
 flight, the next 30 % half of it, the last 20 % all of it (:func:`default_horizons`).  Short
 flights cost less (a gradient of a 50 s flight takes about 5 flights of compute), and their
 costs per second are on the same scale, so Adam's state carries over.  The gains returned are
-the best iterate on the full horizon.
+the best iterate on the full horizon that never needed the thrust floor (:func:`tune`).
 """
 
 from __future__ import annotations
@@ -97,6 +97,10 @@ class _Group:
     integral: tuple[bool, ...] = ()  # per axis, "pid" only
 
 
+#: ``kI < kP kD`` strictly, also where ``sigmoid`` rounds to 1.
+_KI_SHRINK = 1.0 - 1e-9
+
+
 class GainSpace:
     """Free coordinates ``theta`` (a dict of arrays) and the stable gains they give.
 
@@ -156,7 +160,7 @@ class GainSpace:
             kp, kd, ki = (np.atleast_1d(np.asarray(getattr(g, n), float)) for n in grp.fields)
             theta[grp.fields[0]], theta[grp.fields[1]] = np.log(kp), np.log(kd)
             if any(grp.integral):
-                r = np.clip(np.where(grp.integral, ki / (kp * kd), 0.5), 1e-12, 1 - 1e-12)
+                r = np.clip(np.where(grp.integral, ki / (kp * kd * _KI_SHRINK), 0.5), 1e-12, 1 - 1e-12)
                 theta[grp.fields[2]] = np.log(r / (1 - r))
         return theta
 
@@ -173,7 +177,9 @@ class GainSpace:
             out[grp.fields[0]], out[grp.fields[1]] = kp, kd
             if any(grp.integral):
                 mask = jnp.asarray(grp.integral)
-                out[grp.fields[2]] = jnp.where(mask, kp * kd * jax.nn.sigmoid(theta[grp.fields[2]]), 0.0)
+                # strictly inside the Routh-Hurwitz bound, also where sigmoid rounds to 1
+                ki = kp * kd * _KI_SHRINK * jax.nn.sigmoid(jnp.clip(theta[grp.fields[2]], -30.0, 30.0))
+                out[grp.fields[2]] = jnp.where(mask, jnp.minimum(ki, GAIN_MAX), 0.0)
             else:
                 out[grp.fields[2]] = jnp.zeros_like(kp)
         return out
@@ -224,7 +230,8 @@ def cost_terms(out: dict[str, Any], objective: Objective, vehicle: Any, horizon:
     total = ((objective.error * e2 + objective.effort * u2 + objective.unallocated * sat
               + objective.singular * sing) / horizon + objective.incomplete * incomplete)
     return {"cost": total, "int_e_sq": e2, "int_u_sq_scaled": u2, "unallocated": sat,
-            "thrust_shortfall": sing, "incomplete": incomplete}
+            "thrust_shortfall": sing, "incomplete": incomplete,
+            "min_u_z": jnp.min(jnp.where(out["valid"], uz, jnp.inf), axis=-1) / mg}
 
 
 def schedule_fractions(k: int) -> tuple[float, ...]:
@@ -237,10 +244,41 @@ def schedule_fractions(k: int) -> tuple[float, ...]:
     return (0.5, *([0.3 / (k - 2)] * (k - 2)), 0.2)
 
 
-def default_horizons(duration: float) -> tuple[tuple[float, float], ...]:
+def default_horizons(duration: float, dt: float | None = None) -> tuple[tuple[float, float], ...]:
     """``((horizon, fraction of the iterations), ...)``: a fifth of the flight for half the
-    iterations, half of it for 30 %, all of it for the last 20 %."""
-    return tuple(zip((duration / 5.0, duration / 2.0, duration), schedule_fractions(3), strict=True))
+    iterations, half of it for 30 %, all of it for the last 20 %; with ``dt``, each a whole
+    number of control periods."""
+    hs = [duration / 5.0, duration / 2.0]
+    if dt is not None:
+        hs = [max(round(h / dt), 1) * dt for h in hs]
+    return tuple(zip((*hs, duration), schedule_fractions(3), strict=True))
+
+
+#: Memory of a checkpointed gradient, per control step and flight (the carry kept for the
+#: reverse pass and the logged row with its cotangent): 1.0 GB for a 50 s flight at 1 kHz
+#: (``benchmarks/bench_gradient.py``), rounded up.
+GRADIENT_BYTES_PER_STEP = 24_000
+#: The most memory a tuning gradient may need (:func:`check_tune_memory`).
+MAX_TUNE_BYTES = 16 * 2**30
+
+
+def stage_config(cfg: Any, horizon: float, source: str = "--horizons") -> Any:
+    """The flight of a stage: ``cfg`` for ``horizon`` seconds, every step logged, unrolled once;
+    a horizon that is not a whole number of control periods is refused naming ``source``."""
+    try:
+        return dataclasses.replace(cfg, duration=horizon, series="full", unroll=1, log_every=1)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: a stage of {horizon:g} s cannot be flown: {exc}") from None
+
+
+def check_tune_memory(cfg: Any, batch: int, source: str = "tune") -> None:
+    """Refuse a tuning whose gradient would not fit in :data:`MAX_TUNE_BYTES`."""
+    need = batch * cfg.n_steps * GRADIENT_BYTES_PER_STEP
+    if need > MAX_TUNE_BYTES:
+        raise ConfigError(f"{source}: a gradient of {batch} flight(s) of {cfg.n_steps} steps needs about "
+                          f"{need / 2**30:.0f} GiB (about {GRADIENT_BYTES_PER_STEP // 1000} kB a step "
+                          f"and a flight), more than {MAX_TUNE_BYTES / 2**30:g} GiB: tune fewer "
+                          "vehicles (--batch) or a shorter flight (--duration)")
 
 
 def stage_iterations(schedule: Sequence[tuple[float, float]], iterations: int) -> list[int]:
@@ -274,6 +312,9 @@ class TuneResult:
     history: list[dict[str, Any]]
     stages: list[dict[str, Any]]
     space: GainSpace
+    #: whether the result's flights keep the demanded ``u_z`` above the thrust floor of tuning
+    #: (then they fly the same without it); false when no iterate on the full horizon did
+    floor_free: bool = True
 
 
 def tuning_controller(controller: AbstractController) -> AbstractController:
@@ -306,7 +347,7 @@ def make_loss(space: GainSpace, reference: Any, cfg: Any, objective: Objective, 
     limited = has_limits(plant.vehicle)
 
     def for_horizon(horizon: float) -> Callable:
-        c = dataclasses.replace(cfg, duration=horizon, series="full", unroll=1, log_every=1)
+        c = stage_config(cfg, horizon)
         flight = make_flight(reference, c, IDEAL if sensors is None else sensors,
                              STILL if wind is None else wind, limited, checkpoint=True)
         fly = jax.vmap(flight, in_axes=(None, 0, 0, 0)) if batched else flight
@@ -314,9 +355,9 @@ def make_loss(space: GainSpace, reference: Any, cfg: Any, objective: Objective, 
         def loss(theta: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
             out = fly(space.controller(theta), plant, x0, keys)
             terms = cost_terms(out, objective, vehicle, c.n_steps * c.dt, c.dt)
-            per_flight = terms["cost"]
+            per_flight, min_uz = terms["cost"], jnp.min(terms.pop("min_u_z"))
             terms = {k: jnp.mean(v) for k, v in terms.items()}
-            return terms["cost"], {**terms, "per_flight": per_flight}
+            return terms["cost"], {**terms, "per_flight": per_flight, "min_u_z": min_uz}
 
         return loss
 
@@ -341,16 +382,27 @@ def tune(controller: AbstractController, reference: Any, cfg: Any, plant: Any, x
     gradient is not finite, or whose cost exceeds :data:`BLOWUP` times the stage's best (the step
     went over a cliff), is not stepped from: the coordinates go back to the stage's best iterate
     and Adam starts afresh with half the learning rate (down to 1/64 of it; ``accepted`` and
-    ``learning_rate`` in the history).  The result is the best iterate on the
-    full horizon, or the starting gains where none is better (``best_iteration = -1``).  Run it under
-    :data:`~birotor.sim.float64`.
+    ``learning_rate`` in the history).  The result is the best iterate on the full horizon whose
+    flights keep the demanded ``u_z`` above the thrust floor (so they fly the same without it),
+    or the starting gains where none is better (``best_iteration = -1``); where no iterate keeps
+    above it, the best of all (``floor_free = False``).  Run it under :data:`~birotor.sim.float64`.
     """
     import optax
 
     objective = Objective() if objective is None else objective
+    if not (isinstance(iterations, int) and iterations >= 1):
+        raise ConfigError(f"tune: iterations must be an integer >= 1, got {iterations!r}")
+    if schedule is not None:
+        schedule = tuple(schedule)
+        bad = [s for s in schedule if not (len(s) == 2 and s[0] > 0 and s[1] > 0)]
+        if not schedule or bad or not math.isclose(schedule[-1][0], cfg.duration):
+            raise ConfigError(f"tune: schedule must be ((horizon > 0, fraction > 0), ...) ending with the "
+                              f"whole flight ({cfg.duration:g} s), got {schedule!r}")
     space = GainSpace(tuning_controller(controller))
     losses = make_loss(space, reference, cfg, objective, plant, x0, keys, batched, sensors, wind)
-    schedule = tuple(schedule if schedule is not None else default_horizons(cfg.duration))
+    schedule = tuple(schedule if schedule is not None else default_horizons(cfg.duration, cfg.dt))
+    for h, _ in schedule:
+        stage_config(cfg, h, "tune: schedule")
     counts = stage_iterations(schedule, iterations)
     make_opt = lambda lr: optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(lr))
     lr = learning_rate
@@ -361,6 +413,10 @@ def tune(controller: AbstractController, reference: Any, cfg: Any, plant: Any, x
     stages: list[dict[str, Any]] = []
     theta0 = theta
     candidates: list[tuple[str, Any]] = []
+    # the thrust floor of the flights flown (the demanded u_z, before it, is logged): gains whose
+    # flights keep u_z above it fly the same without it
+    floor = float(getattr(space.controller0.gains, "min_thrust", 0.0))
+    any_feasible = False
     best_theta, best_cost, best_it, best_costs = theta, math.inf, -1, []
     it = 0
     for si, ((horizon, _), n) in enumerate(zip(schedule, counts, strict=True)):
@@ -382,7 +438,7 @@ def tune(controller: AbstractController, reference: Any, cfg: Any, plant: Any, x
             start = candidates[k][0]
             if k:
                 theta, state = candidates[k][1], opt.init(candidates[k][1])
-            compile_s = time.perf_counter() - t0
+            compile_s = time.perf_counter() - t0  # compilation and the candidates' evaluation
         for _ in range(n):
             t1 = time.perf_counter()
             (cost, terms), grad = vg(theta)
@@ -397,19 +453,27 @@ def tune(controller: AbstractController, reference: Any, cfg: Any, plant: Any, x
             row = {"iteration": it, "stage": si, "horizon": horizon, "cost": cost, "grad_norm": gnorm,
                    "finite": finite, "accepted": accepted, "learning_rate": lr,
                    **{k: float(v) for k, v in terms.items() if k not in ("cost", "per_flight")},
+                   "floor_free": float(terms["min_u_z"]) > floor,
                    "gains": space.flat(theta), "seconds": time.perf_counter() - t1}
             history.append(row)
             if finite and cost < stage_best:
                 stage_best, stage_theta = cost, theta
-                if final and cost < best_cost:
+            if final and finite:  # the result: the best iterate whose flights never used the floor
+                feasible = float(terms["min_u_z"]) > floor
+                take = ((feasible and (not any_feasible or cost < best_cost))
+                        or (not feasible and not any_feasible and cost < best_cost))
+                if take:
                     best_cost, best_theta, best_it = cost, theta, it
                     best_costs = np.atleast_1d(np.asarray(terms["per_flight"], float)).tolist()
+                any_feasible = any_feasible or feasible
             if accepted:
                 updates, state = opt.update(grad, state, theta)
                 theta = optax.apply_updates(theta, updates)
             else:  # back to the stage's best, with a fresh Adam of half the step
                 lr = max(0.5 * lr, learning_rate / 64)
                 opt = make_opt(lr)
+                if not math.isfinite(stage_best):  # no finite point yet: toward the start
+                    stage_theta = jax.tree_util.tree_map(lambda a, b: 0.5 * (a + b), theta, theta0)
                 theta, state = stage_theta, opt.init(stage_theta)
             it += 1
             if progress is not None:
@@ -421,14 +485,21 @@ def tune(controller: AbstractController, reference: Any, cfg: Any, plant: Any, x
             (c0, terms0), _ = vg(theta0)
             initial_cost = float(c0)
             initial_costs = np.atleast_1d(np.asarray(terms0["per_flight"], float)).tolist()
-            if initial_cost <= best_cost:  # never worse than where it started
+            start_feasible = float(terms0["min_u_z"]) > floor
+            # never worse than where it started (among gains whose flights never used the floor)
+            if (start_feasible and (initial_cost <= best_cost or not any_feasible)
+                    or not any_feasible and initial_cost <= best_cost):
                 best_cost, best_theta, best_it, best_costs = initial_cost, theta0, -1, initial_costs
+                any_feasible = start_feasible
     if not math.isfinite(best_cost):
         raise ConfigError("tune: no iterate on the full horizon gave a finite cost; the flight "
                           "fails for every gain set tried (try a smaller --learning-rate)")
     best_np = {k: np.asarray(v) for k, v in best_theta.items()}
-    tuned = space.concrete(best_np)
-    opts = {f.name: getattr(controller.gains, f.name) for f in dataclasses.fields(controller.gains)
-            if not f.metadata.get("gain")}
-    return TuneResult(best_np, tuned.replace_gains(**opts), best_cost, best_it, initial_cost, best_costs,
-                      initial_costs, history, stages, space)
+    if best_it == -1:  # the starting gains, as they were given (not through exp(log(.)))
+        tuned = concrete_controller(controller)
+    else:
+        opts = {f.name: getattr(controller.gains, f.name) for f in dataclasses.fields(controller.gains)
+                if not f.metadata.get("gain")}
+        tuned = space.concrete(best_np).replace_gains(**opts)
+    return TuneResult(best_np, tuned, best_cost, best_it, initial_cost, best_costs,
+                      initial_costs, history, stages, space, any_feasible)

@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--only", action="append", metavar="ITEM",
                    help="reproduce only these items (e.g. table4, fig12 or 12; comma-separated)")
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    r.add_argument("--retune", action="store_true", help="tune the gains of the 'tuned' item again "
+                   "(birotor tune, about 50 minutes) instead of flying the shipped ones")
     from birotor.cli.animate import add_parser as add_animate
     from birotor.cli.montecarlo import add_parser as add_montecarlo
     from birotor.cli.tune import add_parser as add_tune

@@ -17,9 +17,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             print(f"{k:8s} {v}")
         return 0
     items = parse_only(args.only)
+    if args.retune and "tuned" not in items:
+        from birotor.config import ConfigError
+
+        raise ConfigError("--retune re-tunes the gains of the 'tuned' item; add it (--only tuned)")
     out = prepare_out(args.out)
     enable_compile_cache()
-    summary = reproduce(out, items, progress=not args.quiet)
+    summary = reproduce(out, items, progress=not args.quiet, retune=args.retune)
     if not args.quiet:
         failed = [k for k, r in summary["runs"].items() if r["failed"]]
         print(f"reproduced {', '.join(items)} in {summary['elapsed_s']:.0f} s -> {out / 'report.html'}")

@@ -67,14 +67,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     return s
 
 
-def parse_horizons(text: str | None, duration: float) -> tuple[tuple[float, float], ...]:
+def parse_horizons(text: str | None, duration: float, dt: float | None = None
+                   ) -> tuple[tuple[float, float], ...]:
     """The schedule ``((horizon, fraction), ...)`` of ``--horizons`` (default
     :func:`birotor.tune.default_horizons`)."""
     from birotor.config import ConfigError, parse_number, shorten
     from birotor.tune import default_horizons, schedule_fractions
 
     if text is None:
-        return default_horizons(duration)
+        return default_horizons(duration, dt)
     parts = text.split(",")
     if len(text) > 200 or len(parts) > 10:
         raise ConfigError(f"--horizons: at most 10 comma-separated lengths, got {shorten(text)}")
@@ -100,7 +101,7 @@ def _setup(args: argparse.Namespace) -> dict[str, Any]:
     from birotor.cli.simulate import flag_sections
     from birotor.config import ConfigError, check_path, parse_set
     from birotor.experiment import load_config_file, merge, resolve
-    from birotor.tune import GainSpace, Objective, load_objective
+    from birotor.tune import GainSpace, Objective, check_tune_memory, load_objective, stage_config
 
     for name in ("plant", "substeps", "log_every"):  # flag_sections reads them
         setattr(args, name, None)
@@ -115,7 +116,9 @@ def _setup(args: argparse.Namespace) -> dict[str, Any]:
                           f"on it has no gradient; tune on {' or '.join(DIFFERENTIABLE_PLANTS)}")
     objective = load_objective(args.objective) if args.objective is not None else Objective()
     space = GainSpace(spec.controller)  # refuses a controller it cannot keep stable
-    schedule = parse_horizons(args.horizons, spec.sim.duration)
+    schedule = parse_horizons(args.horizons, spec.sim.duration, spec.sim.dt)
+    for h, _ in schedule:  # each stage is a flight: a whole number of control periods
+        stage_config(spec.sim, h)
     if args.batch is not None and args.uncertainty is None:
         raise ConfigError("--batch needs --uncertainty (the vehicles of the batch are drawn from it)")
     vehicles, drawn = [spec.vehicle], []
@@ -141,9 +144,19 @@ def _setup(args: argparse.Namespace) -> dict[str, Any]:
         if len(vehicles) < n:
             raise ConfigError(f"{unc.source}: only {len(vehicles)} of {20 * n} draws are valid "
                               f"vehicles; --batch {n} needs {n}")
+    check_tune_memory(stage_config(spec.sim, spec.sim.duration), len(vehicles))
     return {"spec": spec, "objective": objective, "space": space, "schedule": schedule,
             "vehicles": vehicles, "drawn": drawn, "notes": notes,
             "uncertainty": args.uncertainty}
+
+
+def command_line(argv: list[str]) -> str:
+    """``birotor`` and ``argv`` as one shell line (``shlex.join``; control characters escaped,
+    so the line stays one comment line)."""
+    import shlex
+
+    line = shlex.join(["birotor", *argv])
+    return "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in line)
 
 
 def _to_toml(value: Any) -> str:
@@ -247,7 +260,8 @@ def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
             n = len(st["vehicles"])
             plant = spec.the_plant.replace_vehicle(stack_vehicles(st["vehicles"]))
             x0 = state_from_array(jnp.tile(jnp.asarray(spec.x0, dtype=float), (n, 1)))
-            keys = jnp.asarray(np.stack([key_data(spec.seed, i) for i in range(n)]))
+            # the streams of draw i, as in a study of the same seed
+            keys = jnp.asarray(np.stack([key_data(spec.seed, d["draw"]) for d in st["drawn"]]))
         else:
             plant = spec.the_plant
             x0 = state_from_array(jnp.asarray(spec.x0, dtype=float))
@@ -264,7 +278,7 @@ def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
     tuned_gains = gains_to_dict(res.controller.gains)
     header = [f"birotor tune: {spec.controller_name} on {spec.trajectory.kind}, {args.iterations} "
               f"iterations, seed {spec.seed}",
-              f"command: {' '.join(['birotor', *argv])}",
+              f"command: {command_line(argv)}",
               f"objective over {spec.sim.duration:g} s: {res.initial_cost:.6g} (start) -> "
               f"{res.best_cost:.6g}",
               "fly it: birotor simulate --config gains.toml (with the same trajectory and vehicle)"]
@@ -273,8 +287,14 @@ def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
     _write_comparison(out, spec, before, after, res)
     _figure(out / "convergence.png", res, spec)
     status = "ok" if after["status"] in ("ok", "saturated") else "failed"
+    import dataclasses
+
+    # run.json as a config flies the tuned gains (simulate --config run.json); the start beside
+    record["config_start"] = record["config"]
+    record["config"] = dataclasses.replace(spec, controller=res.controller).to_dict()
     record.update({"status": status, "versions": versions(),
                    "result": {"initial_cost": res.initial_cost, "best_cost": res.best_cost,
+                              "floor_free": res.floor_free,
                               "best_iteration": res.best_iteration, "gains": tuned_gains,
                               "per_flight_cost": {"before": res.initial_costs, "after": res.best_costs},
                               "stages": res.stages, "before": before, "after": after},
@@ -292,7 +312,7 @@ def _write_history(path: Path, res: Any) -> None:
 
     cols = res.space.columns()
     keys = ["iteration", "stage", "horizon", "cost", "grad_norm", "finite", "accepted", "learning_rate",
-            "int_e_sq",
+            "min_u_z", "floor_free", "int_e_sq",
             "int_u_sq_scaled", "unallocated", "thrust_shortfall", "incomplete", "seconds"]
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)

@@ -151,7 +151,11 @@ class LoopLaw(abc.ABC):
 
     def derive(self) -> Any:
         """Arrays derived from concrete gains once, when the controller is built (NumPy is fine
-        here), and handed to :meth:`acceleration` as ``derived``; ``None`` when there are none."""
+        here), and handed to :meth:`acceleration` as ``derived``; ``None`` when there are none.
+
+        They stay those of the gains the controller was built with when its gains become data
+        (a batch of gain sets, a gradient, ``birotor tune``), so they must only serve what is
+        logged (``FLLaw``'s Lyapunov matrix for ``V``), never the acceleration itself."""
         return None
 
     @abc.abstractmethod
@@ -293,7 +297,6 @@ class AttitudeSolution(NamedTuple):
 
     u1: Array  # pitch input, eq. (85), consistent with the commands (decision a)
     commands: AttitudeCommand  # roll and pitch commands and u2, eq. (51)-(55)
-    acc_theta: Array  # desired pitch acceleration for the command
     V_theta: Array
     u_z: Array  # vertical force demanded, eq. (64), before any floor
     residual: Array  # |Phi(u1) - u1| after the Newton steps
@@ -419,15 +422,15 @@ class CascadeController(AbstractController):
             ac = attitude_commands(ux, uy, uz, s.psi, g.max_tilt_cmd, g.min_thrust * v.m * v.g)
             acc_theta, V_theta = self.attitude_law(1, s, ac.theta, cmd_d[1], cmd_dd[1],
                                                    cs.e_int_att[1])
-            return self.pitch_input(ac.u2, acc_theta, dr, co), (ac, acc_theta, V_theta, uz)
+            return self.pitch_input(ac.u2, acc_theta, dr, co), (ac, V_theta, uz)
 
         u1 = cs.u1
         if g.loop == "exact":
             for _ in range(n_newton):  # Newton on u1 - Phi(u1) = 0
                 phi_u1, dphi, _ = jax.jvp(realise, (u1,), (jnp.ones_like(u1),), has_aux=True)
                 u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
-        new_u1, (ac, acc_theta, V_theta, uz) = realise(u1)
-        return AttitudeSolution(new_u1, ac, acc_theta, V_theta, uz, jnp.abs(new_u1 - u1))
+        new_u1, (ac, V_theta, uz) = realise(u1)
+        return AttitudeSolution(new_u1, ac, V_theta, uz, jnp.abs(new_u1 - u1))
 
     # -- 3. the inner loop (eq. 83-88), in pieces ----------------------------------------------
     def attitude_law(self, axis: int, s: State, cmd: Array, cmd_d: Array, cmd_dd: Array,

@@ -207,6 +207,38 @@ def _validation_html(v: dict[str, Any], folder: Path) -> str:
     return "".join(parts)
 
 
+def _tuned_html(t: dict[str, Any]) -> str:
+    """The fair comparison: every controller tuned on the same objective (birotor tune)."""
+    from birotor.report.tuned import QUANTITIES, VARIANT_TITLES
+
+    head = ("<tr><th>path</th><th>controller</th><th>gains</th><th>status</th>"
+            + "".join(f"<th>{_esc(lab)}</th>" for _, lab in QUANTITIES)
+            + "<th>drawn vehicles: completed; ∫e² 5-50-95 %</th></tr>")
+    body = []
+    for r in t["rows"]:
+        cls = "" if r["completed"] else ' class="fail"'
+        status = r["status"] if r["completed"] else f"{r['status']} at {r['end_time']:.3g} s"
+        sp = (f"{r['spread_completed']}/{r['spread_runs']}; {_fmt(r['spread_int_e_sq_q05'])} - "
+              f"{_fmt(r['spread_int_e_sq_q50'])} - {_fmt(r['spread_int_e_sq_q95'])}"
+              if "spread_runs" in r else "")
+        body.append(f"<tr><td>{_esc(r['scenario'])}</td><td>{_esc(r['controller'])}</td>"
+                    f"<td>{_esc(VARIANT_TITLES[r['variant']])}</td><td{cls}>{_esc(status)}</td>"
+                    + "".join(f"<td>{_esc(_fmt(r[k]))}</td>" for k, _ in QUANTITIES)
+                    + f"<td>{_esc(sp)}</td></tr>")
+    src = ("tuned again by this run (--retune)" if t["gains"] == "retuned" else
+           "shipped with birotor (birotor/data/tuned), made by the commands below")
+    cmds = "".join(f"<li><code>{_esc(' '.join(c))}</code></li>" for c in t["commands"].values())
+    verdict = "".join(f"<p>{_esc(v)}</p>" for v in t["verdict"])
+    return ("<h2 id=tuned>Each controller at its best</h2><p>FL, BS and CBFL each tuned by "
+            "<code>birotor tune</code> on the same objective (the Table 4 integrals per second with "
+            "penalties for a demanded thrust near zero; docs/tuning.md), from the paper's gains and "
+            "initial state, on the Table 1 vehicle without limits, flown here as the paper's "
+            f"controllers are (no thrust floor). Gains: {_esc(src)}. The last column flies the tuned "
+            "gains on 20 vehicles drawn from the example uncertainty file (mass 3 %, thrust and drag "
+            f"coefficients, rotor height).</p>{verdict}<table>{head}{''.join(body)}</table>"
+            f"<ul>{cmds}</ul>")
+
+
 def _animation_html(a: dict[str, Any], out: Path) -> str:
     data = base64.b64encode((out / a["file"]).read_bytes()).decode("ascii")
     return ("<h2 id=animation>Animation</h2><p>CBFL on the circle of eq. (90), run "
@@ -233,6 +265,8 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
                      "<i>ours</i>: the paper's gains, no limits; <i>bounded</i>: the same gains with "
                      "roll/pitch commands within 0.5 rad and u_z ≥ 0.2 m g; <i>diff</i>: (ours − paper)/"
                      "paper for runs that completed.</p>" + _table4_html(rows))
+    if "tuned" in summary:
+        parts.append(_tuned_html(summary["tuned"]))
     parts.append("<h2>Runs</h2>" + _runs_html(summary))
     if "validation" in summary:
         parts.append(_validation_html(summary["validation"], path.parent / "validation"))

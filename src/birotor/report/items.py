@@ -49,6 +49,8 @@ ITEMS: dict[str, str] = {
                   "of eq. (89) on the paper's model, an exact rigid body and MuJoCo, and an open-loop "
                   "study of where eq. (9) stops holding",
     "animation": "Animation of CBFL on the circle of eq. (90) (MP4, embedded in the report)",
+    "tuned": "Each controller at its best: FL, BS and CBFL tuned on the same objective (birotor "
+             "tune) on eq. (90) and (91), beside the paper's gains and the bounded variant",
 }
 #: The run the animation shows, and how: (scenario, controller, frames per second, speed).
 ANIMATION = ("circle", "cbfl", 20.0, 5.0)

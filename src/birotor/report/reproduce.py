@@ -4,7 +4,8 @@ Runs the scenarios of section 5 (from rest at the origin, 50 s at 1 kHz, the pap
 writes the figures (Fig. 7, 10-19) as PNG and SVG, Table 4 as ``table4.md``/``table4.csv`` with
 our values beside the paper's, every run's own output folder (``runs/``), the validation of
 section 5.1-5.2 against an exact rigid body and MuJoCo (``validation/``, see
-:mod:`birotor.validation`), an animation of CBFL on eq. (90) (``animation.mp4``), and one
+:mod:`birotor.validation`), the three controllers with tuned gains (``tuned.md``, see
+:mod:`birotor.report.tuned`), an animation of CBFL on eq. (90) (``animation.mp4``), and one
 self-contained ``report.html``.
 
 The output folder holds one *generation* of results at a time, described by ``manifest.json``:
@@ -12,9 +13,9 @@ The output folder holds one *generation* of results at a time, described by ``ma
 * At the start, ``manifest.json`` is (atomically) rewritten with ``"status": "incomplete"``,
   then the files of the previous generation are **removed** (we remove, we do not move aside):
   every file listed by the previous manifest, and every name a reproduction can write
-  (``report.html``, ``reproduce.json``, ``table4.*``, ``animation.mp4``, ``figures/<item>.*``,
-  the ``runs/<scenario>-<variant>-<controller>/`` folders, ``validation/`` and leftover
-  temporary files).  Other
+  (``report.html``, ``reproduce.json``, ``table4.*``, ``tuned.*``, ``animation.mp4``,
+  ``figures/<item>.*``, the ``runs/<scenario>-<variant>-<controller>/`` folders,
+  ``validation/``, ``tuned-gains/`` and leftover temporary files).  Other
   files in the folder are left alone (and are not in the manifest).
 * Each file is written under a temporary name in its own folder and moved onto its name with
   ``os.replace``, so no file is ever seen half written (the ``runs/`` folders are written by
@@ -50,7 +51,10 @@ from birotor.sim import Result, simulate
 DURATION = 50.0
 MANIFEST = "manifest.json"
 #: Files of the top folder a reproduction writes (besides ``figures/`` and ``runs/``).
-TOP_FILES = ("report.html", "reproduce.json", "table4.md", "table4.csv", "animation.mp4")
+TOP_FILES = ("report.html", "reproduce.json", "table4.md", "table4.csv", "animation.mp4", "tuned.md",
+             "tuned.csv")
+#: The folder ``--retune`` writes the tuning runs into (``<scenario>-<controller>/``).
+RETUNE_DIR = "tuned-gains"
 #: The folder of the validation item (``birotor validate``'s outputs).
 VALIDATION_DIR = "validation"
 FIGURE_EXTS = ("png", "svg")
@@ -59,7 +63,7 @@ FIGURE_EXTS = ("png", "svg")
 def run_names() -> list[str]:
     """Every ``runs/`` subfolder name a reproduction can write."""
     return [f"{sc}-{var}-{c}" for sc, (_, ctrls, _) in SCENARIOS.items()
-            for var in ("strict", "bounded") for c in ctrls]
+            for var in ("strict", "bounded", "tuned") for c in ctrls]
 
 
 def _inside(out: Path, rel: str) -> Path | None:
@@ -101,7 +105,7 @@ def begin_generation(out: Path, items: list[str]) -> None:
         p = _inside(out, e.get("path", "")) if isinstance(e, dict) else None
         if p is not None and p.name != MANIFEST:
             doomed.append(p)
-    doomed += [out / "figures" / f"{it}.{ext}" for it in FIGURES for ext in FIGURE_EXTS]
+    doomed += [out / "figures" / f"{it}.{ext}" for it in (*FIGURES, "tuned") for ext in FIGURE_EXTS]
     for d in (out, out / "figures"):
         if d.is_dir():
             doomed += [p for p in d.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp")]
@@ -111,8 +115,9 @@ def begin_generation(out: Path, items: list[str]) -> None:
     for name in run_names():
         if (out / "runs" / name).is_dir():
             shutil.rmtree(out / "runs" / name)
-    if (out / VALIDATION_DIR).is_dir():
-        shutil.rmtree(out / VALIDATION_DIR)
+    for d in (VALIDATION_DIR, RETUNE_DIR):
+        if (out / d).is_dir():
+            shutil.rmtree(out / d)
     # folders left empty by an older generation (a listed file in a subfolder, runs/, figures/)
     for d in sorted({p.parent for p in doomed} | {out / "runs"}, key=lambda q: -len(q.parts)):
         if d != out and d.is_dir() and not any(d.iterdir()):
@@ -166,6 +171,10 @@ def needed_runs(items: list[str]) -> list[tuple[str, str, str]]:
             new = [(ANIMATION[0], "strict", ANIMATION[1])]
         elif it == "validation":
             new = []  # its own runs, in validation/runs/
+        elif it == "tuned":
+            from birotor.report.tuned import TUNED_SCENARIOS, VARIANTS
+
+            new = [(sc, var, c) for sc in TUNED_SCENARIOS for c in CONTROLLERS for var in VARIANTS]
         else:
             sc = FIGURES[it][0]
             new = [(sc, "strict", c) for c in SCENARIOS[sc][1]]
@@ -205,21 +214,34 @@ class Progress:
             sys.stderr.write("\n")
 
 
-def run_spec(scenario: str, variant: str, controller: str) -> RunSpec:
+def run_spec(scenario: str, variant: str, controller: str, tuned_dir: Path | None = None) -> RunSpec:
+    """A run of the reproduction: ``variant`` is ``strict`` (the paper's gains), ``bounded`` (with
+    :data:`BOUNDED` command limits) or ``tuned`` (the shipped tuned gains, or those in
+    ``tuned_dir``: :mod:`birotor.report.tuned`)."""
     traj = SCENARIOS[scenario][0]
     sections: dict[str, Any] = {"trajectory": dict(traj),
                                 "sim": {"duration": DURATION, "log_every": 10}}
     if variant == "bounded":
         sections["controller"] = dict(BOUNDED)
+    elif variant == "tuned":
+        from birotor.report.tuned import tuned_controller_table
+
+        sections["controller"] = tuned_controller_table(scenario, controller, tuned_dir)
     return resolve(sections, controller=controller, source=f"reproduce {scenario}/{variant}")
 
 
-def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, Any]:
-    """Run what ``items`` need and write their outputs into ``out``; returns a summary."""
+def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool = False) -> dict[str, Any]:
+    """Run what ``items`` need and write their outputs into ``out``; returns a summary.
+
+    ``retune``: the ``tuned`` item tunes its gains again (``birotor tune``, the commands
+    recorded with the shipped gains, into ``out/tuned-gains/``) instead of flying the shipped ones.
+    """
     from birotor.report import figures as F
     from birotor.report.html import write_report
     from birotor.report.table4 import table4_rows, write_table4
 
+    if retune and "tuned" not in items:
+        raise ConfigError("--retune re-tunes the gains of the 'tuned' item; add it (--only tuned)")
     t_start = time.perf_counter()
     begin_generation(out, items)
     written: list[Path] = []
@@ -228,11 +250,23 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
     from birotor.validation import STEPS as VALIDATION_STEPS
 
     n_extra = ("animation" in items) + VALIDATION_STEPS * ("validation" in items)
+    from birotor.report.tuned import TUNED_SCENARIOS
+
+    n_tune = len(TUNED_SCENARIOS) * len(CONTROLLERS) if retune else 0
+    n_extra += (1 + len(TUNED_SCENARIOS) * len(CONTROLLERS) + n_tune) if "tuned" in items else 0
     bar = Progress(len(todo) + n_fig + n_extra + 1, progress)
+    tuned_dir = None
+    if retune:
+        from birotor.report.tuned import retune as run_retune
+
+        tuned_dir = out / RETUNE_DIR
+        bar.step("tuning (birotor tune)")
+        run_retune(tuned_dir, bar.advance)
+        written.append(tuned_dir)
     results: dict[tuple[str, str, str], tuple[RunSpec, Result]] = {}
     for sc, var, c in todo:
         bar.step(f"simulating {c} on {sc} ({var})")
-        spec = run_spec(sc, var, c)
+        spec = run_spec(sc, var, c, tuned_dir)
         t0 = time.perf_counter()
         res = simulate(spec.controller, spec.trajectory, spec.sim, spec.vehicle)
         written.append(write_outputs(out / "runs" / f"{sc}-{var}-{c}", spec, res,
@@ -271,6 +305,25 @@ def reproduce(out: Path, items: list[str], progress: bool = True) -> dict[str, A
         vdir.mkdir(parents=True, exist_ok=True)
         extra["validation"] = validate(vdir, duration=DURATION, progress=bar.advance)
         written.append(vdir)
+
+    if "tuned" in items:
+        from birotor.report import tuned as T
+
+        spreads = {}
+        for sc in T.TUNED_SCENARIOS:
+            for c in CONTROLLERS:
+                bar.step(f"tuned {c} on {sc}: drawn vehicles")
+                spreads[(sc, c)] = T.spread(results[(sc, "tuned", c)][0], T.SPREAD_RUNS)
+                bar.advance(f"tuned {c} on {sc}: {spreads[(sc, c)]['completed']} complete")
+        tuned_rows = T.tuned_rows(results, spreads)
+        written += T.write_tuned(tuned_rows, out)
+        fig_files["tuned"] = F.save(T.tuned_figure(results), out / "figures", "tuned")
+        written += fig_files["tuned"]
+        extra["tuned"] = {"rows": tuned_rows, "verdict": T.verdict(tuned_rows),
+                          "gains": "retuned" if retune else "shipped",
+                          "commands": {f"{sc}-{c}": T.tune_command(sc, c) for sc in T.TUNED_SCENARIOS
+                                       for c in CONTROLLERS}}
+        bar.advance("tuned table and figure")
 
     summary_runs = {
         f"{sc}-{var}-{c}": {**status_dict(res), "metrics": {k: float(v) for k, v in res.metrics.items()}}
