@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
+import birotor
 from birotor.cli import main
-from birotor.experiment import dump_json
+from birotor.experiment import dump_json, resolve
 from birotor.report.reproduce import FIGURES, ITEMS, needed_runs, parse_only
 
 
@@ -276,6 +277,7 @@ def short_tuned(short_flights, monkeypatch):
     return T
 
 
+@pytest.mark.slow
 def test_reproduce_tuned_item_flies_the_shipped_gains(short_tuned, tmp_path):
     """The "tuned" item: every controller with its paper's gains, bounded, and the tuned gains
     shipped in birotor/data/tuned (each made by the birotor tune command in its header)."""
@@ -299,6 +301,22 @@ def test_reproduce_tuned_item_flies_the_shipped_gains(short_tuned, tmp_path):
     assert "id=tuned" in html and "birotor tune --controller" in html
     md = (out / "tuned.md").read_text()
     assert md.count("| paraboloid |") == 6
+
+
+@pytest.mark.parametrize("sc", ["circle", "paraboloid"])
+@pytest.mark.parametrize("c", ["cbfl", "bs", "fl"])
+def test_shipped_tuned_gains_are_checked_controllers_with_their_command(sc, c):
+    """Each shipped gain set builds a checked controller (eq. 61, c > 0) that differs from the
+    paper's, and records the birotor tune command that made it and its objective."""
+    from birotor.report import tuned as T
+
+    spec = resolve({"controller": {"name": c, **T.tuned_controller_table(sc, c)}})
+    assert spec.controller.gains != birotor.make_controller(c, spec.vehicle).gains
+    cmd = T.tune_command(sc, c)
+    assert cmd[:2] == ["birotor", "tune"] and cmd[cmd.index("--controller") + 1] == c
+    assert cmd[cmd.index("--trajectory") + 1] == sc
+    head = T.gains_file(sc, c).read_text().splitlines()[:3]
+    assert "200 iterations" in head[0] and "(start) ->" in head[2]
 
 
 def test_retune_needs_the_tuned_item(tmp_path, capsys):

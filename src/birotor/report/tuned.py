@@ -194,7 +194,7 @@ def verdict(rows: list[dict[str, Any]]) -> list[str]:
         rank = ", ".join(f"{c} {done[c]['int_e_sq']:.4g}" for c in order)
         failed = [c for c in tuned if c not in done]
         s = f"On the {sc}, tuned, the ∫e² ranking is {rank} m² s"
-        s += f" ({', '.join(failed)} do not complete)" if failed else ""
+        s += f" ({', '.join(failed)}: does not complete)" if failed else ""
         holds = best == "cbfl"
         s += ": the paper's conclusion (CBFL tracks best) " + ("holds" if holds else "does not hold")
         if len(order) > 1:
@@ -205,6 +205,11 @@ def verdict(rows: list[dict[str, Any]]) -> list[str]:
                       f"({a['spread_int_e_sq_q95']:.4g}) is {'below' if firm else 'not below'} the 5 % "
                       f"quantile of {order[1]} ({b['spread_int_e_sq_q05']:.4g}), so the ranking is "
                       + ("firm" if firm else "within the spread"))
+        drawn = [f"{c} {r['spread_completed']}/{r['spread_runs']}" for c, r in tuned.items()
+                 if "spread_runs" in r]
+        if drawn:
+            s += (". The tuned gains complete only some of the drawn vehicles (" + ", ".join(drawn)
+                  + "): tuned on the nominal vehicle they sit near the edge of what flies")
         out.append(s + ".")
     return out
 
