@@ -315,6 +315,7 @@ def test_shipped_tuned_gains_are_checked_controllers_with_their_command(sc, c):
     cmd = T.tune_command(sc, c)
     assert cmd[:2] == ["birotor", "tune"] and cmd[cmd.index("--controller") + 1] == c
     assert cmd[cmd.index("--trajectory") + 1] == sc
+    assert not Path(cmd[cmd.index("--out") + 1]).is_absolute()  # no machine's path in shipped data
     head = T.gains_file(sc, c).read_text().splitlines()[:3]
     assert "200 iterations" in head[0] and "(start) ->" in head[2]
 
