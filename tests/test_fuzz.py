@@ -610,6 +610,54 @@ def prop_tune_cli(argv: list[str]) -> None:
     _cli_property(["tune", *argv, "--dry-run", "--out", str(_TMP / "tune-never-written")])
 
 
+# ---- trim and linearize: --velocity and the command lines ---------------------------------------
+
+_VELOCITY_PARTS = st.one_of(st.floats(-2e3, 2e3).map(repr), st.sampled_from(
+    ["0", "1", "-1", "1e3", "1000.0001", "nan", "inf", "-inf", "1_0", "", " ", "x", "1e400", "\u0661",
+     "0x10", "5e-324"]))
+velocity_texts = st.one_of(
+    st.lists(_VELOCITY_PARTS, min_size=0, max_size=5).map(",".join),
+    st.text(max_size=20),
+    st.sampled_from(["0,0,0", "1,0,0", ",,", "1,2", "1,2,3,4", "1;2;3", "1 , 2 , 3", "9" * 300]),
+)
+
+
+def prop_velocity(text: str) -> None:
+    """``--velocity``: three finite numbers within +-1000 m/s, or one line saying what is allowed."""
+    import argparse
+
+    from birotor.cli.trim import velocity_arg
+
+    try:
+        vel = velocity_arg(text)
+    except argparse.ArgumentTypeError as exc:
+        msg = str(exc)
+        assert "\n" not in msg and msg.startswith("--velocity must be") and len(msg) <= MAX_MESSAGE
+        event("refused")
+    else:
+        assert len(vel) == 3 and all(math.isfinite(v) and abs(v) <= 1e3 for v in vel)
+        event("valid")
+
+
+_TRIM_FLAGS = {
+    "--velocity": velocity_texts,
+    "--plant": st.sampled_from(["paper", "rigid", "mujoco", "mujco", "", "5"]),
+    "--vehicle": _FLAG_VALUES["--vehicle"],
+}
+trim_argvs = st.lists(
+    st.one_of(
+        st.sampled_from(sorted(_TRIM_FLAGS)).flatmap(lambda f: _TRIM_FLAGS[f].map(lambda v, f=f: [f, v])),
+        st.sampled_from([["--unknown"], ["--velocity"], ["--plant", "rigid"]]),
+    ),
+    max_size=4,
+).map(lambda parts: [x for p in parts for x in p])
+
+
+def prop_trim_cli(argv: list[str]) -> None:
+    """``birotor trim``: a trim (exit 0) or one line (exit 2), never a traceback."""
+    _cli_property(["trim", *argv, "--quiet"])
+
+
 # ---- the tests ------------------------------------------------------------------------------
 
 def _make(prop: Any, n: int, *strategies: Any, slow: bool = False):
@@ -639,6 +687,8 @@ test_fuzz_wind_files = _make(prop_wind_file, 200, wind_tables(), st.data())
 test_fuzz_load_profiles = _make(prop_load_profile, 200, load_profile_texts(), st.data())
 test_fuzz_objective_files = _make(prop_objective_file, 150, objective_tables(), st.data())
 test_fuzz_tune_argv = _make(prop_tune_cli, 150, tune_argvs)
+test_fuzz_velocity = _make(prop_velocity, 300, velocity_texts)
+test_fuzz_trim_argv = _make(prop_trim_cli, 100, trim_argvs)
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -657,6 +707,8 @@ test_fuzz_wind_files_slow = _make(prop_wind_file, 2000, wind_tables(), st.data()
 test_fuzz_load_profiles_slow = _make(prop_load_profile, 2000, load_profile_texts(), st.data(), slow=True)
 test_fuzz_objective_files_slow = _make(prop_objective_file, 1500, objective_tables(), st.data(), slow=True)
 test_fuzz_tune_argv_slow = _make(prop_tune_cli, 1500, tune_argvs, slow=True)
+test_fuzz_velocity_slow = _make(prop_velocity, 3000, velocity_texts, slow=True)
+test_fuzz_trim_argv_slow = _make(prop_trim_cli, 1000, trim_argvs, slow=True)
 
 
 def test_fuzz_counts_meet_the_issue():
@@ -665,12 +717,13 @@ def test_fuzz_counts_meet_the_issue():
             test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
             test_fuzz_waypoint_arrays, test_fuzz_reproduce_only, test_fuzz_uncertainty_files,
             test_fuzz_montecarlo_argv, test_fuzz_wind_files, test_fuzz_load_profiles,
-            test_fuzz_objective_files, test_fuzz_tune_argv]
+            test_fuzz_objective_files, test_fuzz_tune_argv, test_fuzz_velocity, test_fuzz_trim_argv]
     slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
             test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
             test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow,
             test_fuzz_uncertainty_files_slow, test_fuzz_montecarlo_argv_slow, test_fuzz_wind_files_slow,
-            test_fuzz_load_profiles_slow, test_fuzz_objective_files_slow, test_fuzz_tune_argv_slow]
+            test_fuzz_load_profiles_slow, test_fuzz_objective_files_slow, test_fuzz_tune_argv_slow,
+            test_fuzz_velocity_slow, test_fuzz_trim_argv_slow]
     count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
                            for t in ts)
     assert count(fast) >= 2000 and count(slow) >= 20000

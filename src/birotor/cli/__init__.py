@@ -92,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(birotor tune, about 50 minutes) instead of flying the shipped ones")
     from birotor.cli.animate import add_parser as add_animate
     from birotor.cli.montecarlo import add_parser as add_montecarlo
+    from birotor.cli.trim import add_parser as add_trim
     from birotor.cli.tune import add_parser as add_tune
     from birotor.cli.validate import add_parser as add_validate
 
@@ -99,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_animate(sub)
     add_montecarlo(sub)
     add_tune(sub)
+    add_trim(sub)
     return p
 
 
@@ -129,6 +131,10 @@ def main(argv: list[str] | None = None) -> int:
             from birotor.cli.tune import cmd_tune
 
             return cmd_tune(args, argv)
+        if args.command == "trim":
+            from birotor.cli.trim import cmd_trim
+
+            return cmd_trim(args)
         if args.command == "animate":
             from birotor.cli.animate import cmd_animate
 

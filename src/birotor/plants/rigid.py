@@ -48,7 +48,7 @@ from birotor.attitude import (
     unwrap_yaw,
 )
 from birotor.conventions import Actuators, State
-from birotor.dynamics import actuator_wrench, euler_equation
+from birotor.dynamics import Wrench, actuator_wrench, euler_equation
 from birotor.integrate import rk4
 from birotor.plants.base import AbstractPlant, External, register_plant
 from birotor.vehicle import Vehicle
@@ -113,37 +113,54 @@ class RigidPlant(AbstractPlant):
         b, psi = body_from_paper_state(x0)
         return RigidState(b, psi, jnp.full(jnp.shape(x0.x) + (2,), jnp.nan))
 
-    def step(self, ps: RigidState, act: Actuators, t: Array, dt: float, substeps: int,
-             ext: External | None = None) -> RigidState:
+    def tilt_torque(self, ps: RigidState, act: Actuators, dt: float) -> Array:
+        """``M_tilt`` of the module docstring (zeros without ``tilt_rate_torque``): the reaction to
+        turning a spinning rotor, with the tilt rate taken over the period ``dt``."""
         v = self.vehicle
-        w = actuator_wrench(act, v)  # eq. (11)-(25), held over the period
+        if not self.tilt_rate_torque:
+            return jnp.zeros(3)
         tilt = jnp.stack([act.tilt1, act.tilt2], -1)
-        m_tilt = jnp.zeros(3)
-        if self.tilt_rate_torque:
-            prev = jnp.where(jnp.isnan(ps.tilt_prev), tilt, ps.tilt_prev)
-            rate = (tilt - prev) / dt
-            h1 = v.Jr * act.omega1 * rate[0]
-            h2 = -v.Jr * act.omega2 * rate[1]
-            s1, c1 = trig.sincos(act.tilt1)
-            s2, c2 = trig.sincos(act.tilt2)
-            m_tilt = -(h1 * jnp.stack([c1, 0.0, -s1]) + h2 * jnp.stack([c2, 0.0, -s2]))
-        if ext is not None:
-            m_tilt = m_tilt + ext.torque
+        prev = jnp.where(jnp.isnan(ps.tilt_prev), tilt, ps.tilt_prev)
+        rate = (tilt - prev) / dt
+        h1 = v.Jr * act.omega1 * rate[0]
+        h2 = -v.Jr * act.omega2 * rate[1]
+        s1, c1 = trig.sincos(act.tilt1)
+        s2, c2 = trig.sincos(act.tilt2)
+        return -(h1 * jnp.stack([c1, 0.0, -s1]) + h2 * jnp.stack([c2, 0.0, -s2]))
+
+    def derivative(self, b: Body, w: Wrench, m_extra: Array,
+                   ext: External | None = None) -> Body:
+        """The right-hand side of the module docstring's equations at the body ``b``, for the
+        wrench ``w`` (:func:`birotor.dynamics.actuator_wrench`, held), a body torque ``m_extra``
+        added to it (``M_tilt`` and an external torque; ``(3,)``) and the world force of ``ext``
+        (its torque is expected in ``m_extra``).
+
+        Returns ``(p', v', q', omega')``: velocity, acceleration (eq. 17 with the exact
+        rotation), the quaternion rate and Euler's equation (eq. 27) with body rates.  This is
+        what :meth:`step` integrates and what :mod:`birotor.trim` and :mod:`birotor.linearize`
+        differentiate.
+        """
+        v = self.vehicle
         force_b = jnp.stack([w.u1, jnp.zeros_like(w.u1), w.u2])  # eq. (13): (u1, 0, u2) in B
         gamma = jnp.stack([v.gamma_x, v.gamma_y, v.gamma_z])
         e_z = jnp.array([0.0, 0.0, 1.0])
+        f = quat_to_matrix(b.quat) @ force_b - gamma * b.vel  # eq. (15)-(16)
+        if ext is not None:
+            f = f + ext.force  # wind (gamma w) and external loads
+        acc = f / v.m - v.g * e_z  # eq. (17)
+        p, q, r = b.omega[0], b.omega[1], b.omega[2]
+        wd = euler_equation(p, q, r, w.Mx + m_extra[0], w.My + m_extra[1], w.Mz + m_extra[2],
+                            w.sigma_x, w.sigma_z, v)  # eq. (27) with body rates
+        return Body(b.vel, acc, quat_derivative(b.quat, b.omega), jnp.stack(wd))
 
-        def f(b: Body) -> Body:
-            f = quat_to_matrix(b.quat) @ force_b - gamma * b.vel
-            if ext is not None:
-                f = f + ext.force  # wind (gamma w) and external loads
-            acc = f / v.m - v.g * e_z  # eq. (17)
-            p, q, r = b.omega[0], b.omega[1], b.omega[2]
-            wd = euler_equation(p, q, r, w.Mx + m_tilt[0], w.My + m_tilt[1], w.Mz + m_tilt[2],
-                                w.sigma_x, w.sigma_z, v)  # eq. (27) with body rates
-            return Body(b.vel, acc, quat_derivative(b.quat, b.omega), jnp.stack(wd))
-
-        body = rk4(f, ps.body, dt / substeps, substeps,
+    def step(self, ps: RigidState, act: Actuators, t: Array, dt: float, substeps: int,
+             ext: External | None = None) -> RigidState:
+        w = actuator_wrench(act, self.vehicle)  # eq. (11)-(25), held over the period
+        tilt = jnp.stack([act.tilt1, act.tilt2], -1)
+        m_tilt = self.tilt_torque(ps, act, dt)
+        if ext is not None:
+            m_tilt = m_tilt + ext.torque
+        body = rk4(lambda b: self.derivative(b, w, m_tilt, ext), ps.body, dt / substeps, substeps,
                    project=lambda b: b._replace(quat=normalize(b.quat)))
         _, _, psi_raw = euler_from_quat(body.quat)
         return RigidState(body, unwrap_yaw(psi_raw, ps.psi), tilt)
