@@ -158,3 +158,48 @@ def test_cli_trim_refuses_an_impossible_flight(tmp_path, capsys):
     assert main(["trim", "--vehicle", str(vf), "--velocity", "5,0,0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cannot carry weight and drag" in err[0]
+
+
+# -- [initial] start ------------------------------------------------------------------------------
+
+def test_default_start_is_the_level_rest_and_is_recorded():
+    spec = resolve({"initial": {"z": 1.0}})
+    assert spec.x0 == (0.0,) * 4 + (1.0,) + (0.0,) * 7 and spec.start == "rest-level"
+    assert spec.to_dict()["initial"]["start"] == "rest-level"
+
+
+@pytest.mark.parametrize("plant", ["paper", "rigid"])
+def test_trim_start_takes_the_trim_attitude_at_the_given_position(vehicle, plant):
+    spec = resolve({"initial": {"start": "trim", "x": 1.0, "z": 2.0}, "plant": {"name": plant}})
+    t = trim(vehicle, plant)
+    assert spec.start == "trim" and spec.x0[0] == 1.0 and spec.x0[4] == 2.0
+    assert spec.x0[8] == t.theta and spec.x0[6] == t.phi
+    assert all(spec.x0[i] == 0.0 for i in (1, 2, 3, 5, 7, 9, 10, 11))
+    again = resolve({"initial": spec.to_dict()["initial"], "plant": {"name": plant}})  # run.json
+    assert again.x0 == spec.x0 and again.start == "trim"
+
+
+@pytest.mark.parametrize("table, why", [
+    ({"start": "trimm"}, "'start' must be one of 'rest-level', 'trim', got 'trimm' (did you mean 'trim'?)"),
+    ({"start": 1}, "'start' must be one of"),
+    ({"start": "trim", "theta": 0.0}, "give only the position x, y, z"),
+    ({"start": "trim", "x_dot": 1.0}, "give only the position x, y, z"),
+    ({"strat": "trim"}, "unknown state 'strat' (did you mean 'start'?)"),
+])
+def test_bad_start_refused_in_one_line(table, why):
+    from conftest import assert_table_refused
+
+    assert_table_refused("initial", table, why)
+
+
+def test_trim_start_flies_from_the_command_line(tmp_path):
+    """``--set initial.start=trim``: run.json records it and repeats it."""
+    import json
+
+    out = tmp_path / "run"
+    argv = ["simulate", "--trajectory", "hover", "--duration", "0.05", "--set", "initial.start=trim",
+            "--set", "initial.z=1", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["initial"]["start"] == "trim" and run["config"]["initial"]["theta"] < -0.24
+    assert main(["simulate", "--config", str(out / "run.json"), "--dry-run"]) == 0

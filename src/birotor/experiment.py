@@ -70,6 +70,7 @@ class RunSpec:
     plant: AbstractPlant | None = None  # default: the paper's model of ``vehicle``
     sensors: SensorModel = IDEAL_SENSORS  # what the controller measures
     wind: WindModel = STILL  # the air and external loads
+    start: str = "rest-level"  # how x0 was made: [initial] start (initial_state)
 
     @property
     def the_plant(self) -> AbstractPlant:
@@ -87,7 +88,7 @@ class RunSpec:
             "controller": {"name": self.controller_name, **gains_to_dict(self.controller.gains)},
             "trajectory": reference_to_dict(self.trajectory),
             "sim": sim,
-            "initial": dict(zip(STATE_NAMES, self.x0, strict=True)),
+            "initial": {**dict(zip(STATE_NAMES, self.x0, strict=True)), "start": self.start},
             "seed": self.seed,
         }
 
@@ -207,16 +208,65 @@ def resolve(
                                                            f"{source} [controller]")
     csec.pop("name", None)
     ctrl = make_controller(name, vehicle, csec, sim.dt, f"{source} [controller]")
-    init = sections.get("initial", {})
-    x0 = [0.0] * len(STATE_NAMES)
-    for k, val in init.items():
-        if k not in STATE_NAMES:
-            raise ConfigError(f"{source} [initial]: unknown state {shorten(k)}{suggest(k, STATE_NAMES)}")
-        x0[STATE_NAMES.index(k)] = check_float(k, val, f"{source} [initial]")
+    x0, start = initial_state(sections.get("initial", {}), the_plant, f"{source} [initial]")
     check_initial_state(np.array(x0), sim, f"{source} [initial]")
     check_resources(ctrl, sim, 1, f"{source} [sim]")
     return RunSpec(vehicle, None if vfile is None else str(Path(vfile).resolve()), name, ctrl, ref,
-                   sim, tuple(x0), seed_v, the_plant, sensors, wind)
+                   sim, tuple(x0), seed_v, the_plant, sensors, wind, start)
+
+
+#: How a run starts (``[initial] start``): the paper's level start at rest, or the hover trim.
+STARTS: tuple[str, ...] = ("rest-level", "trim")
+#: Largest difference accepted between a state given beside ``start = "trim"`` and the trim's.
+TRIM_AGREEMENT = 1e-9
+_POSITION = ("x", "y", "z")
+
+
+def initial_state(table: Any, plant: AbstractPlant, where: str) -> tuple[list[float], str]:
+    """The initial state of a run from its ``[initial]`` table, and the start it resolved to.
+
+    ``start = "rest-level"`` (the default): the paper's start, at rest and level; every state
+    not given is 0 and the states given (by name, :data:`~birotor.conventions.STATE_NAMES`) are
+    taken as they are.
+
+    ``start = "trim"``: the hover trim of the plant's vehicle on the run's plant
+    (:func:`birotor.trim.trim`, velocity 0, yaw 0): its attitude ``(phi, theta)``, at rest, at
+    the position ``x, y, z`` given in the table (default 0).  The position is the only thing the
+    table sets: any other state given beside it must equal the trim's to
+    :data:`TRIM_AGREEMENT` (as the full state a ``run.json`` records does when it is repeated),
+    and is refused otherwise, since the trim's attitude, velocities and rates are the point of
+    the start.  A plant that cannot hover (:class:`~birotor.trim.TrimError`) is refused in one
+    line.
+    """
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: must be a table of state = value, got {shorten(table)}")
+    init = dict(table)
+    start = init.pop("start", "rest-level")
+    if not isinstance(start, str) or start not in STARTS:
+        raise ConfigError(f"{where}: 'start' must be one of {', '.join(repr(s) for s in STARTS)}, got "
+                          f"{shorten(start)}{suggest(start, STARTS)}")
+    given: dict[str, float] = {}
+    for k, val in init.items():
+        if k not in STATE_NAMES:
+            raise ConfigError(f"{where}: unknown state {shorten(k)}{suggest(k, [*STATE_NAMES, 'start'])}")
+        given[k] = check_float(k, val, where)
+    x0 = [given.get(k, 0.0) for k in STATE_NAMES]
+    if start == "rest-level":
+        return x0, start
+    from birotor.trim import trim
+
+    pos = tuple(given.get(k, 0.0) for k in _POSITION)
+    try:
+        t = trim(plant, velocity=(0.0, 0.0, 0.0), position=pos)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: start = 'trim': {exc}") from None
+    for k, val in given.items():
+        want = t.state[STATE_NAMES.index(k)]
+        if k not in _POSITION and not abs(val - want) <= TRIM_AGREEMENT:
+            raise ConfigError(f"{where}: '{k}' = {val!r} beside start = 'trim', whose {k} is {want!r}: "
+                              "with start = 'trim' give only the position x, y, z (the attitude, "
+                              "velocities and rates are the trim's)")
+    return list(t.state), start
 
 
 def run(spec: RunSpec) -> tuple[Result, dict[str, float]]:
