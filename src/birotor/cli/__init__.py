@@ -91,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--retune", action="store_true", help="tune the gains of the 'tuned' item again "
                    "(birotor tune, about 50 minutes) instead of flying the shipped ones")
     from birotor.cli.animate import add_parser as add_animate
+    from birotor.cli.linearize import add_parser as add_linearize
     from birotor.cli.montecarlo import add_parser as add_montecarlo
     from birotor.cli.trim import add_parser as add_trim
     from birotor.cli.tune import add_parser as add_tune
@@ -101,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_montecarlo(sub)
     add_tune(sub)
     add_trim(sub)
+    add_linearize(sub)
     return p
 
 
@@ -131,6 +133,10 @@ def main(argv: list[str] | None = None) -> int:
             from birotor.cli.tune import cmd_tune
 
             return cmd_tune(args, argv)
+        if args.command == "linearize":
+            from birotor.cli.linearize import cmd_linearize
+
+            return cmd_linearize(args)
         if args.command == "trim":
             from birotor.cli.trim import cmd_trim
 
