@@ -89,7 +89,7 @@ _VALID_KEYS: dict[str, list[str]] = {
     "trajectory": ["kind", "file", "n_waypoints",
                    *sorted({f for c in REFERENCES.values() for f in c.__dataclass_fields__})],
     "sim": list(SimConfig.__dataclass_fields__),
-    "initial": list(STATE_NAMES),
+    "initial": [*STATE_NAMES, "start"],
     "plant": ["name", "tilt_rate_torque", "mujoco"],
     "actuators": ["motor_tau", "servo", "servo_tau", "servo_wn", "servo_zeta", "tilt_rate_max"],
     "sensors": ["noise", "bias", "delay_steps"],
@@ -138,6 +138,7 @@ _PLAUSIBLE: dict[str, list[Any]] = {
     "load_file": ["/nonexistent.csv", "", "a\x00.csv"],
     "allocation": ["clip", "priority", "yaw-first"], "trig": ["xla", "fast", "XLA"],
     "series": ["full", "error", "none", "all"],
+    "start": ["rest-level", "trim", "rest", "Trim", ""],
 }
 
 
@@ -658,6 +659,11 @@ def prop_trim_cli(argv: list[str]) -> None:
     _cli_property(["trim", *argv, "--quiet"])
 
 
+def prop_linearize_cli(argv: list[str]) -> None:
+    """``birotor linearize``: a linearisation (exit 0) or one line (exit 2), never a traceback."""
+    _cli_property(["linearize", *argv, "--quiet"])
+
+
 # ---- the tests ------------------------------------------------------------------------------
 
 def _make(prop: Any, n: int, *strategies: Any, slow: bool = False):
@@ -689,6 +695,7 @@ test_fuzz_objective_files = _make(prop_objective_file, 150, objective_tables(), 
 test_fuzz_tune_argv = _make(prop_tune_cli, 150, tune_argvs)
 test_fuzz_velocity = _make(prop_velocity, 300, velocity_texts)
 test_fuzz_trim_argv = _make(prop_trim_cli, 100, trim_argvs)
+test_fuzz_linearize_argv = _make(prop_linearize_cli, 50, trim_argvs)
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -709,6 +716,7 @@ test_fuzz_objective_files_slow = _make(prop_objective_file, 1500, objective_tabl
 test_fuzz_tune_argv_slow = _make(prop_tune_cli, 1500, tune_argvs, slow=True)
 test_fuzz_velocity_slow = _make(prop_velocity, 3000, velocity_texts, slow=True)
 test_fuzz_trim_argv_slow = _make(prop_trim_cli, 1000, trim_argvs, slow=True)
+test_fuzz_linearize_argv_slow = _make(prop_linearize_cli, 500, trim_argvs, slow=True)
 
 
 def test_fuzz_counts_meet_the_issue():
@@ -717,13 +725,14 @@ def test_fuzz_counts_meet_the_issue():
             test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
             test_fuzz_waypoint_arrays, test_fuzz_reproduce_only, test_fuzz_uncertainty_files,
             test_fuzz_montecarlo_argv, test_fuzz_wind_files, test_fuzz_load_profiles,
-            test_fuzz_objective_files, test_fuzz_tune_argv, test_fuzz_velocity, test_fuzz_trim_argv]
+            test_fuzz_objective_files, test_fuzz_tune_argv, test_fuzz_velocity, test_fuzz_trim_argv,
+            test_fuzz_linearize_argv]
     slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
             test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
             test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow,
             test_fuzz_uncertainty_files_slow, test_fuzz_montecarlo_argv_slow, test_fuzz_wind_files_slow,
             test_fuzz_load_profiles_slow, test_fuzz_objective_files_slow, test_fuzz_tune_argv_slow,
-            test_fuzz_velocity_slow, test_fuzz_trim_argv_slow]
+            test_fuzz_velocity_slow, test_fuzz_trim_argv_slow, test_fuzz_linearize_argv_slow]
     count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
                            for t in ts)
     assert count(fast) >= 2000 and count(slow) >= 20000
