@@ -434,8 +434,8 @@ def build_mc(vehicle: Any, gains: Any, reference: Any, cfg: Any,
     @deco
     def controller(t, u1p, o1, o2, t1, t2, eix, eiy, eiz, x, xd, y, yd, z, zd, ph, phd, th, thd,
                    ps, psd, n_it):
-        """``CascadeController._step`` on the measured state: ``(u1, u2, u3, u4, singular, xr,
-        yr, zr)``."""
+        """``CascadeController._step`` on the measured state: ``(u1, u2, u3, u4, code, xr, yr,
+        zr)`` (``code``: 0, 4 singular or 6 the algebraic loop unsolved)."""
         Fx, Fy, Fz, xr, yr, zr = outer(t, x, xd, y, yd, z, zd, eix, eiy, eiz)
         ct = np.cos(th)
         st = np.sin(th)
@@ -444,9 +444,9 @@ def build_mc(vehicle: Any, gains: Any, reference: Any, cfg: Any,
         sx = o1 * np.sin(t1) - o2 * np.sin(t2)
         sz = o1 * np.cos(t1) - o2 * np.cos(t2)
         f_phi, f_theta, f_psi = drift(phd, thd, psd, sx, sz)
-        u1c, _d, u2c, u3c, u4c, singular = newton(u1p, n_it, Fx, Fy, Fz, ct, st, cp, sp,
+        u1c, _d, u2c, u3c, u4c, code = newton(u1p, n_it, Fx, Fy, Fz, ct, st, cp, sp,
                                                   ph, phd, th, thd, ps, psd, f_phi, f_theta, f_psi)
-        return u1c, u2c, u3c, u4c, singular, xr, yr, zr
+        return u1c, u2c, u3c, u4c, code, xr, yr, zr
 
     @deco
     def flight(mp, x0, seed, Z):
@@ -570,7 +570,7 @@ def build_mc(vehicle: Any, gains: Any, reference: Any, cfg: Any,
                 s0, s1, s2, s3, s4, s5 = x, xd, y, yd, z, zd
                 s6, s7, s8, s9, s10, s11 = ph, phd, th, thd, ps, psd
             # ---- controller (CBFL.step) on the measurement ----
-            u1c, u2c, u3c, u4c, singular, xr, yr, zr = controller(
+            u1c, u2c, u3c, u4c, code, xr, yr, zr = controller(
                 t, u1_prev, o1, o2, t1, t2, eix, eiy, eiz,
                 s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, n_newton)
             u1_prev = u1c
@@ -621,8 +621,8 @@ def build_mc(vehicle: Any, gains: Any, reference: Any, cfg: Any,
                    and abs(nph) <= max_tilt and abs(nth) <= max_tilt
                    and abs(nphd) <= max_rate and abs(nthd) <= max_rate
                    and abs(npsd) <= max_rate)
-            if singular:
-                status = 4
+            if code:  # singular (4) or the algebraic loop unsolved (6)
+                status = code
             elif not finite:
                 status = 2
             elif not env:
@@ -777,7 +777,7 @@ def numpy_batch(ns: SimpleNamespace, masses, X0, seed: int = 0, Z=None):
                 Y = list(Y)
             else:
                 Y = S
-            u1c, u2c, u3c, u4c, singular, xr, yr, zr = b.controller(
+            u1c, u2c, u3c, u4c, code, xr, yr, zr = b.controller(
                 t, u1_prev, o1, o2, t1, t2, ei[0], ei[1], ei[2], *Y, b.n_newton)
             u1_prev = u1c
             ei = [ei[0] + dt * (xr - Y[0]), ei[1] + dt * (yr - Y[2]), ei[2] + dt * (zr - Y[4])]
@@ -812,7 +812,7 @@ def numpy_batch(ns: SimpleNamespace, masses, X0, seed: int = 0, Z=None):
             env &= (np.abs(N_[6]) <= max_tilt) & (np.abs(N_[8]) <= max_tilt)
             env &= (np.abs(N_[7]) <= max_rate) & (np.abs(N_[9]) <= max_rate) & (np.abs(N_[11]) <= max_rate)
             alive = status <= 1
-            new = np.where(singular, 4, np.where(~finite, 2, np.where(~env, 3, np.where(
+            new = np.where(code != 0, code, np.where(~finite, 2, np.where(~env, 3, np.where(
                 clipped, np.maximum(status, 1), status))))
             status = np.where(alive, new, status)
             adv = alive & (status <= 1)

@@ -109,6 +109,8 @@ def build_model(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = N
     kix, kiy, kiz = (float(k) for k in gains.ki)
     c7, c8, c9, c10, c11, c12 = (float(c) for c in gains.c)
     n_newton = int(gains.loop_iterations)
+    n_max = int(gains.loop_max_iterations)
+    tol = float(gains.loop_tol)
     dpsi_dth = 1.0 + c9 * c10  # d(pitch backstepping acc)/d(theta_c), cmd derivatives zero
     (cx, Ax, wx, phx), (cy, Ay, wy, phy), (cz, Az, wz, phz) = _harmonic_axes(reference)
     yaw = float(reference.yaw)
@@ -322,16 +324,36 @@ def build_model(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = N
         f_psi = a13 * p * q - a5 * q * r + a3 * q * sz + a12 * q * sx + a2 * fp - a11 * fr
         return f_phi, f_theta, f_psi
 
+    if jit is None:
+        any_ = np.any  # scalars and the vector model's arrays alike
+    else:
+        @deco
+        def any_(a):  # numba: scalars only
+            return a
+
     @deco
     def newton(u1, n, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
                f_phi, f_theta, f_psi):
-        """n Newton steps on u1 - Phi(u1) = 0 (decision (a)), then the realised inputs."""
+        """Decision (a) as ``CascadeController.solve_attitude``: ``n`` Newton steps on
+        ``u1 - Phi(u1) = 0``, then more while ``|Phi(u1) - u1| > loop_tol`` (up to
+        ``max(n, loop_max_iterations)`` in all; a run of a vector batch that has converged is
+        frozen).  Returns the iterate ``u1`` (the one applied), ``dPhi``, the ``u2, u3, u4`` of
+        it, and a status code: 0, 4 (``u_z <= 0``: singular) or 6 (the loop unsolved)."""
         for _ in range(n):
             phi_u1, dphi, _u2, _u3, _u4, _sg = realise(
                 u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd, f_phi, f_theta, f_psi)
             u1 = u1 - (phi_u1 - u1) / (dphi - 1.0)
-        return realise(u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd, ps, psd,
-                       f_phi, f_theta, f_psi)
+        phi_u1, dphi, u2, u3, u4, sg = realise(u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th, thd,
+                                               ps, psd, f_phi, f_theta, f_psi)
+        for _ in range(max(n, n_max) - n):
+            more = np.logical_not(np.abs(phi_u1 - u1) <= tol)
+            if not any_(more):
+                break
+            u1 = u1 - more * ((phi_u1 - u1) / (dphi - 1.0))
+            phi_u1, dphi, u2, u3, u4, sg = realise(u1, Fx, Fy, Fz, ct, st, cp, sp, ph, phd, th,
+                                                   thd, ps, psd, f_phi, f_theta, f_psi)
+        unsolved = np.logical_not(np.abs(phi_u1 - u1) <= tol)
+        return u1, dphi, u2, u3, u4, 6 * unsolved + 4 * (sg * np.logical_not(unsolved))
 
     @deco
     def flight(x0):
@@ -379,7 +401,7 @@ def build_model(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = N
                 sx = o1 * np.sin(t1) - o2 * np.sin(t2)
                 sz = o1 * np.cos(t1) - o2 * np.cos(t2)
                 f_phi, f_theta, f_psi = drift(phd, thd, psd, sx, sz)
-            u1c, _d, u2c, u3c, u4c, singular = newton(u1_prev, n_newton, *args,
+            u1c, _d, u2c, u3c, u4c, code = newton(u1_prev, n_newton, *args,
                                                       f_phi, f_theta, f_psi)
             u1_prev = u1c
             eix = eix + dt * (xr - x)
@@ -408,8 +430,8 @@ def build_model(vehicle: Any, gains: Any, reference: Any, cfg: Any, jit: Any = N
                    and abs(nph) <= max_tilt and abs(nth) <= max_tilt
                    and abs(nphd) <= max_rate and abs(nthd) <= max_rate
                    and abs(npsd) <= max_rate)
-            if singular:
-                status = 4
+            if code:  # singular (4) or the algebraic loop unsolved (6)
+                status = code
             elif not finite:
                 status = 2
             elif not env:

@@ -346,8 +346,13 @@ def test_inner_loop_is_the_steps(vehicle, rng):
             zero = jnp.zeros(())
             u_in, V = ctrl.inner_loop(s, u.u2, (info["phi_cmd"], info["theta_cmd"], r.psi),
                                       (zero,) * 3, (zero,) * 3, cs.e_int_att, cs.sigma)
-            # the same operations in the same order: equal to rounding (values ~100 N)
-            np.testing.assert_allclose(np.stack(u_in), np.stack(u), rtol=1e-13, atol=1e-12)
+            # the same operations in the same order: equal to rounding (values ~100 N), except
+            # u1: the step applies its Newton iterate, inner_loop Phi of it (eq. 85), which
+            # differ by the loop's residual (at most loop_tol)
+            res = float(info["loop_residual"])
+            assert res <= ctrl.gains.loop_tol
+            np.testing.assert_allclose(np.stack(u_in)[1:], np.stack(u)[1:], rtol=1e-13, atol=1e-12)
+            assert abs(float(u_in.u1) - float(u.u1)) <= res + 1e-12
             np.testing.assert_allclose(np.stack(V), np.stack([info["V_phi"], info["V_theta"],
                                                               info["V_psi"]]), rtol=1e-12)
 
@@ -433,8 +438,9 @@ def test_each_controller_tracks_circle_and_paraboloid(controllers, traj):
     """Each controller on eq. (90)/(91) from rest at the origin (10 m from the start point).
 
     * CBFL with the paper's gains and no limits tracks: OK, 50 s, final error < 2 cm.
-    * BS and FL without limits stop within a second as SINGULAR (their z loop asks for
-      ``u_z <= 0`` while braking the climb); with the command limits ``max_tilt_cmd = 0.5``,
+    * BS and FL without limits stop within a second as LOOP_UNSOLVED (their z loop heads for
+      ``u_z <= 0`` while braking the climb, and the algebraic loop loses its solution); with the
+      command limits ``max_tilt_cmd = 0.5``,
       ``min_thrust = 0.2`` they complete 50 s (SATURATED: the limits act) and track.
     """
     ref = birotor.make_reference(traj)
@@ -445,9 +451,10 @@ def test_each_controller_tracks_circle_and_paraboloid(controllers, traj):
     assert _final_error(res) < 0.02
     for name in ("bs", "fl"):
         strict = simulate(controllers[(name, False)], ref, LONG)
-        assert strict.status_enum() is Status.SINGULAR, name
+        # the algebraic loop of decision (a) has no solution as u_z heads for zero
+        assert strict.status_enum() is Status.LOOP_UNSOLVED, name
         assert strict.status_enum().failed
-        # measured 0.32 s (bs) and 0.71 / 0.86 s (fl): braking the initial climb
+        # measured 0.313 / 0.33 s (bs) and 0.646 / 0.796 s (fl): braking the initial climb
         assert float(strict.end_time) < 1.0, name
         bounded = simulate(controllers[(name, True)], ref, LONG)
         assert bounded.status_enum() is Status.SATURATED, name
@@ -563,3 +570,140 @@ def test_cascade_refuses_what_is_not_six_laws(vehicle):
 
     with pytest.raises(TypeError, match="must return Cascade"):
         _Bad(vehicle, CBFLGains(), 1e-3)
+
+
+# --- the exact variant (model = "exact") --------------------------------------------------------
+
+
+def _euler_accelerations_rigid(s: State, act, v) -> np.ndarray:
+    """``(phi'', theta'', psi'')`` of the exact rigid body at ``s`` with actuators ``act``: its
+    Euler equation on the body rates, then the derivative of the Euler rates along the motion
+    (through :func:`birotor.attitude.euler_rates`, the inverse of what the controller uses)."""
+    from birotor.attitude import body_rates, euler_rates
+    from birotor.dynamics import actuator_wrench, euler_equation
+
+    w = actuator_wrench(act, v)
+    eta_d = jnp.stack([s.phi_dot, s.theta_dot, s.psi_dot])
+    om = body_rates(s.phi, s.theta, eta_d)
+    om_d = jnp.stack(euler_equation(om[0], om[1], om[2], w.Mx, w.My, w.Mz, w.sigma_x, w.sigma_z, v))
+    _, eta_dd = jax.jvp(euler_rates, (s.phi, s.theta, om), (s.phi_dot, s.theta_dot, om_d))
+    return np.asarray(eta_dd)
+
+
+def _euler_accelerations_paper(s: State, act, v) -> np.ndarray:
+    from birotor.dynamics import state_derivative
+
+    d = state_derivative(s, act, v)
+    return np.array([d.phi_dot, d.theta_dot, d.psi_dot])
+
+
+@jax.jit
+def _settled_step(ctrl, s: State, t):
+    """The controller's step at ``s`` once its rotor momentum (decision d) is the one its inputs
+    apply (a fixed point, contraction ~J_r per iteration), and the accelerations its inner laws
+    ask for: ``(inputs, info, (phi''*, theta''*, psi''*))``."""
+    r = birotor.make_reference("paraboloid").sample(t)
+    cs = ctrl.init(s, r)
+
+    def settle(_, cs):
+        u, _, _ = ctrl.step(t, s, r, cs)
+        return cs._replace(sigma=rotor_momentum_from_inputs(u, ctrl.vehicle))
+
+    cs = jax.lax.fori_loop(0, 30, settle, cs)
+    u, _, info = ctrl.step(t, s, r, cs)
+    zero = jnp.zeros_like(t)
+    cmd = ((info["phi_cmd"], zero, zero), (info["theta_cmd"], zero, zero), (r.psi, r.psi_d, r.psi_dd))
+    want = tuple(ctrl.attitude_law(i, s, *cmd[i], cs.e_int_att[i])[0] for i in range(3))
+    return u, info, want
+
+
+@pytest.mark.parametrize("name", ["cbfl", "bs", "fl"])
+def test_exact_variant_error_dynamics_are_the_designed_ones_on_the_rigid_plant(vehicle, rng, name):
+    """``model="exact"``: on the exact rigid body the Euler angles get, to round-off, the
+    accelerations the inner laws ask for (eq. 67/84-88 or eq. 57 on attitude), so the designed
+    error dynamics (eq. 77-82, eq. 59) hold there; the paper variant passes the same check on
+    the paper plant, eq. (29), and fails it on the rigid body (the check discriminates)."""
+    cases = (("exact", _euler_accelerations_rigid, True), ("paper", _euler_accelerations_paper, True),
+             ("paper", _euler_accelerations_rigid, False))
+    x = rng.normal(size=(4, 12)) * np.array([1, 1, 1, 1, 1, 1, 0.2, 0.6, 0.2, 0.6, 0.3, 0.6])
+    ts = rng.uniform(0.0, 50.0, size=4)
+    for model, eta_dd_of, designed in cases:
+        ctrl = birotor.make_controller(name, vehicle, {"model": model})
+        worst = 0.0
+        for xi, ti in zip(x, ts, strict=True):
+            s = State(*(jnp.asarray(c) for c in xi))
+            u, info, want = _settled_step(ctrl, s, jnp.asarray(ti))
+            assert not bool(info["loop_unsolved"]) and float(info["loop_residual"]) <= 1e-9
+            got = eta_dd_of(s, actuators_from_inputs(u, vehicle), vehicle)
+            want = np.array([float(w) for w in want])
+            worst = max(worst, float(np.max(np.abs(got - want) / (1.0 + np.abs(want)))))
+        if designed:
+            # round-off of ~100 N inputs through the allocation and back (1e-9 residual of the
+            # loop moves theta'' by a10 zc 1e-9, about 1e-8)
+            assert worst < 1e-7, (model, worst)
+        else:
+            assert worst > 1e-3, (model, worst)
+
+
+# --- the feasibility filter (feasible = true) ------------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from birotor.controllers.cascade import feasible_force  # noqa: E402
+
+_force = st.floats(-1e4, 1e4, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(fx=_force, fy=_force, fz=_force, fmin=st.floats(0.01, 0.9), fmax=st.floats(1.01, 10.0),
+       tilt=st.floats(0.01, 1.5))
+def test_feasible_force_keeps_thrust_and_tilt_inside_their_limits(fx, fy, fz, fmin, fmax, tilt):
+    """Whatever the outer loop asks, the filtered force has a vertical component of at least
+    ``min_thrust m g``, a tilt from the vertical of at most ``max_tilt`` and a magnitude of at
+    most ``max_thrust m g`` (where the three can hold together), and a feasible force is kept."""
+    if not fmax * math.cos(tilt) > fmin:
+        return  # refused when the controller is built (test below)
+    m, g = 5.549, 9.81
+    (ax, ay, az), changed = feasible_force((jnp.asarray(fx), jnp.asarray(fy), jnp.asarray(fz)),
+                                           m, g, fmin, fmax, tilt)
+    ax, ay, az = float(ax), float(ay), float(az)
+    tol = 1e-9 * max(1.0, abs(fx), abs(fy), abs(fz))
+    assert az >= fmin * m * g - tol
+    assert math.hypot(ax, ay) <= az * math.tan(tilt) + tol
+    assert math.sqrt(ax * ax + ay * ay + az * az) <= fmax * m * g + tol
+    feasible = (fz >= fmin * m * g and math.hypot(fx, fy) <= fz * math.tan(tilt)
+                and math.sqrt(fx * fx + fy * fy + fz * fz) <= fmax * m * g)
+    if feasible:
+        assert not bool(changed) and (ax, ay, az) == (fx, fy, fz)
+    else:
+        assert bool(changed)
+
+
+def test_feasibility_limits_that_cannot_hold_together_are_refused(vehicle):
+    with pytest.raises(birotor.ConfigError, match="feasible_max_thrust"):
+        birotor.make_controller("cbfl", vehicle, {"feasible": True, "feasible_max_thrust": 1.1,
+                                                  "feasible_max_tilt": 1.5})
+
+
+def test_feasibility_filter_flies_bs_where_the_paper_gains_stop(vehicle):
+    """BS with Table 2's gains stops within 0.4 s on eq. (91) (its outer loop asks for u_z <= 0);
+    with the filter the demand is kept feasible: it flies, the filter is active only while the
+    demand was infeasible (the run says how long), and the compensated error ``e - xi`` is what
+    decays as designed while the filter acts."""
+    ref = birotor.make_reference("paraboloid")
+    ctrl = birotor.make_controller("bs", vehicle, {"feasible": True})
+    res = simulate(ctrl, ref, SimConfig(duration=8.0, unroll=1))
+    assert res.status_enum() is Status.SATURATED and float(res.end_time) == 8.0
+    active = res.info["filter_active"][res.valid]
+    n_active = int(active.sum())
+    assert int(res.saturated_steps) == n_active and f"clipped in {n_active} of 8000" in res.reason()
+    assert 0 < n_active < 8000 and active[-1000:].sum() == 0  # active at the start only
+    # the feasibility limits hold on every row: thrust floor and command rate
+    g = ctrl.gains
+    assert np.all(res.info["u_z"][res.valid] > 0.0)
+    rate = np.abs(np.diff(res.info["theta_cmd"][res.valid])) / 1e-3
+    assert rate.max() <= g.feasible_max_rate * (1 + 1e-9)
+    # the compensating signal returns to zero once the filter stops acting
+    xi = res.info["xi_norm"][res.valid]
+    assert xi.max() > 0.1 and xi[-1] < 0.05 * xi.max()

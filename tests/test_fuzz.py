@@ -126,6 +126,8 @@ _PLAUSIBLE: dict[str, list[Any]] = {
     "name": ["cbfl", "bs", "fl"], "kind": ["circle", "paraboloid", "hover", "figure8"],
     "duration": [0.01, 0.1, 1.0, 2.0], "dt": [1e-3, 2e-3, 1e-2], "log_every": [1, 2, 5],
     "substeps": [1, 2, 4], "unroll": [1, 4, 8], "loop": ["exact", "previous"],
+    "model": ["paper", "exact"], "feasible": [True, False], "loop_tol": [1e-9, 1e-6],
+    "loop_max_iterations": [2, 30], "feasible_max_tilt": [0.3, 0.6], "feasible_max_rate": [1.0, 3.0],
     "cmd_derivatives": ["neglect", "filter"], "kp": [[2.0, 2.0, 2.0], [1.0, 1.0, 1.0]],
     "seed": [0, 1, 2**63], "tilt_rate_torque": [True, False], "motor_tau": [0.0, 0.02],
     "servo": ["ideal", "first", "second"], "servo_tau": [0.0, 0.05], "tilt_rate_max": [3.0, "inf"],

@@ -205,7 +205,8 @@ def test_jax_normals_are_birotors_streams(veh, cbfl, paraboloid):
 
 
 def test_off_flights_equal_birotor(veh, cbfl, paraboloid):
-    """0.3 s, drawn masses, four runs: two complete, one singular (6 m above the path), one leaves
+    """0.3 s, drawn masses, four runs: two complete, one whose algebraic loop has no solution
+    (6 m above the path: loop_unsolved), one leaves
     the envelope (7.9 m/s against sim.max_speed = 8): the plain-Python flight and the NumPy batch
     give birotor's integrals, final states, statuses and end steps."""
     X0 = np.zeros((4, 12))
@@ -216,7 +217,7 @@ def test_off_flights_equal_birotor(veh, cbfl, paraboloid):
     masses[3] = veh.m  # nominal: also flown by _scalar_model below
     res = simulate_batch(cbfl, paraboloid, SHORT, stack_vehicles([dataclasses.replace(veh, m=float(m))
                                                                   for m in masses]), X0)
-    assert [int(s) for s in res.status] == [Status.OK, Status.OK, Status.SINGULAR, Status.DIVERGED]
+    assert [int(s) for s in res.status] == [Status.OK, Status.OK, Status.LOOP_UNSOLVED, Status.DIVERGED]
     want_I, want_end = _integrals(res), np.rint(res.end_time / SHORT.dt).astype(int)
     assert 0 < want_end[3] < want_end[2] < SHORT.n_steps
     ns = mc.build_mc(veh, cbfl.gains, paraboloid, SHORT)

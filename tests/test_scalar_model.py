@@ -158,24 +158,26 @@ def test_short_flight_equals_birotor(cbfl, paraboloid, vehicle):
         assert integrals[i] == pytest.approx(float(res.metrics[k]), rel=1e-12), k
 
 
-def test_singular_stop_equals_birotor(cbfl, paraboloid, vehicle):
-    """Starting 6 m above the path, the z loop demands ``u_z <= 0`` at step 195: both stop there."""
+def test_unsolved_loop_stop_equals_birotor(cbfl, paraboloid, vehicle):
+    """Starting 6 m above the path, the z loop soon wants a downward force: from step 196 the
+    algebraic loop of decision (a) has no solution (its iterates ask for ``u_z < 0``); both stop
+    there with status ``loop_unsolved``."""
     x0 = np.zeros(12)
     x0[4] = 16.0
     res = simulate(cbfl, paraboloid, SHORT, x0=x0)
     flight = sm.build_flight(vehicle, cbfl.gains, paraboloid, SHORT, record=True)
     integrals, final, status, end_k, rows = flight(tuple(x0))
-    assert res.status_enum() is Status.SINGULAR and status == Status.SINGULAR
+    assert res.status_enum() is Status.LOOP_UNSOLVED and status == Status.LOOP_UNSOLVED
     jax_end = int(round(float(res.end_time) / SHORT.dt))
     assert end_k == jax_end and 0 < end_k < SHORT.n_steps
     np.testing.assert_allclose(rows[:end_k], res.state[:end_k], rtol=0, atol=STATE_ATOL)
     np.testing.assert_allclose(final, res.final_state, rtol=0, atol=STATE_ATOL)
     for i, k in enumerate(METRIC_KEYS[:5]):
         assert integrals[i] == pytest.approx(float(res.metrics[k]), rel=1e-12), k
-    # the reason the controller gives names the demand at the failing step
+    # the reason the controller gives names the residual, the tolerance and the last u_z
     info = {k: res.info[k][end_k] for k in res.info}
-    reason = cbfl.singular_reason(info)
-    assert reason.startswith("u_z = -") and "<= 0" in reason and "\n" not in reason
+    reason = cbfl.loop_reason(info)
+    assert "loop_tol = 1e-09 N" in reason and "u_z = -" in reason and "\n" not in reason
 
 
 def test_tolerance_detects_a_small_model_change(cbfl, paraboloid, vehicle):

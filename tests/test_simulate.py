@@ -10,6 +10,7 @@ import pytest
 import birotor
 import birotor.trig
 from birotor.metrics import POSITION
+from birotor.plants import make_plant
 from birotor.sim import SimConfig, Status, _jitted, simulate, simulate_batch, stack_vehicles
 
 SHORT = SimConfig(duration=3.0)
@@ -217,12 +218,13 @@ def test_command_filter_option(vehicle, bandwidth, completes):
 
 def test_priority_allocation_flies_where_clipping_fails(cbfl, vehicle):
     """Tilts limited to 0.3 rad (the hover tilt is 0.244): clipping each tilt on its own breaks
-    the roll/pitch balance and CBFL ends singular at 1.581 s; "priority" gives up yaw torque
+    the roll/pitch balance and CBFL's algebraic loop has no solution at 1.581 s (the run ends
+    there as ``loop_unsolved``; its last iterate asks for ``u_z < 0``); "priority" gives up yaw torque
     first and tracks eq. (91) to the end, and says how much yaw it could not allocate."""
     ref = birotor.make_reference("paraboloid")
     plant = dataclasses.replace(vehicle, tilt_max=0.3)
     clip = simulate(cbfl, ref, SimConfig(duration=3.0, allocation="clip"), plant=plant)
-    assert clip.status_enum() is Status.SINGULAR and float(clip.end_time) == pytest.approx(1.581)
+    assert clip.status_enum() is Status.LOOP_UNSOLVED and float(clip.end_time) == pytest.approx(1.581)
     pri = simulate(cbfl, ref, SimConfig(duration=3.0, allocation="priority"), plant=plant)
     assert pri.status_enum() is Status.SATURATED and float(pri.end_time) == 3.0
     assert "clipped in" in pri.reason()
@@ -330,3 +332,23 @@ def test_runs_without_series_give_the_same_results(cbfl, rng):
 def test_series_setting_is_checked():
     with pytest.raises(birotor.ConfigError, match="series"):
         SimConfig(series="all")
+
+
+def test_unsolved_loop_ends_the_run_at_its_step(cbfl, vehicle):
+    """Decision (a) checked: CBFL on eq. (89) from the level start on the exact rigid body has no
+    solution of its algebraic loop ``u1 = Phi(u1)`` from t = 1.558 s.  The run ends at that step
+    as ``loop_unsolved`` (not 23 steps later as ``singular``), its reason names the residual and
+    the tolerance, every valid row solved the loop to ``loop_tol``, and the logged ``u_z``, the
+    commands and the thrust ``u2`` the plant received come from one iterate (eq. 55)."""
+    ref = birotor.make_reference("circle", {"height": 3.0})
+    res = simulate(cbfl, ref, SimConfig(duration=1.6, unroll=1), plant=make_plant("rigid", vehicle))
+    assert res.status_enum() is Status.LOOP_UNSOLVED and res.status_enum().failed
+    assert float(res.end_time) == pytest.approx(1.558, abs=1e-9)
+    why = res.reason()
+    assert "|Phi(u1) - u1| = " in why and "loop_tol = 1e-09 N" in why and "t = 1.558 s" in why
+    v = res.valid
+    assert float(res.info["loop_residual"][v].max()) <= cbfl.gains.loop_tol
+    # the unsolved step's row is not valid (its demand was never realised), the one before is
+    assert not v[1558] and v[1557]
+    uz = res.inputs[v, 1] * np.cos(res.info["phi_cmd"][v]) * np.cos(res.info["theta_cmd"][v])
+    np.testing.assert_allclose(uz, res.info["u_z"][v], rtol=1e-9, atol=1e-9)

@@ -21,6 +21,7 @@ from birotor.sim import SimConfig, Status, simulate
 from birotor.validation import (
     agreement,
     cosim,
+    cosim_spec,
     fly_open_loop,
     level_variant,
     manoeuvre,
@@ -60,15 +61,50 @@ def test_eq89_cosim_rigid_and_mujoco_agree_within_1e4_m_over_10_s(level_runs):
 
 @pytest.mark.slow  # about 26 s; the co-simulation runs in test_eq89_cosim_cbfl_tracks_on_all_three_plants
 def test_eq89_cosim_table1_vehicle_fails_on_the_exact_plants(vehicle):
-    """Table 1's vehicle hovers pitched by 14 deg (xc/zc): with the exact rigid body, CBFL's
-    outer loop demands a downward thrust at the same step on both exact plants (the finding of
-    docs/validation.md); on the paper's own model it flies."""
+    """Table 1's vehicle hovers pitched by 14 deg (xc/zc): from the level start, with the exact
+    rigid body, the algebraic loop of CBFL (decision a) has no solution from t = 1.558 s, at the
+    same step on both exact plants (the finding of docs/validation.md): the run ends there as
+    ``loop_unsolved``, its reason naming the residual and the tolerance, and every step before
+    it solved the loop to ``loop_tol``; on the paper's own model it flies."""
     runs = {p: r for p, (_, r) in cosim(vehicle, duration=2.0).items()}
     assert runs["paper"].status_enum() == Status.OK
     for p in ("rigid", "mujoco"):
-        assert runs[p].status_enum() == Status.SINGULAR, runs[p].reason()
-        assert "u_z" in runs[p].reason()
+        r = runs[p]
+        assert r.status_enum() == Status.LOOP_UNSOLVED, r.reason()
+        assert "loop_tol = 1e-09 N" in r.reason() and "|Phi(u1) - u1|" in r.reason()
+        assert float(r.end_time) == pytest.approx(1.558, abs=1e-9)
+        assert float(r.info["loop_residual"][r.valid].max()) <= 1e-9
     assert float(runs["rigid"].end_time) == float(runs["mujoco"].end_time)
+
+
+def test_cosim_trim_start_is_the_hover_trim_of_the_vehicle_flown(vehicle):
+    """``start = "trim"``: the co-simulation starts at rest at the origin in the hover trim of
+    the vehicle it flies, on its plant (pitched by -atan(xc/zc) = -14.0 deg for Table 1's; level
+    for the xc = 0 variant, whose trim start is its level start)."""
+    from birotor.trim import trim
+
+    for veh in (vehicle, dataclasses.replace(vehicle, xc=0.5 * vehicle.xc)):
+        for p in ("paper", "rigid", "mujoco"):
+            spec = cosim_spec(veh, p, duration=0.01, start="trim")
+            assert spec.start == "trim" and spec.vehicle is veh
+            assert np.array_equal(np.asarray(spec.x0), np.asarray(trim(spec.the_plant).state)), p
+            assert spec.x0[4] == pytest.approx(-math.atan2(veh.xc, veh.zc), abs=1e-12)
+            assert np.all(np.asarray(cosim_spec(veh, p, duration=0.01).x0) == 0.0)
+    assert np.all(np.asarray(cosim_spec(level_variant(vehicle), "rigid", 0.01, start="trim").x0) == 0.0)
+
+
+@pytest.mark.slow  # about 60 s: 50 s of eq. (89) on the rigid body and on MuJoCo
+def test_eq89_cosim_table1_vehicle_flies_from_the_trim_start_on_the_exact_plants(vehicle):
+    """From the hover trim (at rest at the origin, pitched by -14.0 deg) CBFL with Table 3's
+    gains completes the 50 s of eq. (89) on both exact plants, which agree to round-off, every
+    step's algebraic loop solved to loop_tol: the level start's failure is the start's."""
+    runs = {p: r for p, (_, r) in cosim(vehicle, plants=("rigid", "mujoco"), start="trim").items()}
+    for p, r in runs.items():
+        assert r.status_enum() == Status.OK, (p, r.reason())
+        assert float(r.metrics["final_position_error"]) < 0.01, p
+        assert float(r.info["loop_residual"][r.valid].max()) <= 1e-9, p
+    rm = agreement(runs)[0]
+    assert rm["pair"] == "rigid vs mujoco" and rm["position_max_m"] < 1e-9
 
 
 def test_open_loop_rigid_and_mujoco_agree_within_1e6_m_over_1_s(vehicle):
@@ -181,8 +217,11 @@ def test_validate_command_writes_figures_and_tables(tmp_path):
     out = tmp_path / "val"
     assert main(["validate", "--out", str(out), "--duration", "0.5", "--quiet"]) == 0
     summary = json.loads((out / "validation.json").read_text())
-    assert set(summary["cases"]) == {"paper-vehicle", "level-hover"}
-    for stem in ("paper-vehicle-path3d", "level-hover-euler", "level-hover-errors", "open-loop"):
+    assert set(summary["cases"]) == {"paper-vehicle", "paper-vehicle-trim", "level-hover"}
+    assert summary["cases"]["paper-vehicle-trim"]["start"] == "trim"
+    assert (out / "runs" / "paper-vehicle-trim-mujoco" / "run.json").is_file()
+    for stem in ("paper-vehicle-path3d", "paper-vehicle-trim-euler", "level-hover-euler",
+                 "level-hover-errors", "open-loop"):
         assert (out / "figures" / f"{stem}.png").stat().st_size > 10_000
     md = (out / "validation.md").read_text()
     assert "rigid vs mujoco" in md and "passes 1 cm" in md

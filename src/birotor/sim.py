@@ -21,9 +21,9 @@ Each control step ``k`` (time ``t_k = k dt``):
 
 A run stops advancing (its state is frozen and the rest of its rows marked invalid) as soon as
 the state is not finite, leaves the envelope of :class:`SimConfig`, the controller reports a
-singular demand or the plant a fault; the :class:`Status`, time and reason (worded by the
-controller's ``singular_reason`` or the plant's ``fault_reason``) are returned with everything
-computed.
+singular demand or an unsolved inner solve (``info["loop_unsolved"]``) or the plant a fault;
+the :class:`Status`, time and reason (worded by the controller's ``singular_reason`` or
+``loop_reason`` or the plant's ``fault_reason``) are returned with everything computed.
 """
 
 from __future__ import annotations
@@ -87,6 +87,9 @@ class Status(enum.IntEnum):
     DIVERGED = 3  # the state left the envelope of SimConfig
     SINGULAR = 4  # the controller could not realise its demand (its singular_reason says why)
     FAULT = 5  # the plant reported a fault (a MuJoCo warning, gimbal lock; its fault_reason)
+    #: the controller's inner solve (the algebraic loop of decision a) did not reach its
+    #: tolerance (its loop_reason says the residual and the tolerance)
+    LOOP_UNSOLVED = 6
 
     @property
     def failed(self) -> bool:
@@ -380,14 +383,20 @@ def _make_step(controller: AbstractController, cfg: SimConfig, sensors: SensorMo
         fault = jnp.where(f_now != 0, f_now, plant.fault(ps_new))
         finite = jnp.all(jnp.stack([jnp.isfinite(v) for v in s_new]))
         singular = info["singular"]
+        unsolved = info.get("loop_unsolved", False)  # a controller's inner solve failed
+        # a fault of the observed state comes first: the controller saw a state that is not
+        # defined (e.g. Euler rates at gimbal lock), so what it computed means nothing
         new_status = jnp.where(
-            singular, Status.SINGULAR,
+            f_now != 0, Status.FAULT,
+            jnp.where(singular, Status.SINGULAR,
+            jnp.where(unsolved, Status.LOOP_UNSOLVED,
             jnp.where(fault != 0, Status.FAULT,
                       jnp.where(~finite, Status.NAN,
                                 jnp.where(~envelope_ok(s_new, cfg), Status.DIVERGED,
                                           jnp.where(clipped, jnp.maximum(c.status, Status.SATURATED),
-                                                    c.status))))).astype(jnp.int32)
-        ok_step = alive & ~singular
+                                                    c.status))))))).astype(jnp.int32)
+        # a step whose demand was not realised (singular, unsolved loop) is not flown
+        ok_step = alive & ~(singular | unsolved)
         status = jnp.where(alive, new_status, c.status)
         advance = alive & (status <= Status.SATURATED)
         end_k = jnp.where(advance, k + 1, c.end_k).astype(jnp.int32)
@@ -464,8 +473,9 @@ def _make_finish(controller: AbstractController, reference: Any, cfg: SimConfig)
         final_err = jnp.sqrt((s_end.x - ref_end.p[0]) ** 2 + (s_end.y - ref_end.p[1]) ** 2
                              + (s_end.z - ref_end.p[2]) ** 2)
         k_rows = ks[::le]
-        # a row is valid if its state was inside the envelope; a singular step's row is not
-        valid = k_rows < end_k + (status != Status.SINGULAR)
+        # a row is valid if its state was inside the envelope; the row of a step whose demand
+        # was not realised (singular, unsolved loop) is not
+        valid = k_rows < end_k + ((status != Status.SINGULAR) & (status != Status.LOOP_UNSOLVED))
         cols = layout.split(rows)
         return {
             "t": k_rows * dt, "state": cols["state"],
@@ -720,6 +730,8 @@ def _reasons(out: dict[str, Any], controller: AbstractController, reference: Any
         x = s_new[j]
         if status[i] == Status.SINGULAR:
             reasons[i] = controller.singular_reason({kk: v[j] for kk, v in info.items()}) + t
+        elif status[i] == Status.LOOP_UNSOLVED:
+            reasons[i] = controller.loop_reason({kk: v[j] for kk, v in info.items()}) + t
         elif status[i] == Status.FAULT:
             reasons[i] = one(i).fault_reason(int(fault[i])) + t + " (the last state before it is kept)"
         elif status[i] == Status.NAN:

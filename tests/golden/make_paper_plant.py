@@ -1,10 +1,13 @@
 """Regenerate ``paper_plant.npz``: outputs of the simulator with the paper's plant.
 
-The file was written by the simulator of commit 1076c02 (before the plant interface existed);
-``tests/test_plants.py::test_paper_plant_bit_identical_to_previous_simulator`` checks that the
-paper plant through :class:`~birotor.plants.AbstractPlant` still gives these bits.  Rerun only
-to move the reference deliberately, with the source tree of the reference commit first on the
-path (``git worktree add /tmp/base 1076c02``)::
+The file was written by the simulator of commit 1076c02 (before the plant interface existed)
+and moved once, deliberately, when the algebraic loop became checked (issue 18): the applied
+``u1`` is now the Newton iterate from which the commands and ``u2`` come, not ``Phi`` of it,
+which moves results by about 1e-11 relative (the loop's residual, 1e-13 N, through the pitch
+law).  ``tests/test_plants.py::test_paper_plant_bit_identical_to_previous_simulator`` checks that
+the paper plant through :class:`~birotor.plants.AbstractPlant` still gives these bits.  Rerun
+only to move the reference deliberately, with the source tree of the reference commit first on
+the path (``git worktree add /tmp/base <commit>``)::
 
     PYTHONPATH=/tmp/base/src python tests/golden/make_paper_plant.py
 """

@@ -13,6 +13,9 @@ methods are pure functions, so the simulator can ``jit``, ``scan`` and ``vmap`` 
 
 A controller also owns the text that explains a singular step:
 ``singular_reason(info) -> str`` turns the logged ``info`` of the failing step into one line.
+A controller with an inner solve (the cascade's algebraic loop) may add the flag
+``info["loop_unsolved"]``: where true the run ends with status ``loop_unsolved``, worded by
+``loop_reason(info)``.
 """
 
 from __future__ import annotations
@@ -38,8 +41,9 @@ INFO_KEYS: tuple[str, ...] = (
 )
 
 
-#: Boolean ``info`` keys the simulator acts on (status, saturation) but does not log.
-FLAG_KEYS: tuple[str, ...] = ("singular", "cmd_limited")
+#: Boolean ``info`` keys the simulator acts on (status, saturation) but does not log
+#: (``loop_unsolved`` is optional: a controller without an inner solve leaves it out).
+FLAG_KEYS: tuple[str, ...] = ("singular", "cmd_limited", "loop_unsolved")
 
 
 def logged_info_keys(controller: AbstractController) -> tuple[str, ...]:
@@ -116,6 +120,12 @@ class AbstractController(abc.ABC):
         """
         name = getattr(self, "name", type(self).__name__)  # unregistered subclasses too
         return f"the {name} controller cannot realise its demand (singular step)"
+
+    def loop_reason(self, info: Mapping[str, Any]) -> str:
+        """One line explaining why the inner solve of the step whose logged ``info`` this is did
+        not converge (status ``loop_unsolved``); controllers with such a solve override it."""
+        name = getattr(self, "name", type(self).__name__)
+        return f"the {name} controller's inner solve did not converge"
 
     @abc.abstractmethod
     def init(self, state: State, ref: RefSample) -> Any:

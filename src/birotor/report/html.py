@@ -110,9 +110,11 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
             "<b>Backstepping and feedback linearization with the paper's gains do not complete "
             f"the flights in our model:</b> {_esc(lst)}. In both, the outer loop asks for more "
             "than the vehicle can give within a second of the start: from 10 m of initial error "
-            "the demanded vertical force u_z turns negative (the vehicle would have to pull itself "
-            "down) or the roll and pitch commands run towards 90°, and eq. (53)-(55) have no "
-            "solution. Backstepping's Table 2 gains make the altitude loop (poles -3 ± 1j) exactly as fast "
+            "the demanded vertical force u_z heads for zero and below (the vehicle would have to "
+            "pull itself down) or the roll and pitch commands run towards 90°, and the algebraic "
+            "loop of eq. (62)-(64), (55) and (85) in u1 has no solution within its tolerance "
+            "(status loop_unsolved: no thrust u1 is consistent with the commands it implies) or "
+            "eq. (53)-(55) have none (singular). Backstepping's Table 2 gains make the altitude loop (poles -3 ± 1j) exactly as fast "
             "as the pitch loop (poles -3 ± 1j), so the cascade has no separation of time scales; "
             "CBFL's inner loop (poles -5.5 ± 0.87j) is about twice as fast as BS's. The paper "
             "reports all three completing and does not say how it handled such demands.")
@@ -166,13 +168,16 @@ def _validation_html(v: dict[str, Any], folder: Path) -> str:
              "body (unit quaternion, body rates) and MuJoCo (a model generated from the vehicle, "
              "rotors spinning as bodies). Details: <code>docs/validation.md</code>.</p>"]
     for case, c in v["cases"].items():
-        parts.append(f"<h3>Co-simulation of eq. (89): {_esc(c['vehicle'])}</h3><table><tr><th>plant"
-                     "</th><th>status</th><th>ended at (s)</th><th>RMS error (m)</th><th>reason</th></tr>")
+        parts.append(f"<h3>Co-simulation of eq. (89): {_esc(c['vehicle'])}, from the "
+                     f"{_esc(c.get('start', 'rest-level'))} start</h3><table><tr><th>plant"
+                     "</th><th>status</th><th>ended at (s)</th><th>RMS error (m)</th><th>final error (m)"
+                     "</th><th>reason</th></tr>")
         for p, r in c["runs"].items():
             cls = "fail" if r["status"] not in ("ok", "saturated") else "ok"
             parts.append(f"<tr><td>{_esc(p)}</td><td class={cls}>{_esc(r['status'])}</td>"
                          f"<td>{_num(r['end_time_s'], '.3f')}</td>"
                          f"<td>{_num(r['rms_position_error_m'], '.4g')}</td>"
+                         f"<td>{_num(r.get('final_position_error_m', ''), '.3g')}</td>"
                          f"<td style='text-align:left'>{_esc(r['reason'])}</td></tr>")
         parts.append("</table><table><tr><th>pair</th><th>over (s)</th><th>position max (m)</th>"
                      "<th>position RMS (m)</th><th>φ max (rad)</th><th>θ max (rad)</th>"
@@ -239,6 +244,46 @@ def _tuned_html(t: dict[str, Any]) -> str:
             f"<ul>{cmds}</ul>")
 
 
+def _exact_html(e: dict[str, Any]) -> str:
+    """The verdict on the exact physics: every variant on each plant, from both starts."""
+    from birotor.report.exact import PLANT_TITLES, QUANTITIES, SCENARIO_TITLES, status_text
+
+    plants = e["plants"]
+    where = "; ".join(f"{_esc(PLANT_TITLES.get(p, p))} (<code>{_esc(p)}</code>): "
+                      f"{_esc(', '.join(SCENARIO_TITLES.get(s, s) for s in v['scenarios']))}, "
+                      f"{_num(v['duration'], 'g')} s" for p, v in plants.items())
+    variants = "; ".join(f"<code>{_esc(n)}</code> = {_esc(v['controller'])}"
+                         + (f" {_esc(json.dumps(v['options'], sort_keys=True))}" if v["options"] else "")
+                         + (" with the shipped tuned gains" if v["tuned"] else "")
+                         for n, v in e["variants"].items())
+    parts = ["<h2 id=exact>The verdict on the exact physics</h2>",
+             "<p>Everything above flies the paper's model (eq. 29, plant <code>paper</code>) from the "
+             "paper's level start. Here every controller variant flies the same paths on each plant "
+             f"named, from the level start (<code>rest-level</code>) and from the hover trim at the "
+             f"origin (<code>trim</code>; Table 1's vehicle hovers pitched by −14.0°, so the level "
+             f"start is not an equilibrium of it): {where}. Each number holds on the plant its table "
+             f"names. Variants: {variants}. The loop residual is the largest |Φ(u1) − u1| of the "
+             "algebraic loop over every valid step (the controller's <code>loop_tol</code> is 1e-9 N; "
+             f"rows above it: {_esc(e['loop_residual_violations'])}). Files: exact.md, exact.csv.</p>"]
+    parts += [f"<p>{_esc(v)}</p>" for v in e["verdict"]]
+    for plant in dict.fromkeys(r["plant"] for r in e["rows"]):
+        rows = [r for r in e["rows"] if r["plant"] == plant]
+        parts.append(f"<h3>On {_esc(PLANT_TITLES.get(plant, plant))} (<code>{_esc(plant)}</code>)</h3>"
+                     "<table><tr><th>path</th><th>variant</th><th>start</th><th>status</th>"
+                     + "".join(f"<th>{_esc(lab)}</th>" for _, lab in QUANTITIES)
+                     + "<th>max loop residual (N)</th><th>reason</th></tr>")
+        for r in rows:
+            cls = "" if r["completed"] else ' class="fail"'
+            parts.append(f"<tr><td>{_esc(SCENARIO_TITLES.get(r['scenario'], r['scenario']))}</td>"
+                         f"<td>{_esc(r['variant'])}</td><td>{_esc(r['start'])}</td>"
+                         f"<td{cls}>{_esc(status_text(r))}</td>"
+                         + "".join(f"<td>{_esc(_fmt(r[k]))}</td>" for k, _ in QUANTITIES)
+                         + f"<td>{_num(r['max_loop_residual'], '.2g')}</td><td style='text-align:left'>"
+                         f"{'' if r['completed'] else _esc(r['reason'])}</td></tr>")
+        parts.append("</table>")
+    return "".join(parts)
+
+
 def _animation_html(a: dict[str, Any], out: Path) -> str:
     data = base64.b64encode((out / a["file"]).read_bytes()).decode("ascii")
     return ("<h2 id=animation>Animation</h2><p>CBFL on the circle of eq. (90), run "
@@ -257,8 +302,12 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
              "<h1>Reproduction of <i>Lyapunov-Based Tracking Control of a Bi-Rotor</i></h1>",
              f"<p>Generated by <code>birotor reproduce</code> in {_num(summary['elapsed_s'], '.0f')} s. "
              "Items: "
-             f"{_esc(', '.join(summary['items']))}. All runs start at rest at the origin and fly 50 s at "
-             "1 kHz with the paper's gains (Table 2, 3) on the Table 1 vehicle.</p>"]
+             f"{_esc(', '.join(summary['items']))}. The reproduction of the paper (Table 4, the figures, the "
+             "tuned gains) flies the paper's model (eq. 29, plant <code>paper</code>): every such run "
+             "starts at rest, level, at the origin and flies 50 s at 1 kHz on the Table 1 vehicle, with "
+             "the paper's gains (Table 2, 3) unless it says otherwise. The verdict on the exact physics "
+             "(the rigid body and MuJoCo, from the level start and the hover trim) is in its own "
+             "section, each number on the plant it names.</p>"]
     parts.append("<h2>Discussion</h2>" + "".join(f"<p>{p}</p>" for p in discussion(summary, rows)))
     if rows is not None:
         parts.append("<h2>Table 4</h2><p>Integrals over the paraboloid-hyperbolic flight of eq. (91). "
@@ -267,6 +316,8 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
                      "paper for runs that completed.</p>" + _table4_html(rows))
     if "tuned" in summary:
         parts.append(_tuned_html(summary["tuned"]))
+    if "exact" in summary:
+        parts.append(_exact_html(summary["exact"]))
     parts.append("<h2>Runs</h2>" + _runs_html(summary))
     if "validation" in summary:
         parts.append(_validation_html(summary["validation"], path.parent / "validation"))

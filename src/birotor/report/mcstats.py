@@ -2,7 +2,8 @@
 intervals of quantiles, a JSON-friendly summary and its markdown rendering (numpy only).
 
 A run *succeeds* when it completed: its status is ``"ok"`` or ``"saturated"``
-(:data:`SUCCESS`); the statuses ``"nan"``, ``"diverged"``, ``"singular"`` and ``"fault"`` are
+(:data:`SUCCESS`); the statuses ``"nan"``, ``"diverged"``, ``"singular"``, ``"fault"`` and
+``"loop_unsolved"`` are
 failures; ``"invalid"`` (a draw that is no vehicle) is not a flight and is left out of the rate.
 The metrics are summarised over the successful runs only.
 Everything is deterministic given ``seed``.
@@ -20,7 +21,7 @@ from typing import Any
 import numpy as np
 
 #: Statuses of a run, in the order the summaries list them (others found in the data follow).
-STATUSES = ("ok", "saturated", "nan", "diverged", "singular", "fault", "invalid")
+STATUSES = ("ok", "saturated", "nan", "diverged", "singular", "fault", "loop_unsolved", "invalid")
 #: Statuses of a run that completed (a success).
 SUCCESS = frozenset({"ok", "saturated"})
 #: Confidence level of every interval of :func:`summarize`.
