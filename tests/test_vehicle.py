@@ -43,6 +43,18 @@ def test_hover_pitch_from_com_offset(vehicle):
     assert vehicle.hover_pitch == pytest.approx(-math.atan(7.578e-3 / 3.039e-2))
 
 
+@pytest.mark.parametrize(("xc", "zc"), [(7.578e-3, 3.039e-2), (-7.578e-3, 3.039e-2),
+                                        (7.578e-3, -3.039e-2), (-7.578e-3, -3.039e-2)])
+def test_hover_pitch_and_tilt_for_every_sign_of_the_com_offset(vehicle, xc, zc):
+    """Hover: ``tan(tilt) = u1/u2 = xc/zc`` (eq. 22: no pitch torque) and ``theta = -tilt`` (no
+    horizontal force, eq. 17), inside (-pi/2, pi/2) whatever the signs of ``xc`` and ``zc``."""
+    import dataclasses
+
+    v = dataclasses.replace(vehicle, xc=xc, zc=zc)
+    assert float(v.hover_tilt) == pytest.approx(math.atan(xc / zc), rel=1e-14)
+    assert float(v.hover_pitch) == pytest.approx(-math.atan(xc / zc), rel=1e-14)
+
+
 def _variant(tmp_path, replace: dict[str, str | None], extra: str = ""):
     lines = []
     for line in TABLE1.splitlines():

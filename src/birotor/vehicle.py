@@ -130,7 +130,8 @@ class Vehicle(Validated):
         At hover the pitch torque ``zc u1 - xc u2`` (eq. 22) must vanish, so ``u1 = u2 xc/zc``,
         and the horizontal force ``cos(theta) u1 + sin(theta) u2`` (eq. 17) must vanish too.
         """
-        return -np.arctan2(self.xc, self.zc)
+        # atan(xc / zc) in (-pi/2, pi/2) for either sign of zc (atan2(xc, zc) is not, for zc < 0)
+        return -np.arctan2(self.xc * np.sign(self.zc), np.abs(self.zc))
 
     @property
     def hover_rotor_speed(self) -> Any:
@@ -139,8 +140,9 @@ class Vehicle(Validated):
 
     @property
     def hover_tilt(self) -> Any:
-        """Tilt of both rotors at hover, ``atan(xc / zc)``: the thrust then passes through the CoM."""
-        return np.arctan2(abs(self.xc), abs(self.zc))
+        """Tilt of both rotors at hover, ``atan(xc / zc)`` (with its sign): the thrust then passes
+        through the CoM, ``tan(tilt) = u1 / u2 = xc / zc`` (eq. 22)."""
+        return np.arctan2(self.xc * np.sign(self.zc), np.abs(self.zc))
 
     def validate(self, source: str) -> None:
         """Rules that tie fields together (each field's own range is declared with it)."""
@@ -171,7 +173,7 @@ class Vehicle(Validated):
                 f"{source}: the rotors cannot hover the vehicle: hover speed sqrt(m g / 2b) = "
                 f"{w_h:.6g} rad/s is outside [omega_min, omega_max] = [{self.omega_min:g}, "
                 f"{self.omega_max:g}]")
-        tilt_h = float(self.hover_tilt)
+        tilt_h = abs(float(self.hover_tilt))
         if not tilt_h <= self.tilt_max:
             raise ConfigError(f"{source}: the rotors cannot hover the vehicle: hover tilt "
                               f"atan(|xc|/|zc|) = {tilt_h:.6g} rad exceeds 'tilt_max' ({self.tilt_max!r})")
