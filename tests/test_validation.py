@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 import birotor
 from birotor.cli import main
 from birotor.config import ConfigError
+from birotor.conventions import StateIndex
 from birotor.plants import make_plant
 from birotor.references import make_reference
 from birotor.sim import SimConfig, Status, simulate
@@ -88,7 +89,7 @@ def test_cosim_trim_start_is_the_hover_trim_of_the_vehicle_flown(vehicle):
             spec = cosim_spec(veh, p, duration=0.01, start="trim")
             assert spec.start == "trim" and spec.vehicle is veh
             assert np.array_equal(np.asarray(spec.x0), np.asarray(trim(spec.the_plant).state)), p
-            assert spec.x0[4] == pytest.approx(-math.atan2(veh.xc, veh.zc), abs=1e-12)
+            assert spec.x0[StateIndex.THETA] == pytest.approx(-math.atan2(veh.xc, veh.zc), abs=1e-12)
             assert np.all(np.asarray(cosim_spec(veh, p, duration=0.01).x0) == 0.0)
     assert np.all(np.asarray(cosim_spec(level_variant(vehicle), "rigid", 0.01, start="trim").x0) == 0.0)
 

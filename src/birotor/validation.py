@@ -6,7 +6,8 @@ plant (:class:`~birotor.plants.RigidPlant`, quaternion attitude, body rates) and
 (:class:`~birotor.plants.mujoco_plant.MujocoPlant`, a model generated from the vehicle):
 
 * :func:`cosim`: the co-simulation scenario of section 5.2, CBFL with the gains of Table 3 on
-  the circle of eq. (89), flown against each plant from rest at the origin;
+  the circle of eq. (89), flown against each plant at the origin, at rest, from the level start
+  (the paper's) or from the hover trim of the vehicle on that plant (:data:`STARTS`);
 * :func:`agreement`: max and RMS difference of position and of each Euler angle, plant against
   plant, over the time both runs flew;
 * :func:`open_loop`: the same input sequence from hover on the three plants, for manoeuvres of
@@ -40,47 +41,64 @@ POSITION = (StateIndex.X, StateIndex.Y, StateIndex.Z)
 PAIRS = (("paper", "rigid"), ("paper", "mujoco"), ("rigid", "mujoco"))
 #: Default amplitudes of the open-loop study (relative rotor-speed and absolute tilt, rad).
 AMPLITUDES = tuple(float(a) for a in np.geomspace(1e-4, 0.3, 13))
+#: The starts of the co-simulation (``[initial] start``): the paper's level start at rest, and the
+#: hover trim of the vehicle on each plant (Table 1's vehicle hovers pitched by -14 deg, so the
+#: level start is not an equilibrium of it).
+STARTS = ("rest-level", "trim")
+#: The co-simulation cases of :func:`validate`: case -> (vehicle: "table1" or "level", start).
+#: The level-hover vehicle (``xc = 0``) trims level, so its trim start is its level start.
+CASES: dict[str, tuple[str, str]] = {
+    "paper-vehicle": ("table1", "rest-level"),
+    "paper-vehicle-trim": ("table1", "trim"),
+    "level-hover": ("level", "rest-level"),
+}
 #: Progress steps of :func:`validate`: per case, a run per plant and the figures; the open loop
 #: per plant.
-STEPS = 2 * (len(PLANT_NAMES) + 1) + len(PLANT_NAMES)
+STEPS = len(CASES) * (len(PLANT_NAMES) + 1) + len(PLANT_NAMES)
 #: Error limits whose crossing the open-loop study reports.
 LIMITS = {"position": 0.01, "angle": math.radians(1.0)}
 
 
 def cosim_spec(vehicle: Vehicle | None = None, plant: str = "paper", duration: float = 50.0,
-               log_every: int = 10, name: str = "validate") -> Any:
+               log_every: int = 10, name: str = "validate", start: str = "rest-level") -> Any:
     """The resolved run of the co-simulation scenario (section 5.2): CBFL, Table 3 gains (the
-    CBFL defaults), circle of eq. (89) at 3 m, from rest at the origin, 1 kHz."""
-    from birotor.experiment import resolve
+    CBFL defaults), circle of eq. (89) at 3 m, at rest at the origin, 1 kHz; ``start`` is
+    ``[initial] start``: ``"rest-level"`` (the paper's) or ``"trim"`` (the hover trim of
+    ``vehicle`` on ``plant``)."""
+    from birotor.experiment import initial_state, resolve
 
     sections: dict[str, Any] = {
         "plant": {"name": plant}, "controller": {"name": "cbfl"},
         "trajectory": {"kind": "circle", "height": 3.0},
-        "sim": {"duration": duration, "log_every": log_every},
+        "sim": {"duration": duration, "log_every": log_every}, "initial": {"start": start},
     }
     spec = resolve(sections, source=name)
     if vehicle is not None:
         from birotor.controllers import make_controller
 
         ctrl = make_controller("cbfl", vehicle, None, spec.sim.dt, name)
+        the_plant = make_plant(plant, vehicle, None, name)
+        the_plant.check(spec.sim.dt, spec.sim.substeps, name)
+        x0, _ = initial_state({"start": start}, the_plant, f"{name} [initial]")  # this vehicle's
         spec = dataclasses.replace(spec, vehicle=vehicle, controller=ctrl, vehicle_file=None,
-                                   plant=make_plant(plant, vehicle, None, name))
-        spec.the_plant.check(spec.sim.dt, spec.sim.substeps, name)
+                                   plant=the_plant, x0=tuple(x0))
     return spec
 
 
 def cosim(vehicle: Vehicle | None = None, plants: tuple[str, ...] = PLANT_NAMES,
           duration: float = 50.0, log_every: int = 10,
-          tick: Callable[[str], None] | None = None) -> dict[str, tuple[Any, Any]]:
-    """Fly the co-simulation scenario against each plant: ``plant -> (RunSpec, Result)``."""
+          tick: Callable[[str], None] | None = None,
+          start: str = "rest-level") -> dict[str, tuple[Any, Any]]:
+    """Fly the co-simulation scenario against each plant from ``start``:
+    ``plant -> (RunSpec, Result)``."""
     from birotor.experiment import run
 
     out = {}
     for p in plants:
-        spec = cosim_spec(vehicle, p, duration, log_every)
+        spec = cosim_spec(vehicle, p, duration, log_every, start=start)
         out[p] = (spec, run(spec)[0])
         if tick:
-            tick(f"co-simulation on the {p} plant")
+            tick(f"co-simulation on the {p} plant ({start})")
     return out
 
 
@@ -226,22 +244,20 @@ def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
     t0 = time.perf_counter()
     v = load_vehicle() if vehicle is None else vehicle
     tick = progress or (lambda _msg: None)
-    cases = {"paper-vehicle": v, "level-hover": level_variant(v)}
+    vehicles = {"table1": v, "level": level_variant(v)}
     summary: dict[str, Any] = {"vehicle": v.name, "duration_s": duration, "cases": {}}
-    for case, veh in cases.items():
-        runs = cosim(veh, duration=duration, tick=tick)
+    for case, (which, start) in CASES.items():
+        veh = vehicles[which]
+        runs = cosim(veh, duration=duration, tick=tick, start=start)
         res = {p: r for p, (_, r) in runs.items()}
         for p, (spec, r) in runs.items():
             write_outputs(out / "runs" / f"{case}-{p}", spec, r, {}, ["birotor", "validate"])
         summary["cases"][case] = {
-            "vehicle": veh.name,
-            "runs": {p: {"status": str(r.status_enum()), "reason": r.reason(),
-                         "end_time_s": float(r.end_time),
-                         "rms_position_error_m": float(r.metrics["rms_position_error"])}
-                     for p, r in res.items()},
+            "vehicle": veh.name, "start": start,
+            "runs": {p: run_summary(r) for p, r in res.items()},
             "agreement": agreement(res),
         }
-        vf.save_cosim_figures(res, out / "figures", case, veh.name)
+        vf.save_cosim_figures(res, out / "figures", case, f"{veh.name}, {start} start")
         tick(f"figures of {case}")
     ol = open_loop(v, tick=tick)
     vf.save_open_loop_figure(ol, out / "figures")
@@ -250,6 +266,19 @@ def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
     atomic_write_text(out / "validation.json", dump_json(summary))
     atomic_write_text(out / "validation.md", markdown(summary))
     return summary
+
+
+def run_summary(r: Any) -> dict[str, Any]:
+    """What the validation records of a co-simulation run: how it ended and how well it tracked
+    (``max_loop_residual``: the largest residual of CBFL's algebraic loop over the valid logged
+    rows, against its ``loop_tol`` of 1e-9 N)."""
+    res = r.info.get("loop_residual")
+    res = np.asarray(res, dtype=float)[np.asarray(r.valid, dtype=bool)] if res is not None else np.zeros(0)
+    return {"status": str(r.status_enum()), "reason": r.reason(), "end_time_s": float(r.end_time),
+            "rms_position_error_m": float(r.metrics["rms_position_error"]),
+            "final_position_error_m": float(r.metrics["final_position_error"]),
+            "int_e_sq": float(r.metrics["int_e_sq"]),
+            "max_loop_residual": float(res.max()) if res.size else math.nan}
 
 
 def _jsonable(o: Any) -> Any:
@@ -270,12 +299,15 @@ def markdown(summary: dict[str, Any]) -> str:
     """The validation summary as Markdown tables (``validation.md``)."""
     lines = [f"# Validation of the model of {summary['vehicle']}", ""]
     for c in summary["cases"].values():
-        lines += [f"## Co-simulation, eq. (89), CBFL: {c['vehicle']}", "",
-                  "| plant | status | ended at (s) | RMS tracking error (m) | reason |",
-                  "|---|---|---|---|---|"]
+        start = c.get("start", "rest-level")
+        lines += [f"## Co-simulation, eq. (89), CBFL: {c['vehicle']}, from the {start} start", "",
+                  "| plant | status | ended at (s) | ∫e² (m² s) | RMS tracking error (m) | final error (m) "
+                  "| max loop residual (N) | reason |",
+                  "|---|---|---|---|---|---|---|---|"]
         for p, r in c["runs"].items():
-            lines.append(f"| {p} | {r['status']} | {r['end_time_s']:.3f} | "
-                         f"{r['rms_position_error_m']:.4g} | {r['reason']} |")
+            lines.append(f"| {p} | {r['status']} | {r['end_time_s']:.3f} | {_fmt(r.get('int_e_sq'))} | "
+                         f"{r['rms_position_error_m']:.4g} | {_fmt(r.get('final_position_error_m'))} | "
+                         f"{_fmt(r.get('max_loop_residual'))} | {r['reason'].replace('|', chr(92) + '|')} |")
         lines += ["", "| pair | over (s) | position max (m) | position RMS (m) | phi max (rad) | "
                   "theta max (rad) | psi max (rad) |", "|---|---|---|---|---|---|---|"]
         for a in c["agreement"]:

@@ -51,6 +51,12 @@ ITEMS: dict[str, str] = {
     "animation": "Animation of CBFL on the circle of eq. (90) (MP4, embedded in the report)",
     "tuned": "Each controller at its best: FL, BS and CBFL tuned on the same objective (birotor "
              "tune) on eq. (90) and (91), beside the paper's gains and the bounded variant",
+    "exact": "The verdict on the exact physics: every controller variant (paper's gains, bounded, "
+             "exact inversion, LQR, tuned) on eq. (89)-(91) on the exact rigid body, 50 s, from the "
+             "level start and from the hover trim",
+    "exact-paper": "The same matrix as 'exact' on the paper's model (eq. 29), both starts, for "
+                   "comparison",
+    "exact-mujoco": "The same matrix as 'exact' on MuJoCo, 10 s of eq. (89), both starts",
 }
 #: The run the animation shows, and how: (scenario, controller, frames per second, speed).
 ANIMATION = ("circle", "cbfl", 20.0, 5.0)

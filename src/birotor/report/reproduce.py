@@ -5,15 +5,17 @@ writes the figures (Fig. 7, 10-19) as PNG and SVG, Table 4 as ``table4.md``/``ta
 our values beside the paper's, every run's own output folder (``runs/``), the validation of
 section 5.1-5.2 against an exact rigid body and MuJoCo (``validation/``, see
 :mod:`birotor.validation`), the three controllers with tuned gains (``tuned.md``, see
-:mod:`birotor.report.tuned`), an animation of CBFL on eq. (90) (``animation.mp4``), and one
-self-contained ``report.html``.
+:mod:`birotor.report.tuned`), every controller variant on the rigid body (items ``exact``;
+``exact-paper`` and ``exact-mujoco`` on the other plants) from the level start and the hover trim
+(``exact.md``, see :mod:`birotor.report.exact`), an animation of CBFL on eq. (90)
+(``animation.mp4``), and one self-contained ``report.html``.
 
 The output folder holds one *generation* of results at a time, described by ``manifest.json``:
 
 * At the start, ``manifest.json`` is (atomically) rewritten with ``"status": "incomplete"``,
   then the files of the previous generation are **removed** (we remove, we do not move aside):
   every file listed by the previous manifest, and every name a reproduction can write
-  (``report.html``, ``reproduce.json``, ``table4.*``, ``tuned.*``, ``animation.mp4``,
+  (``report.html``, ``reproduce.json``, ``table4.*``, ``tuned.*``, ``exact.*``, ``animation.mp4``,
   ``figures/<item>.*``, the ``runs/<scenario>-<variant>-<controller>/`` folders,
   ``validation/``, ``tuned-gains/`` and leftover temporary files).  Other
   files in the folder are left alone (and are not in the manifest).
@@ -52,7 +54,7 @@ DURATION = 50.0
 MANIFEST = "manifest.json"
 #: Files of the top folder a reproduction writes (besides ``figures/`` and ``runs/``).
 TOP_FILES = ("report.html", "reproduce.json", "table4.md", "table4.csv", "animation.mp4", "tuned.md",
-             "tuned.csv")
+             "tuned.csv", "exact.md", "exact.csv")
 #: The folder ``--retune`` writes the tuning runs into (``<scenario>-<controller>/``).
 RETUNE_DIR = "tuned-gains"
 #: The folder of the validation item (``birotor validate``'s outputs).
@@ -169,8 +171,8 @@ def needed_runs(items: list[str]) -> list[tuple[str, str, str]]:
             new += [("paraboloid", "bounded", c) for c in CONTROLLERS]
         elif it == "animation":
             new = [(ANIMATION[0], "strict", ANIMATION[1])]
-        elif it == "validation":
-            new = []  # its own runs, in validation/runs/
+        elif it in ("validation", "exact", "exact-paper", "exact-mujoco"):
+            new = []  # their own runs (validation/runs/; the exact item keeps its table only)
         elif it == "tuned":
             from birotor.report.tuned import TUNED_SCENARIOS, VARIANTS
 
@@ -254,6 +256,11 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
 
     n_tune = len(TUNED_SCENARIOS) * len(CONTROLLERS) if retune else 0
     n_extra += (1 + len(TUNED_SCENARIOS) * len(CONTROLLERS) + n_tune) if "tuned" in items else 0
+    from birotor.report.exact import groups as exact_groups
+    from birotor.report.exact import selected_plants
+
+    exact_plants = selected_plants(items)
+    n_extra += len(exact_groups(exact_plants)) if exact_plants else 0
     bar = Progress(len(todo) + n_fig + n_extra + 1, progress)
     tuned_dir = None
     if retune:
@@ -324,6 +331,13 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
                           "commands": {f"{sc}-{c}": T.tune_command(sc, c) for sc in T.TUNED_SCENARIOS
                                        for c in CONTROLLERS}}
         bar.advance("tuned table and figure")
+
+    if exact_plants:
+        from birotor.report.exact import run_item
+
+        bar.step("exact: every controller variant on " + ", ".join(exact_plants))
+        extra["exact"], files = run_item(out, DURATION, items, tuned_dir, bar.advance)
+        written += files
 
     summary_runs = {
         f"{sc}-{var}-{c}": {**status_dict(res), "metrics": {k: float(v) for k, v in res.metrics.items()}}

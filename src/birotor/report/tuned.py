@@ -179,7 +179,8 @@ def write_tuned(rows: list[dict[str, Any]], out: Path) -> list[Path]:
 
 def verdict(rows: list[dict[str, Any]]) -> list[str]:
     """Sentences (plain text) on whether CBFL tracks best once every controller is tuned, and how
-    firmly (the spread over the drawn vehicles)."""
+    firmly (the spread over the drawn vehicles); every run of this item flies the paper's model
+    (the exact physics: :mod:`birotor.report.exact`)."""
     out = []
     for sc in TUNED_SCENARIOS:
         tuned = {r["controller"]: r for r in rows if r["scenario"] == sc and r["variant"] == "tuned"}
@@ -187,13 +188,13 @@ def verdict(rows: list[dict[str, Any]]) -> list[str]:
             continue
         done = {c: r for c, r in tuned.items() if r["completed"]}
         if not done:
-            out.append(f"On the {sc}, no tuned controller completes the flight.")
+            out.append(f"On the {sc} (on the paper's model), no tuned controller completes the flight.")
             continue
         order = sorted(done, key=lambda c: done[c]["int_e_sq"])
         best = order[0]
         rank = ", ".join(f"{c} {done[c]['int_e_sq']:.4g}" for c in order)
         failed = [c for c in tuned if c not in done]
-        s = f"On the {sc}, tuned, the ∫e² ranking is {rank} m² s"
+        s = f"On the {sc} (on the paper's model), tuned, the ∫e² ranking is {rank} m² s"
         s += f" ({', '.join(failed)}: does not complete)" if failed else ""
         holds = best == "cbfl"
         s += ": the paper's conclusion (CBFL tracks best) " + ("holds" if holds else "does not hold")
