@@ -289,10 +289,10 @@ def _jsonable(o: Any) -> Any:
     return o
 
 
-def _fmt(x: Any, unit: str = "") -> str:
+def _fmt(x: Any, unit: str = "", digits: int = 3) -> str:
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "-"
-    return f"{x:.3g}{unit}"
+    return f"{x:.{digits}g}{unit}"
 
 
 def markdown(summary: dict[str, Any]) -> str:
@@ -305,8 +305,9 @@ def markdown(summary: dict[str, Any]) -> str:
                   "| max loop residual (N) | reason |",
                   "|---|---|---|---|---|---|---|---|"]
         for p, r in c["runs"].items():
-            lines.append(f"| {p} | {r['status']} | {r['end_time_s']:.3f} | {_fmt(r.get('int_e_sq'))} | "
-                         f"{r['rms_position_error_m']:.4g} | {_fmt(r.get('final_position_error_m'))} | "
+            lines.append(f"| {p} | {r['status']} | {r['end_time_s']:.3f} | "
+                         f"{_fmt(r.get('int_e_sq'), digits=5)} | {r['rms_position_error_m']:.4g} | "
+                         f"{_fmt(r.get('final_position_error_m'))} | "
                          f"{_fmt(r.get('max_loop_residual'))} | {r['reason'].replace('|', chr(92) + '|')} |")
         lines += ["", "| pair | over (s) | position max (m) | position RMS (m) | phi max (rad) | "
                   "theta max (rad) | psi max (rad) |", "|---|---|---|---|---|---|---|"]
