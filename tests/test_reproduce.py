@@ -43,7 +43,8 @@ def test_list(capsys):
 def test_only_parsing():
     assert parse_only(["12", "table4"]) == ["fig12", "table4"]
     assert parse_only(["fig15,fig16"]) == ["fig15", "fig16"]
-    assert parse_only(None) == list(ITEMS)
+    assert parse_only(None) == [k for k in ITEMS if k != "exact-paper"]  # opt-in
+    assert parse_only(["exact-paper"]) == ["exact-paper"]
     runs = needed_runs(["table4"])
     assert ("paraboloid", "strict", "cbfl") in runs and ("paraboloid", "bounded", "bs") in runs
     assert set(FIGURES) <= set(ITEMS)

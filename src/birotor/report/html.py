@@ -114,8 +114,9 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
             "pull itself down) or the roll and pitch commands run towards 90°, and the algebraic "
             "loop of eq. (62)-(64), (55) and (85) in u1 has no solution within its tolerance "
             "(status loop_unsolved: no thrust u1 is consistent with the commands it implies) or "
-            "eq. (53)-(55) have none (singular). Backstepping's Table 2 gains make the altitude loop (poles -3 ± 1j) exactly as fast "
-            "as the pitch loop (poles -3 ± 1j), so the cascade has no separation of time scales; "
+            "eq. (53)-(55) have none (singular). Backstepping's Table 2 gains make the altitude "
+            "loop (poles -3 ± 1j) exactly as fast as the pitch loop (poles -3 ± 1j), so the "
+            "cascade has no separation of time scales; "
             "CBFL's inner loop (poles -5.5 ± 0.87j) is about twice as fast as BS's. The paper "
             "reports all three completing and does not say how it handled such demands.")
     bounded = {k: r for k, r in runs.items() if "-bounded-" in k}

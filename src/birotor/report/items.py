@@ -55,8 +55,12 @@ ITEMS: dict[str, str] = {
              "exact inversion, LQR, tuned) on eq. (89)-(91) on the exact rigid body, 50 s, from the "
              "level start and from the hover trim",
     "exact-paper": "The same matrix as 'exact' on the paper's model (eq. 29), both starts, for "
-                   "comparison",
+                   "comparison (opt-in: --only exact-paper)",
     "exact-mujoco": "The same matrix as 'exact' on MuJoCo, 10 s of eq. (89), both starts",
 }
+#: Items left out of a plain ``birotor reproduce`` (run them with ``--only``): the variant matrix
+#: on the paper's model repeats, on the model the controllers invert, what ``exact`` flies on the
+#: rigid body, for comparison (about 8.5 minutes on 2 cores).
+OPT_IN: tuple[str, ...] = ("exact-paper",)
 #: The run the animation shows, and how: (scenario, controller, frames per second, speed).
 ANIMATION = ("circle", "cbfl", 20.0, 5.0)

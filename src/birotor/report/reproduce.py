@@ -46,7 +46,7 @@ from birotor.experiment import (
     write_outputs,
 )
 from birotor.files import atomic_path, atomic_write_text
-from birotor.report.items import ANIMATION, BOUNDED, CONTROLLERS, FIGURES, ITEMS, SCENARIOS
+from birotor.report.items import ANIMATION, BOUNDED, CONTROLLERS, FIGURES, ITEMS, OPT_IN, SCENARIOS
 from birotor.sim import Result, simulate
 
 #: Length of every flight [s] (the paper's 50 s; tests shorten it).
@@ -138,9 +138,10 @@ def finish_generation(out: Path, items: list[str], files: list[Path]) -> None:
 
 
 def parse_only(values: list[str] | None) -> list[str]:
-    """``--only table4,12 --only fig15`` -> ``['table4', 'fig12', 'fig15']`` (checked)."""
+    """``--only table4,12 --only fig15`` -> ``['table4', 'fig12', 'fig15']`` (checked); without
+    ``--only``, every item but the opt-in ones (:data:`~birotor.report.items.OPT_IN`)."""
     if not values:
-        return list(ITEMS)
+        return [k for k in ITEMS if k not in OPT_IN]
     out: list[str] = []
     if not any(part.strip() for v in values for part in v.split(",")):
         raise ConfigError("--only: no item given; see 'birotor reproduce --list'")
