@@ -52,9 +52,9 @@ DEADLINE_MS = 3000
 _TMP = Path(tempfile.mkdtemp(prefix="birotor-fuzz-"))
 
 
-def _profile(n: int) -> settings:
+def _profile(n: int, deadline: float | None = DEADLINE_MS) -> settings:
     # derandomized, so CI is repeatable; BIROTOR_FUZZ_RANDOM=1 explores new examples instead
-    return settings(max_examples=n, deadline=DEADLINE_MS, database=None,
+    return settings(max_examples=n, deadline=deadline, database=None,
                     derandomize=not os.environ.get("BIROTOR_FUZZ_RANDOM"),
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                            HealthCheck.filter_too_much])
@@ -668,8 +668,9 @@ def prop_linearize_cli(argv: list[str]) -> None:
 
 # ---- the tests ------------------------------------------------------------------------------
 
-def _make(prop: Any, n: int, *strategies: Any, slow: bool = False):
-    test = _profile(n)(given(*strategies)(prop))
+def _make(prop: Any, n: int, *strategies: Any, slow: bool = False,
+          deadline: float | None = DEADLINE_MS):
+    test = _profile(n, deadline)(given(*strategies)(prop))
     return pytest.mark.slow(test) if slow else test
 
 
@@ -697,7 +698,9 @@ test_fuzz_objective_files = _make(prop_objective_file, 150, objective_tables(), 
 test_fuzz_tune_argv = _make(prop_tune_cli, 150, tune_argvs)
 test_fuzz_velocity = _make(prop_velocity, 300, velocity_texts)
 test_fuzz_trim_argv = _make(prop_trim_cli, 100, trim_argvs)
-test_fuzz_linearize_argv = _make(prop_linearize_cli, 50, trim_argvs)
+# no deadline: a valid command line compiles the plant's Jacobian once per process (4-5 s on
+# 2 cores), which is not a hang; a refused one still answers at once
+test_fuzz_linearize_argv = _make(prop_linearize_cli, 50, trim_argvs, deadline=None)
 
 test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
 test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
@@ -718,7 +721,7 @@ test_fuzz_objective_files_slow = _make(prop_objective_file, 1500, objective_tabl
 test_fuzz_tune_argv_slow = _make(prop_tune_cli, 1500, tune_argvs, slow=True)
 test_fuzz_velocity_slow = _make(prop_velocity, 3000, velocity_texts, slow=True)
 test_fuzz_trim_argv_slow = _make(prop_trim_cli, 1000, trim_argvs, slow=True)
-test_fuzz_linearize_argv_slow = _make(prop_linearize_cli, 500, trim_argvs, slow=True)
+test_fuzz_linearize_argv_slow = _make(prop_linearize_cli, 500, trim_argvs, slow=True, deadline=None)
 
 
 def test_fuzz_counts_meet_the_issue():
