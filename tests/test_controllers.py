@@ -707,3 +707,10 @@ def test_feasibility_filter_flies_bs_where_the_paper_gains_stop(vehicle):
     # the compensating signal returns to zero once the filter stops acting
     xi = res.info["xi_norm"][res.valid]
     assert xi.max() > 0.1 and xi[-1] < 0.05 * xi.max()
+
+
+def test_loop_max_iterations_below_loop_iterations_is_refused(vehicle):
+    """Decision (a): the Newton steps taken every step cannot exceed the most allowed."""
+    with pytest.raises(birotor.ConfigError, match="loop_max_iterations"):
+        birotor.make_controller("cbfl", vehicle, {"loop_iterations": 5, "loop_max_iterations": 3})
+    birotor.make_controller("cbfl", vehicle, {"loop_iterations": 5, "loop_max_iterations": 5})
