@@ -554,11 +554,11 @@ class CascadeController(AbstractController):
         sp, cp = trig.sincos(s.psi)
         exact = g.model == "exact"
         args = (s, F, (st, ct, sp, cp), cs.e_int_att, cmd_d, cmd_dd, dr,
-                acc_psi if exact else None, cs.sigma if exact else None,
+                acc_psi if exact else None, self.exact_drift(s, cs.sigma) if exact else None,
                 cs.comp.cmd_prev if g.feasible else None)
 
         def realise(ctrl: CascadeController, args: tuple, u1: Array) -> tuple[Array, Any]:
-            s, (Fx, Fy, Fz), (st, ct, sp, cp), e_int, c_d, c_dd, dr, acc_psi, sigma, prev = args
+            s, (Fx, Fy, Fz), (st, ct, sp, cp), e_int, c_d, c_dd, dr, acc_psi, base, prev = args
             ux = Fx - ct * cp * u1  # eq. (62)
             uy = Fy - ct * sp * u1  # eq. (63)
             uz = Fz + st * u1  # eq. (64)
@@ -568,7 +568,7 @@ class CascadeController(AbstractController):
             acc_theta, V_theta = ctrl.attitude_law(1, s, ac.theta, c_d[1], c_dd[1], e_int[1])
             if exact:  # the pitch torque of the exact inversion: My = zc u1 - xc u2 (eq. 22)
                 acc_phi, _ = ctrl.attitude_law(0, s, ac.phi, c_d[0], c_dd[0], e_int[0])
-                _, My, _ = ctrl.exact_torques(s, (acc_phi, acc_theta, acc_psi), sigma)
+                _, My, _ = ctrl.exact_torques(s, (acc_phi, acc_theta, acc_psi), None, base)
                 u1_new = (v.xc * ac.u2 + My) / v.zc
             else:
                 u1_new = ctrl.pitch_input(ac.u2, acc_theta, dr, co)
@@ -637,8 +637,8 @@ class CascadeController(AbstractController):
         """``(u3, u4)`` for the roll and yaw accelerations: eq. (83), (87), then eq. (46) inverted."""
         return torques_from_torque_inputs(acc_phi - dr.f_phi, acc_psi - dr.f_psi, self.vehicle)
 
-    def exact_torques(self, s: State, acc: tuple[Array, Array, Array], sigma: tuple[Array, Array]
-                      ) -> tuple[Array, Array, Array]:
+    def exact_torques(self, s: State, acc: tuple[Array, Array, Array], sigma: tuple[Array, Array],
+                      base: tuple | None = None) -> tuple[Array, Array, Array]:
         r"""Body torque ``(Mx, My, Mz)`` that gives the Euler angles the accelerations ``acc`` on
         the exact rigid body (``model="exact"``; ``docs/controllers.md``, "The exact variant").
 
@@ -657,15 +657,26 @@ class CascadeController(AbstractController):
         exactly.  ``W`` is defined everywhere; only the Euler rates themselves are not at
         ``theta = +-pi/2`` (the rigid plant ends such a run with a fault).
         """
+        if base is None:
+            base = self.exact_drift(s, sigma)
+        v = self.vehicle
+        # omega'* = W eta''* + (W' eta' - omega'_0): body_rates is linear in its third argument
+        wa = body_rates(s.phi, s.theta, jnp.stack(jnp.broadcast_arrays(*acc), -1))
+        dp, dq, dr = wa[..., 0] + base[0], wa[..., 1] + base[1], wa[..., 2] + base[2]
+        return v.Ix * dp + v.Ixz * dr, v.Iy * dq, v.Ixz * dp + v.Iz * dr  # I (omega'* - omega'_0)
+
+    def exact_drift(self, s: State, sigma: tuple[Array, Array]) -> tuple[Array, Array, Array]:
+        """The part of :meth:`exact_torques` that does not depend on the desired accelerations:
+        ``W'(eta, eta') eta' - omega'_0`` (``omega'_0``: the Euler equation at zero torque), computed
+        once per control step, outside the algebraic loop's Newton steps."""
         v = self.vehicle
         eta_d = jnp.stack([s.phi_dot, s.theta_dot, s.psi_dot], -1)
-        w, wd = jax.jvp(lambda f, t, ed: body_rates(f, t, ed), (s.phi, s.theta, eta_d),
-                        (s.phi_dot, s.theta_dot, jnp.stack(jnp.broadcast_arrays(*acc), -1)))
+        w, wd0 = jax.jvp(lambda f, t, ed: body_rates(f, t, ed), (s.phi, s.theta, eta_d),
+                         (s.phi_dot, s.theta_dot, jnp.zeros_like(eta_d)))
         p, q, r = w[..., 0], w[..., 1], w[..., 2]
         z = jnp.zeros_like(p)
         w0 = euler_equation(p, q, r, z, z, z, sigma[0], sigma[1], v)  # omega' at zero torque
-        dp, dq, dr = wd[..., 0] - w0[0], wd[..., 1] - w0[1], wd[..., 2] - w0[2]
-        return v.Ix * dp + v.Ixz * dr, v.Iy * dq, v.Ixz * dp + v.Iz * dr  # I (omega'* - omega'_0)
+        return wd0[..., 0] - w0[0], wd0[..., 1] - w0[1], wd0[..., 2] - w0[2]
 
     def inner_loop(
         self, s: State, u2: Array, cmd: tuple[Array, Array, Array],
