@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from importlib import resources
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from birotor.config import ConfigError
 from birotor.vehicle import load_vehicle, paper_vehicle
@@ -48,8 +51,6 @@ def test_hover_pitch_from_com_offset(vehicle):
 def test_hover_pitch_and_tilt_for_every_sign_of_the_com_offset(vehicle, xc, zc):
     """Hover: ``tan(tilt) = u1/u2 = xc/zc`` (eq. 22: no pitch torque) and ``theta = -tilt`` (no
     horizontal force, eq. 17), inside (-pi/2, pi/2) whatever the signs of ``xc`` and ``zc``."""
-    import dataclasses
-
     v = dataclasses.replace(vehicle, xc=xc, zc=zc)
     assert float(v.hover_tilt) == pytest.approx(math.atan(xc / zc), rel=1e-14)
     assert float(v.hover_pitch) == pytest.approx(-math.atan(xc / zc), rel=1e-14)
@@ -79,7 +80,11 @@ def _variant(tmp_path, replace: dict[str, str | None], extra: str = ""):
         ({"m": "nan"}, "", r"'m' must be finite"),
         ({"Iy": "inf"}, "", r"'Iy' must be finite"),
         ({"m": "-5.549"}, "", r"'m' must be in \[0.0001, 100000\], got -5.549 \(a mass is positive"),
-        ({"l": "0.0"}, "", r"'l' must be in \(0, 100\]"),
+        ({"l": "0.0"}, "", r"'l' must be in \[0.001, 100\]"),
+        ({"l": "5e-324"}, "", r"'l' must be in \[0.001, 100\], got 5e-324"),
+        ({"l": "0.01"}, "", r"'l' must be at least 0.1 x size = 0.017704, got 0.01"),
+        ({"cD": "4.6e-297"}, "", r"'cD' must be at least 0.01 x cT\^1.5 / sqrt\(2\) = 2.27841e-06"),
+        ({"R": "1e-300"}, "", r"'R' must be in \[0.001, 100\]"),
         ({"Ix": "0.0"}, "", r"'Ix' must be in \(0, "),
         ({"Ixz": "1.2"}, "", r"not positive definite"),
         ({"gamma_x": "-1.0"}, "", r"'gamma_x' must be in \[0, "),
@@ -105,6 +110,51 @@ def test_bad_vehicle_file(tmp_path, replace, extra, match):
         load_vehicle(p)
     msg = str(exc.value)
     assert "\n" not in msg and str(p) in msg
+
+
+def test_set_of_a_subnormal_length_or_coefficient_is_refused():
+    """The trial's ``--set vehicle.l=5e-324`` and ``vehicle.cD=4.6e-297`` flew with exit 0."""
+    from birotor.config import parse_set
+    from birotor.experiment import resolve
+
+    for item, match in (("vehicle.l=5e-324", "'l' must be in"),
+                        ("vehicle.cD=4.6e-297", "'cD' must be at least"),
+                        ("vehicle.d=1e-300", "'d' must be at least 0.0001 x thrust_moment")):
+        with pytest.raises(ConfigError, match=match):
+            resolve(parse_set([item]), source="--set")
+
+
+@settings(max_examples=60, deadline=None)
+@given(m=st.floats(-4, 5).map(lambda e: 10.0**e), l=st.floats(-3, 2).map(lambda e: 10.0**e))
+def test_arm_bound_is_relative_to_the_size_of_the_mass(vehicle, m, l):
+    """A vehicle is refused exactly when its rotor arm is shorter than a tenth of the side of a
+    cube of water of its mass (or leaves [1 mm, 100 m]); the other rules are kept satisfied."""
+    from birotor.vehicle import ARM_MIN_FRACTION, WATER_DENSITY
+
+    floor = ARM_MIN_FRACTION * (m / WATER_DENSITY) ** (1 / 3)
+    k = m / vehicle.m  # rotor coefficients and inertias scaled with the mass: it hovers, a valid body
+    kw = {"m": m, "l": l, "b": vehicle.b * k, "d": vehicle.d * k, "Ix": vehicle.Ix * k,
+          "Iy": vehicle.Iy * k, "Iz": vehicle.Iz * k, "Ixz": vehicle.Ixz * k}
+    try:
+        dataclasses.replace(vehicle, **kw)
+    except ConfigError as exc:
+        assert l < floor, str(exc)
+        assert "'l' must be at least" in str(exc) and "\n" not in str(exc)
+    else:
+        assert l >= floor
+
+
+@settings(max_examples=60, deadline=None)
+@given(ratio=st.floats(-8, 2).map(lambda e: 10.0**e))
+def test_drag_bound_is_relative_to_the_thrust_moment(vehicle, ratio):
+    """``d`` is refused exactly when below 1e-4 of ``b l`` (Table 1: 0.019)."""
+    d = ratio * vehicle.b * vehicle.l
+    try:
+        dataclasses.replace(vehicle, d=d)
+    except ConfigError as exc:
+        assert ratio < 1e-4 or d > 1e4, str(exc)
+    else:
+        assert ratio >= 1e-4 * (1 - 1e-12)
 
 
 def test_bad_toml_and_missing_file(tmp_path):

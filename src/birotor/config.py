@@ -89,6 +89,11 @@ class Bound:
 
     ``allow_inf`` admits ``+inf`` (an "unlimited" limit) beyond the upper bound; numbers are
     otherwise finite.  ``nonzero`` excludes 0.  ``why`` is the documented reason.
+
+    ``at_least = (prop, factor, why)`` adds a lower bound relative to the rest of the object: the
+    value is at least ``factor`` times the object's ``prop`` (a property computed from its other
+    fields, e.g. the vehicle's size), for the reason ``why``.  It is checked after every field's
+    own bound (:func:`check_fields`).
     """
 
     gt: float | None = None
@@ -99,6 +104,7 @@ class Bound:
     nonzero: bool = False
     choices: tuple[Any, ...] | None = None
     why: str = ""
+    at_least: tuple[str, float, str] | None = None
 
     def describe(self) -> str:
         """The allowed range in words, e.g. ``in (0, 1e+06]``."""
@@ -137,14 +143,17 @@ class Bound:
 
 def param(default: Any = dataclasses.MISSING, *, gt: float | None = None, ge: float | None = None,
           lt: float | None = None, le: float | None = None, allow_inf: bool = False,
-          nonzero: bool = False, choices: tuple[Any, ...] | None = None, why: str = "") -> Any:
+          nonzero: bool = False, choices: tuple[Any, ...] | None = None, why: str = "",
+          at_least: tuple[str, float, str] | None = None) -> Any:
     """A dataclass field with its allowed values (checked by :func:`build` and :class:`Validated`).
 
-    For a tuple field the bound applies to each entry.  Example::
+    For a tuple field the bound applies to each entry; ``at_least`` (a bound relative to the
+    object, see :class:`Bound`) applies to numbers only.  Example::
 
         m: float = param(gt=0, le=1e5, why="a mass is positive")
+        l: float = param(ge=1e-3, le=100, at_least=("size", 0.1, "a rotor arm spans the body"))
     """
-    bound = Bound(gt, ge, lt, le, allow_inf, nonzero, choices, why)
+    bound = Bound(gt, ge, lt, le, allow_inf, nonzero, choices, why, at_least)
     return dataclasses.field(default=default, metadata={"bound": bound})
 
 
@@ -187,12 +196,22 @@ def _field_specs(cls: type) -> tuple[tuple[str, Any, Bound | None], ...]:
 
 
 def check_fields(obj: Any, source: str) -> None:
-    """Check the declared type and :class:`Bound` of every field of the dataclass ``obj``."""
-    for name, tp, bound in _field_specs(type(obj)):
+    """Check the declared type and :class:`Bound` of every field of the dataclass ``obj``, then
+    the bounds relative to the object (``Bound.at_least``)."""
+    specs = _field_specs(type(obj))
+    for name, tp, bound in specs:
         value = getattr(obj, name)
         coerced = _coerce(name, tp, value, source, bound)
         if type(coerced) is not type(value):
             object.__setattr__(obj, name, coerced)  # e.g. an int given for a float field
+    for name, _, bound in specs:
+        if bound is None or bound.at_least is None:
+            continue
+        prop, factor, why = bound.at_least
+        value, ref = getattr(obj, name), float(getattr(obj, prop))
+        if isinstance(value, numbers.Real) and not value >= factor * ref:
+            raise ConfigError(f"{source}: '{name}' must be at least {factor:g} x {prop} = "
+                              f"{factor * ref:.6g}, got {shorten(value)} ({why})")
 
 
 class Validated:

@@ -41,6 +41,21 @@ _HUGE_LEN = "100 m is beyond any centre-of-mass offset"
 _HUGE_I = "principal inertias are positive, and 1e7 kg m^2 is beyond any rotorcraft"
 _FRICTION = "friction dissipates energy (non-negative); 1e6 is beyond any airframe"
 _COEF = "rotor coefficients are positive, and 1e4 is beyond any rotor"
+#: Density of water (kg/m^3): a flying vehicle is less dense, so it spans more than a cube of
+#: water of its mass (:attr:`Vehicle.size`).
+WATER_DENSITY = 1000.0
+#: The shortest rotor arm, as a fraction of :attr:`Vehicle.size` (Table 1: 4.4).
+ARM_MIN_FRACTION = 0.1
+#: The smallest drag-torque coefficient ``d``, as a fraction of ``b l`` (Table 1: 0.019).
+DRAG_MIN_FRACTION = 1e-4
+#: The smallest ``cD`` of eq. (19), as a fraction of the ideal rotor's ``cT^1.5 / sqrt(2)``
+#: (momentum theory, figure of merit 1; Table 1's cD is that of the ideal rotor).
+CD_MIN_FRACTION = 0.01
+_ARM = ("the rotors sit at the ends of the arms, which span a good part of the body, and a flying "
+        "vehicle, less dense than water, spans more than 'size', the side of a cube of water of its "
+        "mass")
+_DRAG = ("a rotor's drag torque d w^2 is at least a small part of the moment b w^2 l of its thrust at "
+         "the arm: d / b = R cD / cT, with a radius a fair fraction of the arm and cD / cT a few %")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,11 +93,12 @@ class Vehicle(Validated):
     Iz: float = param(gt=0, le=1e7, why=_HUGE_I)
     Ixz: float = param(ge=-1e7, le=1e7, why="1e7 kg m^2 is beyond any rotorcraft")
     xc: float = param(ge=-100, le=100, why=_HUGE_LEN)
-    l: float = param(gt=0, le=100, why="the rotor arm is a positive length below 100 m")
+    l: float = param(ge=1e-3, le=100, why="the rotor arm is a length from 1 mm to 100 m",
+                     at_least=("size", ARM_MIN_FRACTION, _ARM))
     zc: float = param(ge=-100, le=100, why=_HUGE_LEN)
     Jr: float = param(ge=0, le=1e5, why="a rotor inertia is non-negative and far below 1e5 kg m^2")
     b: float = param(gt=0, le=1e4, why=_COEF)
-    d: float = param(gt=0, le=1e4, why=_COEF)
+    d: float = param(gt=0, le=1e4, why=_COEF, at_least=("thrust_moment", DRAG_MIN_FRACTION, _DRAG))
     g: float = param(9.806, ge=0.1, le=100, why="gravity points down, from 0.1 m/s^2 (a small moon) "
                      "to 100 m/s^2 (4 times Jupiter's)")
     gamma_x: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
@@ -106,6 +122,18 @@ class Vehicle(Validated):
                    for f in dataclasses.fields(self) if f.name != "name")
 
     # -- derived quantities (never stored) -------------------------------------------------
+    @property
+    def size(self) -> Any:
+        """The side of a cube of water of the vehicle's mass, ``(m / 1000 kg/m^3)^(1/3)`` (m): a
+        length the vehicle exceeds, the scale of the relative bound of ``l``."""
+        return (self.m / WATER_DENSITY) ** (1.0 / 3.0)
+
+    @property
+    def thrust_moment(self) -> Any:
+        """``b l``: the moment of one rotor's thrust about the centre per squared rotor speed
+        (N m s^2/rad^2), the scale of the relative bound of ``d``."""
+        return self.b * self.l
+
     @property
     def inertia(self) -> np.ndarray:
         """Inertia matrix of eq. (8)."""
@@ -192,7 +220,7 @@ _AERO_BOUNDS = {
     "cD": Bound(gt=0, le=10, why="a drag coefficient is positive and of order 0.001"),
     "rho": Bound(gt=0, le=100, why="air density is positive (1.2 kg/m^3 at sea level)"),
     "A": Bound(gt=0, le=1e4, why="a rotor disc area is positive"),
-    "R": Bound(gt=0, le=100, why="a rotor radius is positive"),
+    "R": Bound(ge=1e-3, le=100, why="a rotor radius is a length from 1 mm to 100 m"),
 }
 
 
@@ -219,6 +247,12 @@ def vehicle_from_mapping(mapping: dict[str, Any], source: str) -> Vehicle:
                 "(give all of cT, cD, rho, A, R or none)"
             )
         cT, cD, rho, A, R = (check_float(k, aero[k], source, _AERO_BOUNDS[k]) for k in _AERO)
+        cd_min = CD_MIN_FRACTION * cT**1.5 / math.sqrt(2.0)
+        if not cD >= cd_min:
+            raise ConfigError(f"{source}: 'cD' must be at least {CD_MIN_FRACTION:g} x cT^1.5 / sqrt(2) = "
+                              f"{cd_min:.6g} for cT = {cT:g}, got {shorten(cD)} (a rotor's torque "
+                              "coefficient is at least the ideal rotor's of momentum theory, "
+                              "cT^1.5 / sqrt(2); Table 1's is that)")
         b = cT * rho * A * R**2  # eq. (12)
         d = cD * rho * A * R**3  # eq. (19) (printed with 'b' on the left: errata)
         for key, derived in (("b", b), ("d", d)):
