@@ -9,10 +9,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.birotor-installed
 OUT    ?= results
+# The MuJoCo plant's compiled step (an XLA FFI handler, birotor.plants.mujoco_build).
+FFI    := src/birotor/plants/_mujoco_ffi.so
 
 .PHONY: setup browser render reproduce test test-slow lint bench clean
 
-setup: $(STAMP)
+setup: $(STAMP) $(FFI)
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -m venv $(VENV) || { echo "python3 -m venv failed: installing Debian's python3-venv"; \
@@ -22,6 +24,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	@touch $(STAMP)
+
+# Built against the headers jaxlib and mujoco ship, with Debian's g++ when no C++ compiler is
+# there. A failed build does not fail the setup: the package imports, the paper and rigid plants
+# fly, and the mujoco plant refuses in one line that says how to build it.
+$(FFI): $(STAMP) src/birotor/plants/_mujoco_ffi.cc src/birotor/plants/mujoco_build.py
+	@if ! command -v c++ >/dev/null 2>&1 && ! command -v g++ >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  echo "installing Debian's g++ for the MuJoCo plant's compiled step"; \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq g++ >/dev/null; \
+	fi
+	@$(BIN)/python -m birotor.plants.mujoco_build --quiet || \
+	  echo "birotor: continuing without the mujoco plant (the paper and rigid plants work)" >&2
 
 # Headless Chromium for the browser test of the HTML report (Debian's package), when missing.
 browser:
@@ -66,4 +80,4 @@ bench: setup
 	$(BIN)/python benchmarks/bench_simulate.py
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(OUT) .pytest_cache .ruff_cache $(FFI)

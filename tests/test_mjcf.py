@@ -1,14 +1,18 @@
-"""MuJoCo models generated from a vehicle (:mod:`birotor.plants.mjcf`) against the paper's model.
+"""MuJoCo models generated from a vehicle (:mod:`birotor.plants.mjcf`, ``MjSpec``) against the
+paper's model, and the engine that steps them (:mod:`birotor.plants.mujoco_engine`: the Python
+engine and the compiled XLA FFI handler, which give the same bits).
 
 Tolerances: the mass properties, the wrench and the instantaneous accelerations agree with
-:mod:`birotor.dynamics` to rounding (relative 1e-12; measured 1e-15 .. 6e-14); a step of a
-Runge-Kutta integrator agrees with the exact solution of the friction ODEs to 1e-10 and 1e-9
-(measured 1e-13 and 1.3e-10, RK4's own error), which a friction force held over the step (not
-evaluated at every stage) would miss by 5e-5 and 4e-4.
+:mod:`birotor.dynamics` to rounding (relative 1e-12; measured 1e-15 .. 6e-14, the rotor-speed
+hold by the spin joints' armature included: its residue ``(J_r / A) (J_r / I)`` is 2e-17 at
+``A = 1e10``); a step of a Runge-Kutta integrator agrees with the exact solution of the friction
+ODEs to 1e-10 and 1e-9 (measured 1e-13 and 1.3e-10, RK4's own error), which a friction force
+held over the step (not evaluated at every stage) would miss by 5e-5 and 4e-4.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import xml.etree.ElementTree as ET
@@ -24,7 +28,8 @@ import birotor
 from birotor import dynamics
 from birotor.config import ConfigError
 from birotor.conventions import Actuators, State
-from birotor.plants import mjcf
+from birotor.plants import mjcf, mujoco_engine
+from birotor.plants.mujoco_engine import Engine, advance_batch, engine_for, fault_text
 from birotor.sim import stack_vehicles
 from birotor.vehicle import load_vehicle
 
@@ -85,31 +90,41 @@ def rel_err(a: np.ndarray, b: np.ndarray) -> float:
 # ------------------------------------------------------------------------------------------
 
 
-def test_mjcf_is_generated_and_loads(any_vehicle):
-    xml = mjcf.mjcf_from_vehicle(any_vehicle, 1e-3)
-    root = ET.fromstring(xml)
-    assert root.tag == "mujoco"
-    assert root.find("compiler").get("inertiafromgeom") == "false"
-    opt = root.find("option")
-    assert opt.get("integrator") == "RK4" and opt.get("density") == "0" and opt.get("viscosity") == "0"
-    assert opt.get("gravity") == f"0.0 0.0 {-any_vehicle.g!r}"
-    flags = opt.find("flag")
-    assert flags.get("contact") == "disable" and flags.get("autoreset") == "disable"
-    m = mjcf.build_model(any_vehicle, 1e-3)
+def test_model_is_built_with_mjspec_and_its_xml_loads(any_vehicle):
+    v = dataclasses.replace(any_vehicle, gamma_x=0.1, gamma_y=0.2, gamma_z=0.3, gamma_phi=0.04,
+                            gamma_theta=0.05, gamma_psi=0.06)
+    m = mjcf.build_model(v, 1e-3)
     assert (m.nq, m.nv, m.nu) == (9, 8, 2)
     assert m.opt.timestep == 1e-3 and m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
     assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET
     assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
-    assert not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_DAMPER  # would skip mjcb_passive
-    assert np.all(m.dof_damping == 0) and np.all(m.dof_armature == 0) and np.all(m.dof_frictionloss == 0)
+    assert not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_DAMPER  # the friction
     assert m.opt.density == 0 and m.opt.viscosity == 0 and np.all(m.opt.wind == 0)
-    assert mjcf.build_model(any_vehicle, 1e-3) is m  # cached
+    assert np.all(m.opt.gravity == [0.0, 0.0, -v.g])
+    # friction per dof: eq. (15) linear on the world velocity, eq. (26) quadratic on the rates
+    assert m.dof_damping.tolist() == [0.1, 0.2, 0.3, 0, 0, 0, 0, 0]
+    assert m.dof_dampingpoly[:, 0].tolist() == [0, 0, 0, 0.04, 0.05, 0.06, 0, 0]
+    assert np.all(m.dof_dampingpoly[:, 1:] == 0) and np.all(m.dof_frictionloss == 0)
+    assert m.dof_armature.tolist() == [0] * 6 + [mjcf.SPIN_ARMATURE] * 2
+    assert mjcf.build_model(v, 1e-3) is m  # cached
+    assert mjcf.build_model(v, 1e-3, visual=False).ngeom == 0 < m.ngeom
+    # the XML MuJoCo writes from the spec loads, and is the model to its 6 printed digits
+    xml = mjcf.mjcf_from_vehicle(v, 1e-3)
+    root = ET.fromstring(xml)
+    assert root.tag == "mujoco" and root.find("option").get("integrator") == "RK4"
+    flags = root.find("option").find("flag")
+    assert flags.get("contact") == "disable" and flags.get("autoreset") == "disable"
+    loaded = mujoco.MjModel.from_xml_string(xml)
+    mjcf.set_friction(loaded)
+    assert np.allclose(loaded.body_mass, m.body_mass, rtol=1e-5, atol=0)
+    assert np.allclose(loaded.dof_damping, m.dof_damping)
+    assert np.allclose(loaded.dof_dampingpoly, m.dof_dampingpoly)
 
 
 @pytest.mark.parametrize("tilts", TILTS)
 def test_mass_com_inertia_are_the_vehicles(any_vehicle, tilts):
     v = any_vehicle
-    m = mujoco.MjModel.from_xml_string(mjcf.mjcf_from_vehicle(v, 1e-3))
+    m = copy.copy(mjcf.build_model(v, 1e-3))
     mjcf.set_tilts(m, *tilts)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)  # airframe at the origin, level: world frame = B
@@ -153,7 +168,7 @@ def test_airframe_is_what_is_left(paper):
 
 def test_wrench_at_rest_is_actuator_wrench(any_vehicle, rng):
     v = any_vehicle
-    eng = mjcf.Engine(v, 1e-3)
+    eng = Engine(v, 1e-3)
     for _ in range(6):
         x = random_state(rng, rates=0.0, speed=0.0)
         act = random_act(rng)
@@ -172,7 +187,7 @@ def test_wrench_at_rest_is_actuator_wrench(any_vehicle, rng):
 def test_gyroscopic_torque_is_the_papers(any_vehicle, rng):
     """Body rates and spinning rotors: MuJoCo's multibody dynamics give eq. (27)-(29)."""
     v = any_vehicle
-    eng = mjcf.Engine(v, 1e-3)
+    eng = Engine(v, 1e-3)
     for _ in range(8):
         x = random_state(rng)
         act = random_act(rng)
@@ -186,7 +201,7 @@ def test_gyroscopic_torque_is_the_papers(any_vehicle, rng):
     x = np.array([0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 2.0, 0.0, 0.0])
     act = np.array([500.0, 300.0, 0.0, 0.0])
     still = dataclasses.replace(v, Jr=0.0)
-    gyro = mjcf.Engine(v, 1e-3).accelerations(x, act) - mjcf.Engine(still, 1e-3).accelerations(x, act)
+    gyro = Engine(v, 1e-3).accelerations(x, act) - Engine(still, 1e-3).accelerations(x, act)
     sigma_z = act[0] - act[1]
     assert gyro[4] == pytest.approx(2.0 * v.Jr * sigma_z / v.Iy, rel=1e-9)  # -w x h, eq. (23)-(25)
 
@@ -194,7 +209,7 @@ def test_gyroscopic_torque_is_the_papers(any_vehicle, rng):
 def test_gyroscopic_over_a_tiny_step(paper, rng):
     """The same over one step of h = 1e-7 s: (w(h) - w(0)) / h = w' + O(h)."""
     h = 1e-7
-    eng = mjcf.Engine(paper, h)
+    eng = Engine(paper, h)
     for _ in range(3):
         x = random_state(rng)
         act = random_act(rng)
@@ -209,7 +224,7 @@ def test_gyroscopic_over_a_tiny_step(paper, rng):
 def test_friction(paper, rng):
     v = dataclasses.replace(paper, gamma_x=0.7, gamma_y=1.3, gamma_z=2.1, gamma_phi=0.05,
                             gamma_theta=0.02, gamma_psi=0.08)
-    eng = mjcf.Engine(v, 1e-3)
+    eng = Engine(v, 1e-3)
     for _ in range(4):
         x = random_state(rng, rates=4.0, speed=5.0)
         for act in (np.zeros(4), random_act(rng)):
@@ -229,7 +244,7 @@ def test_friction_acts_at_every_stage(paper):
     """One RK4 step of a pure friction motion against the exact solution."""
     v = dataclasses.replace(paper, gamma_x=paper.m, gamma_theta=paper.Iy)
     h = 0.01
-    eng = mjcf.Engine(v, h)
+    eng = Engine(v, h)
     vx0, q0 = 3.0, 2.0
     x = np.array([0, 0, 0, 1, 0, 0, 0, vx0, 0, 0, 0, q0, 0])
     x1, code = eng.advance(x, np.zeros(4), 1)
@@ -243,7 +258,7 @@ def test_friction_acts_at_every_stage(paper):
 
 def test_zero_rotor_inertia(paper, rng):
     v = dataclasses.replace(paper, Jr=0.0)
-    eng = mjcf.Engine(v, 1e-3)
+    eng = Engine(v, 1e-3)
     assert eng.model.nv == 6
     x = random_state(rng)
     act = random_act(rng)
@@ -257,6 +272,8 @@ def test_zero_rotor_inertia(paper, rng):
 
 
 def test_name_with_markup_is_escaped(paper):
+    """The vehicle's name is the only text from the user: it is MuJoCo's model name (no XML is
+    written by hand), and MuJoCo's writer escapes it."""
     name = "<x a=\"1\"/>&'\""
     v = dataclasses.replace(paper, name=name)
     xml = mjcf.mjcf_from_vehicle(v, 1e-3)
@@ -279,11 +296,12 @@ def test_vehicle_mujoco_cannot_build(paper, jr, why):
     assert "\n" not in msg and msg.startswith("my.toml: MuJoCo cannot build this vehicle")
     assert why in msg and repr(jr) in msg
     with pytest.raises(ConfigError):
-        mjcf.Engine(v, 1e-3)
+        Engine(v, 1e-3)
 
 
 def test_compiler_error_is_one_line(paper, monkeypatch):
-    monkeypatch.setattr(mjcf, "mjcf_from_vehicle", lambda v, h, source="vehicle": "<mujoco><bad")
+    massless = "<mujoco><worldbody><body><freejoint/></body></worldbody></mujoco>"
+    monkeypatch.setattr(mjcf, "spec_from_vehicle", lambda *a, **k: mujoco.MjSpec.from_string(massless))
     with pytest.raises(ConfigError) as err:
         mjcf.build_model(paper, 1.2345e-4, source="my.toml")  # a timestep not in the cache
     msg = str(err.value)
@@ -299,7 +317,7 @@ def test_bad_arguments(paper):
     stacked = jax.tree.map(lambda a, b: np.array([a, b]), paper, paper)
     with pytest.raises(ConfigError, match="stacked"):
         mjcf.build_model(stacked, 1e-3)
-    eng = mjcf.engine_for(paper, 1e-3)
+    eng = engine_for(paper, 1e-3)
     with pytest.raises(ValueError):
         eng.advance(np.zeros(12), np.zeros(4), 1)
 
@@ -311,44 +329,44 @@ def test_bad_arguments(paper):
 
 def test_divergence_gives_fault_codes(paper, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo would write MUJOCO_LOG.TXT here if it printed
-    eng = mjcf.Engine(paper, 1e-3)
+    eng = Engine(paper, 1e-3)
     x0 = np.array([0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0.0])
     hover = np.array([438.2, 438.2, 0.2444, 0.2444])
     W = {name: 1 << int(w) for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"}
     cases = [
         (np.r_[x0[:10], 1e12, 0, 0], hover, W["mjWARN_BADQVEL"]),
         (np.r_[x0[:10], 1e8, -1e8, 1e8], hover, W["mjWARN_BADQACC"]),
-        (np.r_[x0[:3], np.nan, x0[4:]], hover, mjcf.FAULT_NONFINITE_STATE),
-        (np.r_[x0[:12], np.inf], hover, mjcf.FAULT_NONFINITE_STATE),
-        (x0, np.array([np.nan, 1, 0, 0]), mjcf.FAULT_NONFINITE_INPUT),
+        (np.r_[x0[:3], np.nan, x0[4:]], hover, mujoco_engine.FAULT_NONFINITE_STATE),
+        (np.r_[x0[:12], np.inf], hover, mujoco_engine.FAULT_NONFINITE_STATE),
+        (x0, np.array([np.nan, 1, 0, 0]), mujoco_engine.FAULT_NONFINITE_INPUT),
         (x0, np.array([1e6, 1e6, 0.0, 0.0]), W["mjWARN_BADCTRL"]),  # omega^2 > 1e10
         (x0, np.array([1e5, 1e5, 0.3, -0.3]),  # spins up beyond 1e10 rad/s
          W["mjWARN_BADQVEL"] | W["mjWARN_BADQACC"] | W["mjWARN_INERTIA"]),
-        (np.r_[x0[:3], 0, 0, 0, 0, x0[7:]], hover, mjcf.FAULT_BAD_QUATERNION),
+        (np.r_[x0[:3], 0, 0, 0, 0, x0[7:]], hover, mujoco_engine.FAULT_BAD_QUATERNION),
     ]
     for x, act, bit in cases:
         out, code = eng.advance(x, act, 2000)
-        assert code & bit, (x, act, code, mjcf.fault_text(code))
+        assert code & bit, (x, act, code, fault_text(code))
         assert out.shape == (13,)
-        text = mjcf.fault_text(code)
+        text = fault_text(code)
         assert "\n" not in text and text != "no fault"
-    assert "mjWARN_BADQACC" in mjcf.fault_text(W["mjWARN_BADQACC"])
-    assert "bad acceleration" in mjcf.fault_text(W["mjWARN_BADQACC"])
-    assert mjcf.fault_text(0) == "no fault"
-    assert "unknown" in mjcf.fault_text(1 << 30)
+    assert "mjWARN_BADQACC" in fault_text(W["mjWARN_BADQACC"])
+    assert "bad acceleration" in fault_text(W["mjWARN_BADQACC"])
+    assert fault_text(0) == "no fault"
+    assert "unknown" in fault_text(1 << 30)
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     # the engine is fine afterwards
     assert eng.advance(x0, hover, 5)[1] == 0
 
 
 def test_deterministic(paper, rng):
-    eng = mjcf.Engine(paper, 1e-3)
+    eng = Engine(paper, 1e-3)
     x = random_state(rng)
     act = random_act(rng)
     a, ca = eng.advance(x, act, 50)
     eng.advance(random_state(rng), random_act(rng), 7)  # nothing carries over
     b, cb = eng.advance(x, act, 50)
-    c, cc = mjcf.Engine(paper, 1e-3).advance(x, act, 50)
+    c, cc = Engine(paper, 1e-3).advance(x, act, 50)
     assert ca == cb == cc == 0
     assert a.tobytes() == b.tobytes() == c.tobytes()
     assert abs(np.linalg.norm(a[3:7]) - 1.0) <= 1e-14  # MuJoCo normalises the quaternion
@@ -360,62 +378,51 @@ def test_hover_is_an_equilibrium(any_vehicle):
     x = np.array([0, 0, 1, math.cos(th / 2), 0, math.sin(th / 2), 0, 0, 0, 0, 0, 0, 0])
     w, t = float(v.hover_rotor_speed), float(v.hover_tilt)
     assert abs(t + th) < 1e-15  # the rotor axes are vertical: thrust along z_G through the CoM
-    acc = mjcf.Engine(v, 1e-3).accelerations(x, np.array([w, w, t, t]))  # drag torques cancel
+    acc = Engine(v, 1e-3).accelerations(x, np.array([w, w, t, t]))  # drag torques cancel
     assert np.max(np.abs(acc)) <= 1e-12 * v.g
 
 
-def test_callbacks_are_restored(paper, rng):
-    calls = {"passive": 0, "control": 0}
-
-    def passive(m, d):
-        calls["passive"] += 1
-
-    def control(m, d):
-        calls["control"] += 1
-
-    other = mujoco.MjModel.from_xml_string(
-        "<mujoco><worldbody><body><freejoint/><inertial pos='0 0 0' mass='1' diaginertia='1 1 1'/>"
-        "</body></worldbody></mujoco>")
-    other_data = mujoco.MjData(other)
+def test_no_python_runs_inside_the_step(paper, rng):
+    """Friction and the rotor-speed hold are MuJoCo's own (damping, armature): nothing is
+    installed in MuJoCo's process-global callbacks, and a Python callback someone else installs
+    (it would act on every model) makes the engine refuse to step, with its fault code, rather
+    than fly a changed model."""
     rough = dataclasses.replace(paper, gamma_x=0.5, gamma_psi=0.1)
+    x, act = random_state(rng), random_act(rng)
+    assert engine_for(rough, 1e-3).advance(x, act, 3)[1] == 0
     assert mujoco.get_mjcb_passive() is None and mujoco.get_mjcb_control() is None
     try:
-        mujoco.set_mjcb_passive(passive)
-        mujoco.set_mjcb_control(control)
-        for v in (paper, rough):
-            mjcf.engine_for(v, 1e-3).advance(random_state(rng), random_act(rng), 3)
-            assert mujoco.get_mjcb_passive() is passive and mujoco.get_mjcb_control() is control
-        assert calls == {"passive": 0, "control": 0}  # kept off the birotor models
-        with mjcf.callbacks(True, True):
-            mujoco.mj_step(other, other_data)  # other models still get theirs
-        assert calls["passive"] > 0 and calls["control"] > 0
+        mujoco.set_mjcb_control(lambda m, d: None)
+        out, code = engine_for(rough, 1e-3).advance(x, act, 3)
+        assert code == mujoco_engine.FAULT_CALLBACK and out.tobytes() == x.tobytes()
+        assert handler_advance(mujoco_engine.vehicle_params(rough)[None], x[None], act[None], 3,
+                               1e-3)[1].tolist() == [mujoco_engine.FAULT_CALLBACK]
+        assert "callback" in fault_text(code)
     finally:
-        mujoco.set_mjcb_passive(None)
         mujoco.set_mjcb_control(None)
-    mjcf.engine_for(rough, 1e-3).advance(random_state(rng), random_act(rng), 3)
-    assert mujoco.get_mjcb_passive() is None and mujoco.get_mjcb_control() is None
 
 
 def test_advance_batch(paper, rng):
     heavy = dataclasses.replace(paper, m=6.0, gamma_z=0.4)
-    params = np.stack([mjcf.vehicle_params(paper), mjcf.vehicle_params(heavy)])
-    assert params.shape == (2, len(mjcf.PARAM_FIELDS))
+    params = np.stack([mujoco_engine.vehicle_params(paper), mujoco_engine.vehicle_params(heavy)])
+    assert params.shape == (2, len(mujoco_engine.PARAM_FIELDS))
     x = np.stack([random_state(rng), random_state(rng)])
     act = random_act(rng)[None, :]  # broadcast over the batch
-    out, fault = mjcf.advance_batch(params, x, act, 4, 1e-3)
+    out, fault = advance_batch(params, x, act, 4, 1e-3)
     assert out.shape == (2, 13) and fault.shape == (2,) and fault.dtype == np.int32
     for k, v in enumerate((paper, heavy)):
-        ref, code = mjcf.engine_for(v, 1e-3).advance(x[k], act[0], 4)
+        ref, code = engine_for(v, 1e-3).advance(x[k], act[0], 4)
         assert out[k].tobytes() == ref.tobytes() and fault[k] == code == 0
     x[1, 3:7] = np.nan
-    out, fault = mjcf.advance_batch(params, x, act, 4, 1e-3)
-    assert fault[0] == 0 and fault[1] == mjcf.FAULT_NONFINITE_STATE
+    out, fault = advance_batch(params, x, act, 4, 1e-3)
+    assert fault[0] == 0 and fault[1] == mujoco_engine.FAULT_NONFINITE_STATE
 
 
 def test_mujoco_plant_step_is_the_engine_through_jit_and_vmap(paper, rng):
-    """The plant's step (an XLA FFI call) gives the engine's bits, single and batched, under
-    ``jit`` and ``vmap``, and an inactive run keeps its state (not stepped: a NaN state comes
-    back as it went, with no fault)."""
+    """The plant's step (the compiled XLA FFI handler) gives the Python engine's bits, single
+    and batched, under ``jit`` and ``vmap``, with and without an external load, and an inactive
+    run keeps its state (not stepped: a NaN state comes back as it went, with no fault)."""
+    from birotor.plants.base import External
     from birotor.plants.mujoco_plant import MujocoPlant, MujocoState
 
     heavy = dataclasses.replace(paper, m=6.0, gamma_z=0.4)
@@ -434,14 +441,142 @@ def test_mujoco_plant_step_is_the_engine_through_jit_and_vmap(paper, rng):
         active = jnp.asarray([True, False, True])
         part = jax.jit(jax.vmap(lambda pl, p_, a_, on: pl.step_active(p_, a_, 0.0, 2e-3, 2, on)))(
             plants, ps._replace(x=jnp.asarray(bad)), acts, active)
-    params = np.stack([mjcf.vehicle_params(v) for v in (paper, heavy, paper)])
-    ref, code = mjcf.advance_batch(params, xs, act, 2, 1e-3)
+    params = np.stack([mujoco_engine.vehicle_params(v) for v in (paper, heavy, paper)])
+    ref, code = advance_batch(params, xs, act, 2, 1e-3)
     assert np.asarray(out.x).tobytes() == ref.tobytes() and np.all(np.asarray(out.fault) == 0)
     assert np.asarray(one.x).tobytes() == ref[1].tobytes()
     got = np.asarray(part.x)
     assert got[[0, 2]].tobytes() == ref[[0, 2]].tobytes()
     assert np.isnan(got[1, 3:7]).all() and np.asarray(part.fault)[1] == 0
+    ext = External(jnp.asarray(rng.normal(size=(3, 3))), jnp.asarray(rng.normal(size=(3, 3))))
+    with jax.enable_x64(True):
+        step_ext = lambda pl, p_, a_, e_: pl.step(p_, a_, 0.0, 2e-3, 2, e_)
+        loaded = jax.jit(jax.vmap(step_ext))(plants, ps, acts, ext)
+    ref, code = advance_batch(params, xs, act, 2, 1e-3, np.concatenate([ext.force, ext.torque], -1))
+    assert np.asarray(loaded.x).tobytes() == ref.tobytes() and not code.any()
+    assert np.abs(np.asarray(loaded.x) - np.asarray(out.x)).max() > 1e-9  # the load acts
 
 
 def test_mujoco_version():
     assert mjcf.mujoco_version() == mujoco.__version__ == "4.0.1"
+
+
+# ------------------------------------------------------------------------------------------
+# The compiled handler: the Python engine's bits, inactive runs, cancel, refusal
+# ------------------------------------------------------------------------------------------
+
+
+def handler_advance(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int, h: float,
+                    ext: np.ndarray | None = None,
+                    active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The compiled handler called directly (``jax.ffi.ffi_call``), one row per run as the
+    plant lays them out."""
+    mujoco_engine.require_handler("test")
+    k = x.shape[0]
+    on = np.ones((k, 1)) if active is None else np.asarray(active, dtype=np.float64)[:, None]
+    cols = [params, x, act, *([] if ext is None else [ext]), on]
+    inp = np.concatenate([np.broadcast_to(c, (k, c.shape[-1])) for c in cols], axis=1)
+    with jax.enable_x64(True):
+        out = jax.ffi.ffi_call(mujoco_engine.TARGET, jax.ShapeDtypeStruct((k, 14), jnp.float64))(
+            jnp.asarray(inp), substeps=np.int64(n), h=np.float64(h),
+            nparams=np.int64(len(mujoco_engine.PARAM_FIELDS)), has_ext=ext is not None)
+    out = np.asarray(out)
+    return out[:, :13], out[:, 13].astype(np.int32)
+
+
+def test_handler_gives_the_python_engines_bits_and_faults(paper, rng, tmp_path, monkeypatch):
+    """The C handler and :class:`Engine` load and step the same model the same way: the same bits
+    and fault codes, for several vehicles (friction, no rotor inertia), with and without an
+    external load, and on every fault of :func:`test_divergence_gives_fault_codes`."""
+    monkeypatch.chdir(tmp_path)
+    vehicles = [paper, dataclasses.replace(paper, m=6.0, gamma_x=0.3, gamma_z=0.4, gamma_phi=0.2,
+                                           gamma_psi=0.05), dataclasses.replace(paper, Jr=0.0)]
+    params = np.stack([mujoco_engine.vehicle_params(v) for v in vehicles] * 3)
+    x = np.stack([random_state(rng) for _ in range(9)])
+    act = np.stack([random_act(rng) for _ in range(9)])
+    ext = rng.normal(size=(9, 6))
+    for n in (1, 7):
+        for e in (None, ext):
+            got, code = handler_advance(params, x, act, n, 1e-3, e)
+            ref, ref_code = advance_batch(params, x, act, n, 1e-3, e)
+            assert got.tobytes() == ref.tobytes() and code.tolist() == ref_code.tolist() == [0] * 9
+    x0 = np.array([0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0.0])
+    hover = np.array([438.2, 438.2, 0.2444, 0.2444])
+    bad = [(np.r_[x0[:10], 1e12, 0, 0], hover), (np.r_[x0[:10], 1e8, -1e8, 1e8], hover),
+           (np.r_[x0[:3], np.nan, x0[4:]], hover), (x0, np.array([np.nan, 1, 0, 0])),
+           (x0, np.array([1e6, 1e6, 0.0, 0.0])), (x0, np.array([1e5, 1e5, 0.3, -0.3])),
+           (np.r_[x0[:3], 0, 0, 0, 0, x0[7:]], hover)]
+    xs, acts = np.stack([b[0] for b in bad]), np.stack([b[1] for b in bad])
+    p = mujoco_engine.vehicle_params(paper)[None]
+    got, code = handler_advance(p, xs, acts, 2000, 1e-3)
+    ref, ref_code = advance_batch(p, xs, acts, 2000, 1e-3)
+    assert code.tolist() == ref_code.tolist() and np.all(code != 0)
+    assert np.array_equal(got, ref, equal_nan=True)
+    got, code = handler_advance(p, x0[None], hover[None], 3, 1e-3, np.r_[0, 0, np.inf, 0, 0, 0][None])
+    assert code.tolist() == [mujoco_engine.FAULT_NONFINITE_INPUT] and got[0].tobytes() == x0.tobytes()
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_handler_steps_only_active_runs_and_threads_give_the_same_bits(paper, rng):
+    """An inactive row is copied, not stepped (the trace counts the stepped runs of each call);
+    a batch is split over the handler's threads, each on its own copy of the model, and gives
+    the bits of the one-run calls."""
+    params = mujoco_engine.vehicle_params(paper)[None]
+    x = np.stack([random_state(rng) for _ in range(40)])
+    act = np.stack([random_act(rng) for _ in range(40)])
+    active = np.arange(40) % 3 != 0
+    with mujoco_engine.traced_calls() as calls:
+        got, code = handler_advance(params, x, act, 4, 1e-3, active=active)
+        one = [handler_advance(params, x[k:k + 1], act[k:k + 1], 4, 1e-3) for k in range(3)]
+    assert calls == [int(active.sum())] + [1, 1, 1]
+    assert got[~active].tobytes() == x[~active].tobytes() and not code.any()
+    assert np.concatenate([o[0] for o in one])[1:].tobytes() == got[1:3].tobytes()
+
+
+def test_handler_fails_the_call_on_a_cancel_request(paper, rng):
+    """Ctrl-C (:func:`birotor.cancel.request`) fails the handler's next call (it reads the
+    request at most every 50 ms) with the error :func:`birotor.cancel.run` turns back into
+    ``KeyboardInterrupt``."""
+    import time
+
+    from birotor import cancel
+
+    p = mujoco_engine.vehicle_params(paper)[None]
+    x, act = random_state(rng)[None], random_act(rng)[None]
+    handler_advance(p, x, act, 1, 1e-3)
+    cancel.request()
+    try:
+        time.sleep(0.06)
+        with pytest.raises(Exception, match="cancelled by Ctrl-C"):
+            handler_advance(p, x, act, 1, 1e-3)
+    finally:
+        cancel._requested.clear()
+    time.sleep(0.06)
+    assert handler_advance(p, x, act, 1, 1e-3)[1].tolist() == [0]
+
+
+def test_without_the_compiled_handler_the_mujoco_plant_refuses_in_one_line(paper, monkeypatch):
+    """A machine that could not build the handler: the package imports, the other plants fly,
+    and the mujoco plant refuses before anything is compiled, in one line that says what to do."""
+    from birotor.plants import make_plant
+
+    why = "its compiled step (_mujoco_ffi.so) is not built: run 'make setup'"
+    monkeypatch.setattr(mujoco_engine, "_library", lambda: mujoco_engine._Library(None, why))
+    assert mujoco_engine.handler_problem() == why
+    with pytest.raises(ConfigError) as err:
+        make_plant("mujoco", paper).check(1e-3, 1, "my.toml")
+    msg = str(err.value)
+    assert msg == f"my.toml: the mujoco plant cannot run: {why}" and "\n" not in msg
+    make_plant("rigid", paper).check(1e-3, 1, "my.toml")
+
+
+def test_build_command_uses_the_shipped_headers():
+    """The handler is built against jaxlib's XLA FFI headers and the mujoco wheel's headers and
+    library (nothing else to install but a C++ compiler)."""
+    from birotor.plants import mujoco_build
+
+    cmd = mujoco_build.command("c++", Path("/tmp/x.so"))
+    assert f"-I{jax.ffi.include_dir()}" in cmd
+    assert f"-I{Path(mujoco.__file__).parent / 'include'}" in cmd
+    assert any(c.startswith("-l:libmujoco.so") for c in cmd)
+    assert mujoco_engine.handler_problem() is None  # built here (make setup)

@@ -151,24 +151,17 @@ def test_mujoco_run_that_goes_unstable_reports_a_status(vehicle):
     assert np.all(np.isfinite(res.final_state)) and res.final_state[11] == 5e8  # the state kept
 
 
-def test_mujoco_runs_that_ended_are_not_stepped_again(vehicle, monkeypatch):
+def test_mujoco_runs_that_ended_are_not_stepped_again(vehicle):
     """In the loop MuJoCo steps only the runs still flying (``step_active``): a run that ends
     at its first step costs one engine step, not one per remaining step."""
-    from birotor.plants import mjcf
+    from birotor.plants import mujoco_engine
 
-    stepped = []
-    real = mjcf.advance_rows
-
-    def counting(params, x, act, n, h, active, x_out, fault_out, ext=None):
-        stepped.append(int(np.count_nonzero(active)))
-        real(params, x, act, n, h, active, x_out, fault_out, ext)
-
-    monkeypatch.setattr(mjcf, "advance_rows", counting)
     c = birotor.make_controller("cbfl", vehicle, dt=1e-3)
     x0 = np.zeros(12)
     x0[11] = 5e8  # psi_dot: MuJoCo's warning at the first step
     cfg = SimConfig(duration=0.05, max_rate=1e9, max_speed=1e9)
-    res = simulate(c, make_reference("hover", {"z": 1.0}), cfg, make_plant("mujoco", vehicle), x0)
+    with mujoco_engine.traced_calls() as stepped:  # runs stepped by each call of the handler
+        res = simulate(c, make_reference("hover", {"z": 1.0}), cfg, make_plant("mujoco", vehicle), x0)
     assert res.status_enum() == Status.FAULT
     loop = stepped[:cfg.n_steps]  # then the replay of the failed step, if any
     assert len(loop) == cfg.n_steps and loop[0] == 1 and sum(loop) == 1

@@ -21,7 +21,7 @@ zero rates the gyroscopic and rotational friction terms vanish, so for the ``pap
 (eq. 29) and the ``rigid`` plant the equations are the same; they are nevertheless evaluated
 through each plant's own right-hand side (:func:`birotor.dynamics.derivative_from_wrench` and
 :meth:`birotor.plants.RigidPlant.derivative`), and for ``mujoco`` through MuJoCo's
-``mj_forward`` (``qacc``, :meth:`birotor.plants.mjcf.Engine.accelerations`).
+``mj_forward`` (``qacc``, :meth:`birotor.plants.mujoco_engine.Engine.accelerations`).
 
 Solution: Newton's method with the Jacobian by ``jax.jacfwd`` (in float64, without touching
 JAX's global flag) for ``paper`` and ``rigid``; for ``mujoco`` the rigid trim refined by Newton
@@ -172,9 +172,9 @@ def accelerations(plant: str, v: Vehicle, z: Any, velocity: Any, psi: float = 0.
 
 def _mujoco_accelerations(v: Vehicle, z: np.ndarray, velocity: Any, psi: float, position: Any) -> np.ndarray:
     from birotor.attitude import quat_from_euler
-    from birotor.plants import mjcf
+    from birotor.plants import mujoco_engine
 
-    eng = mjcf.engine_for(v, 1e-3, "trim")
+    eng = mujoco_engine.engine_for(v, 1e-3, "trim")
     with jax.enable_x64(True):
         q = np.asarray(quat_from_euler(jnp.float64(z[0]), jnp.float64(z[1]), jnp.float64(psi)))
     x = np.concatenate([np.asarray(position, float), q, np.asarray(velocity, float), np.zeros(3)])

@@ -1,15 +1,17 @@
-"""MuJoCo as a plant: the vehicle's generated MJCF (:mod:`birotor.plants.mjcf`) stepped by
-MuJoCo's own C engine inside the simulator's loop.
+"""MuJoCo as a plant: the vehicle's model (:mod:`birotor.plants.mjcf`) stepped by MuJoCo's own
+C engine inside the simulator's loop.
 
-:meth:`MujocoPlant.step` is an XLA FFI call (:mod:`birotor.xla_ffi`) to a handler that runs
-``mj_step`` with MuJoCo's RK4 at ``dt / substeps`` (:func:`~birotor.plants.mjcf.advance_rows`),
-one run after another: the simulator's ``lax.scan``, ``vmap``, a user's own ``jit`` and the
-replay of a failed step all take that one path.  (``jax.pure_callback`` costs about 0.2 ms per
-call inside a scan on a CPU, more than MuJoCo's step; the FFI call about 15 us.)  The plant state
-is the rigid body ``[p, q, v, w]`` (13 values), the continuous yaw and the fault code of the
-last step (a MuJoCo warning, a non-finite state).  In the loop (:meth:`MujocoPlant.step_active`)
-a run that has ended is not stepped.
+:meth:`MujocoPlant.step` is one XLA FFI call (``jax.ffi.ffi_call``) to a compiled handler
+(:mod:`birotor.plants.mujoco_engine`, ``_mujoco_ffi.cc``) that runs ``mj_step`` with MuJoCo's
+RK4 at ``dt / substeps`` for every run of a batch, in C: the simulator's ``lax.scan``,
+``vmap`` (one call steps the whole batch), a user's own ``jit`` and the replay of a failed step
+all take that one path.  No Python runs in MuJoCo's step (friction is damping, the rotor speed
+an armature).  The plant state is the rigid body ``[p, q, v, w]`` (13 values), the continuous
+yaw and the fault code of the last step (a MuJoCo warning, a non-finite state).  In the loop
+(:meth:`MujocoPlant.step_active`) a run that has ended is not stepped.
 
+The handler is built by ``make setup`` (:mod:`birotor.plants.mujoco_build`, a C++ compiler);
+without it the plant refuses in one line (:meth:`MujocoPlant.check`) and the other plants fly.
 MuJoCo is not differentiable here (a C engine behind an FFI call): gradients need the paper's or
 the rigid plant.
 """
@@ -24,15 +26,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor import xla_ffi
 from birotor.attitude import euler_from_quat, gimbal_locked, unwrap_yaw
 from birotor.conventions import Actuators, State
-from birotor.plants import mjcf
+from birotor.plants import mjcf, mujoco_engine
 from birotor.plants.base import AbstractPlant, External, register_plant
 from birotor.plants.rigid import Body, body_from_paper_state, paper_state_from_body
 from birotor.vehicle import Vehicle
 
-#: Fault bit: the pitch reached +-pi/2 (outside MuJoCo's own codes, see mjcf.fault_text).
+#: Fault bit: the pitch reached +-pi/2 (outside MuJoCo's own codes, see mujoco_engine.fault_text).
 GIMBAL_LOCK = 1 << 13
 
 
@@ -52,25 +53,27 @@ def _body(x: Array) -> Body:
 @dataclasses.dataclass(frozen=True)
 class MujocoPlant(AbstractPlant):
     """The vehicle in MuJoCo (free airframe, ideal tilts, propellers spinning on hinges with
-    ``Jr``, thrust and drag torque as site actuators, friction at every RK4 stage); see
-    ``docs/validation.md`` for the options and why."""
+    ``Jr`` held by an armature, thrust and drag torque as site actuators, friction as the free
+    joint's damping); see ``docs/validation.md`` for the options and why."""
 
     vehicle: Vehicle
     differentiable: ClassVar[bool] = False
 
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
-        """Refuse a vehicle MuJoCo cannot build (one line naming ``source`` and the values), and
-        a JAX whose default device is not the CPU (the FFI handler is the CPU's)."""
-        if jax.default_backend() != "cpu":
-            from birotor.config import ConfigError
+        """Refuse, in one line naming ``source``: a vehicle MuJoCo cannot build (with the values),
+        a JAX whose default device is not the CPU (the FFI handler is the CPU's), and a missing
+        compiled handler (``make setup`` builds it)."""
+        from birotor.config import ConfigError
 
+        if jax.default_backend() != "cpu":
             raise ConfigError(f"{source}: the mujoco plant runs on the CPU, and JAX's default device "
                               f"is {jax.default_backend()}: set JAX_PLATFORMS=cpu")
         cols = np.broadcast_arrays(*(np.atleast_1d(np.asarray(getattr(self.vehicle, f), dtype=float))
-                                     for f in mjcf.PARAM_FIELDS))
+                                     for f in mujoco_engine.PARAM_FIELDS))
         for key in sorted({tuple(map(float, row)) for row in zip(*(c.ravel() for c in cols), strict=True)}):
-            mjcf.build_model(mjcf.vehicle_from_values(key, str(self.vehicle.name)), dt / substeps,
-                             source)
+            mjcf.build_model(mujoco_engine.vehicle_from_values(key, str(self.vehicle.name)), dt / substeps,
+                             source, visual=False)
+        mujoco_engine.require_handler(source)
 
     def init(self, x0: State) -> MujocoState:
         b, psi = body_from_paper_state(x0)
@@ -83,20 +86,23 @@ class MujocoPlant(AbstractPlant):
 
     def step_active(self, ps: MujocoState, act: Actuators, t: Array, dt: float, substeps: int,
                     active: Array, ext: External | None = None) -> MujocoState:
-        """One control period in MuJoCo (:func:`~birotor.plants.mjcf.advance_rows` through the
-        FFI target :data:`TARGET`); a run that is not ``active`` keeps its state.  An external
-        load ``ext`` (wind) is added to the airframe's generalized forces at every Runge-Kutta
-        stage: the world-frame force on the free joint's linear dofs (at the centre of mass),
-        the body-frame torque on its angular dofs, as the rigid plant holds them."""
+        """One control period in MuJoCo: ``substeps`` steps of ``mj_step`` at ``dt / substeps``
+        for every run, in one call of the compiled handler; a run that is not ``active`` keeps
+        its state.  An external load ``ext`` (wind) is MuJoCo's ``qfrc_applied`` of the free
+        joint, held over the steps: the world-frame force on its linear dofs (at the centre of
+        mass), the body-frame torque on its angular dofs, as the rigid plant holds them."""
         n = int(substeps)
         load = [] if ext is None else [*jnp.moveaxis(ext.force, -1, 0), *jnp.moveaxis(ext.torque, -1, 0)]
-        parts = [*(getattr(self.vehicle, f) for f in mjcf.PARAM_FIELDS), *ps.x.T, *act, *load,
-                 active, n, float(dt) / n]  # n exact in float64
-        # one operand and one result: the FFI handler costs about 2 us per buffer it sees
+        parts = [*(getattr(self.vehicle, f) for f in mujoco_engine.PARAM_FIELDS), *ps.x.T, *act, *load,
+                 active]
+        # one operand and one result, a row per run: [params (P), x (13), act (4), (ext (6),) active]
         batch = jnp.shape(ps.psi)
         inp = jnp.stack([jnp.broadcast_to(jnp.asarray(v, dtype=jnp.float64), batch) for v in parts], -1)
-        out = jax.ffi.ffi_call(TARGET, jax.ShapeDtypeStruct((*batch, 14), jnp.float64),
-                               vmap_method="broadcast_all")(inp)
+        mujoco_engine.require_handler("mujoco plant")
+        out = jax.ffi.ffi_call(mujoco_engine.TARGET, jax.ShapeDtypeStruct((*batch, 14), jnp.float64),
+                               vmap_method="broadcast_all")(
+            inp, substeps=np.int64(n), h=np.float64(float(dt) / n), nparams=np.int64(_N_PARAMS),
+            has_ext=ext is not None)
         x_new, code = out[..., :13], out[..., 13].astype(jnp.int32)
         return _next_state(ps, x_new, code)
 
@@ -112,7 +118,7 @@ class MujocoPlant(AbstractPlant):
         if code == GIMBAL_LOCK:
             return ("pitch reached +-pi/2 (gimbal lock): the paper's Euler angles and rates, which "
                     "the controller needs, are not defined there")
-        return mjcf.fault_text(code)
+        return mujoco_engine.fault_text(code)
 
     def options(self) -> dict[str, Any]:
         return {"mujoco": mjcf.mujoco_version()}
@@ -123,32 +129,7 @@ def _next_state(ps: MujocoState, x_new: Array, code: Array) -> MujocoState:
     return MujocoState(x_new, unwrap_yaw(psi_raw, ps.psi), code)
 
 
-#: Operand layout of :data:`TARGET`: ``[params (P), x (13), act (4), (ext (6),) active, n, h]``
-#: (the external load only when there is one: the width tells).
-_N_PARAMS = len(mjcf.PARAM_FIELDS)
-_X, _ACT = _N_PARAMS, _N_PARAMS + 13
-_EXT = _ACT + 4
-_WIDTH = _EXT + 3  # without the external load
+_N_PARAMS = len(mujoco_engine.PARAM_FIELDS)
 
 
-def _advance(ins: list[np.ndarray], outs: list[np.ndarray]) -> None:
-    """The FFI handler of :data:`TARGET`: ``(.., P + 20 [+ 6]) -> (.., 14)``, one row per run:
-    ``[params (P), x (13), act (4), (ext (6),) active, n, h] -> [x_new (13), fault]``."""
-    inp = ins[0].reshape(-1, ins[0].shape[-1])
-    out = outs[0].reshape(-1, 14)
-    if not out.shape[0]:
-        return
-    loaded = inp.shape[1] == _WIDTH + 6
-    active = _EXT + (6 if loaded else 0)
-    n, h = float(inp[0, active + 1]), float(inp[0, active + 2])
-    mjcf.advance_rows(inp[:, :_X], inp[:, _X:_ACT], inp[:, _ACT:_EXT], int(n), h,
-                      inp[:, active] != 0, out[:, :13], out[:, 13],
-                      inp[:, _EXT:active] if loaded else None)
-
-
-#: The FFI target of :meth:`MujocoPlant.step` (registered when this module is imported).
-TARGET = "birotor_mujoco_advance"
-xla_ffi.register(TARGET, _advance)
-
-
-__all__ = ["GIMBAL_LOCK", "TARGET", "MujocoPlant", "MujocoState"]
+__all__ = ["GIMBAL_LOCK", "MujocoPlant", "MujocoState"]
