@@ -90,6 +90,7 @@ def test_draws_follow_the_distributions_and_bounds(unc, spec):
     ("[parameters.omega_max]\ndist='normal'\nstd=1", "an unlimited parameter cannot be drawn"),
     ("[param.m]\ndist='normal'\nstd=1", "unknown table 'param'"),
     ("[parameters.m]\ndist='normal'\nstd=nan", "'std' must be finite"),
+    ("[parameters.m]\ndist='normal'\nmean=-5\nstd=0.1", "lies wholly outside the valid values of 'm'"),
 ])
 def test_bad_uncertainty_file_is_one_line_naming_file_and_key(tmp_path, spec, text, why):
     p = tmp_path / "bad.toml"
@@ -164,6 +165,35 @@ def test_interrupted_study_resumes_to_the_same_runs_parquet(spec, unc, tmp_path)
     assert _table(full) == _table(part)
 
 
+def _damage_pages(path: Path) -> None:
+    """Overwrite the middle of a Parquet file (its pages), keeping its header and footer."""
+    data = bytearray(path.read_bytes())
+    footer = int.from_bytes(data[-8:-4], "little") + 8
+    for i in range(8, len(data) - footer - 8):
+        data[i] = 0xFF
+    path.write_bytes(bytes(data))
+
+
+def test_resume_flies_again_a_chunk_whose_pages_are_damaged(spec, unc, tmp_path):
+    """A chunk with an intact footer (fingerprint, first run, row count) but damaged pages is
+    verified whole on --resume: not done, flown again, and the study is the same as without."""
+    from birotor.montecarlo.runner import chunk_path, series_path
+
+    study = Study(spec, 9, unc, chunk=3)
+    full = tmp_path / "full"
+    run_study(study, full)
+    out = tmp_path / "damaged"
+    run_study(study, out)
+    _damage_pages(chunk_path(out, 1))
+    series_path(out, 2).write_bytes(series_path(out, 2).read_bytes()[:-40])  # a torn series file
+    assert pq.read_metadata(chunk_path(out, 1)).num_rows == 3  # the footer still reads
+    assert done_chunks(out, study) == {0}
+    flown = []
+    run_study(study, out, resume=True, progress=lambda d, n, f: flown.append(f))
+    assert flown[-1] == 6 and _table(full) == _table(out)
+    assert json.loads((out / "status.json").read_text())["status"] == "complete"
+
+
 def test_resume_refuses_another_studys_chunks(spec, unc, tmp_path):
     out = tmp_path / "mc"
     run_study(Study(spec, 4, unc, chunk=2), out)
@@ -173,17 +203,21 @@ def test_resume_refuses_another_studys_chunks(spec, unc, tmp_path):
         done_chunks(out, other)
 
 
-def test_dask_local_cluster_gives_the_same_runs_parquet(spec, unc, tmp_path):
-    """Two worker processes (spawn) fly the chunks; runs.parquet equals the single process's."""
+def test_dask_local_cluster_gives_the_same_runs_parquet(spec, unc, tmp_path, capfd):
+    """Two worker processes (spawn) fly the chunks; runs.parquet equals the single process's,
+    and no Dask warning (a nanny's, at close) reaches stderr."""
     from dask.distributed import Client
 
     from birotor.montecarlo.runner import local_cluster
 
     study = Study(spec, 6, unc, chunk=2, keep_series=2)
     run_study(study, tmp_path / "one")
+    capfd.readouterr()
     with local_cluster(2) as cluster, Client(cluster) as client:
         run_study(study, tmp_path / "dask", client=client)
     assert _table(tmp_path / "one") == _table(tmp_path / "dask")
+    err = capfd.readouterr().err
+    assert "distributed." not in err and "WARNING" not in err, err
 
 
 def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
@@ -207,6 +241,27 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     assert {"p_m", "p_b", "p_zc", "status", "reason", "int_e_sq", "saturated_fraction"} <= set(t.column_names)
 
 
+def test_cli_success_line_is_one_line_for_an_out_with_a_newline(tmp_path, capsys):
+    """The settings of the test above (its compiled flights): --out with a newline in its name."""
+    u = tmp_path / "u.toml"
+    u.write_text(UNC)
+    out = tmp_path / "m\nc"
+    code = main(["montecarlo", "--n", "5", "--trajectory", "hover", "--duration", "0.3",
+                 "--uncertainty", str(u), "--chunk", "4", "--keep-series", "2", "--seed", "7",
+                 "--out", str(out)])
+    o = capsys.readouterr().out
+    assert code == 0 and o.count("\n") == 1 and "m\\nc" in o, o
+    assert json.loads((out / "status.json").read_text())["status"] == "complete"
+
+
+def test_cli_names_a_dangling_out_link(tmp_path, capsys):
+    link = tmp_path / "mc"
+    link.symlink_to(tmp_path / "gone")
+    code = main(["montecarlo", "--n", "2", "--trajectory", "hover", "--out", str(link)])
+    err = capsys.readouterr().err
+    assert code == 2 and "which does not exist" in err and "File exists" not in err, err
+
+
 def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):
     """Chunk files are by index: resuming with another --chunk would take chunk 1 of size 3 for
     runs 2-3 of size 2; it is refused instead."""
@@ -218,8 +273,10 @@ def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         run_study(Study(spec, 9, unc, chunk=3), out, progress=stop)
-    with pytest.raises(ConfigError, match="written with another --chunk"):
+    with pytest.raises(ConfigError, match="written with another --chunk") as exc:
         done_chunks(out, Study(spec, 9, unc, chunk=2))
+    # the message says what differs (not "chunk 0 starts at run 0, not 0")
+    assert "chunk 0 holds 3 runs from run 0, with --chunk 2 it would hold 2 runs from run 0" in str(exc.value)
 
 
 def test_clipped_fraction_of_each_actuator_is_recorded(tmp_path):

@@ -231,11 +231,43 @@ def level_variant(vehicle: Vehicle) -> Vehicle:
     return dataclasses.replace(vehicle, xc=0.0, name=f"{vehicle.name} (xc = 0)")
 
 
+#: Figure stems of a validation (``figures/<stem>.png`` and ``.svg``).
+FIGURE_STEMS = (*(f"{c}-{k}" for c in CASES for k in ("path3d", "euler", "errors")), "open-loop")
+
+
+def outputs() -> tuple[list[str], list[str]]:
+    """The files and the folders a validation writes into its folder (removed when it starts)."""
+    files = ["validation.json", "validation.md",
+             *(f"figures/{s}.{ext}" for s in FIGURE_STEMS for ext in ("png", "svg"))]
+    return files, [f"runs/{case}-{p}" for case in CASES for p in PLANT_NAMES]
+
+
 def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the whole validation into ``out``: co-simulation figures and agreement table for the
     vehicle and for its level-hover variant, the open-loop study, ``validation.json`` and
-    ``validation.md``.  Returns the summary (also in ``validation.json``)."""
+    ``validation.md``.  Returns the summary (also in ``validation.json``).
+
+    The folder is locked meanwhile (a second writer is refused), marked incomplete
+    (``status.json``) and cleared of an earlier validation's outputs until it is complete, and
+    nothing is written through a symbolic link (:mod:`birotor.outdir`).
+    """
+    from birotor import outdir
+
+    with outdir.locked(out, "validate"):
+        outdir.inside(out, "runs/_")
+        outdir.inside(out, "figures/_")
+        files, trees = outputs()
+        outdir.begin(out, "validate", files, trees)
+        outdir.remove_empty_dirs(out, ["runs", "figures"])
+        summary = _validate(out, vehicle, duration, progress)
+        outdir.finish(out, "validate")
+    return summary
+
+
+def _validate(out: Path, vehicle: Vehicle | None, duration: float,
+              progress: Callable[[str], None] | None) -> dict[str, Any]:
+    from birotor import outdir
     from birotor.experiment import dump_json, write_outputs
     from birotor.files import atomic_write_text
     from birotor.report import validation_figures as vf
@@ -251,16 +283,16 @@ def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
         runs = cosim(veh, duration=duration, tick=tick, start=start)
         res = {p: r for p, (_, r) in runs.items()}
         for p, (spec, r) in runs.items():
-            write_outputs(out / "runs" / f"{case}-{p}", spec, r, {}, ["birotor", "validate"])
+            write_outputs(outdir.subdir(out, f"runs/{case}-{p}"), spec, r, {}, ["birotor", "validate"])
         summary["cases"][case] = {
             "vehicle": veh.name, "start": start,
             "runs": {p: run_summary(r) for p, r in res.items()},
             "agreement": agreement(res),
         }
-        vf.save_cosim_figures(res, out / "figures", case, f"{veh.name}, {start} start")
+        vf.save_cosim_figures(res, outdir.subdir(out, "figures"), case, f"{veh.name}, {start} start")
         tick(f"figures of {case}")
     ol = open_loop(v, tick=tick)
-    vf.save_open_loop_figure(ol, out / "figures")
+    vf.save_open_loop_figure(ol, outdir.subdir(out, "figures"))
     summary["open_loop"] = _jsonable(ol)
     summary["elapsed_s"] = time.perf_counter() - t0
     atomic_write_text(out / "validation.json", dump_json(summary))

@@ -112,7 +112,7 @@ def _client(args: argparse.Namespace):
 
     cluster = local_cluster(args.workers)
     try:
-        return Client(cluster), cluster
+        return Client(cluster, timeout="60s"), cluster
     except BaseException:
         cluster.close()
         raise
@@ -120,12 +120,13 @@ def _client(args: argparse.Namespace):
 
 def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
     """Entry point of ``birotor montecarlo``."""
+    from birotor import outdir
     from birotor.cache import enable_compile_cache
     from birotor.cli.simulate import flag_sections
     from birotor.config import ConfigError, check_path, parse_set, shorten
-    from birotor.experiment import load_config_file, merge, prepare_out, resolve
+    from birotor.experiment import load_config_file, merge, resolve
     from birotor.montecarlo import NONE, Study, load_uncertainty
-    from birotor.montecarlo.runner import CHUNK, study_log_every
+    from birotor.montecarlo.runner import CHUNK, check_workers, study_log_every
 
     if args.scheduler is not None and (len(args.scheduler) > 300 or not _ADDRESS.match(args.scheduler)):
         raise ConfigError(f"--scheduler must be a Dask address such as tcp://host:8786, got "
@@ -163,8 +164,11 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
                                        actuator_model(spec.the_plant))
     chunk = min(args.chunk if args.chunk is not None else CHUNK, args.n)
     study = Study(spec, args.n, uncertainty, chunk, min(args.keep_series, args.n))
+    warning = check_workers(args.workers) if args.workers is not None else None
     for n in notes:
         print(f"birotor: note: {n}", file=sys.stderr)
+    if warning:
+        print(f"birotor: warning: {warning}", file=sys.stderr)
     out = check_path(args.out, "--out")
     if args.resume and out.is_dir():
         from birotor.montecarlo.runner import done_chunks
@@ -175,30 +179,34 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
 
         print(dump_json(study.to_dict()), end="")
         return 0
-    out = prepare_out(args.out)
-    enable_compile_cache()
-    client, cluster = _client(args)
-    bar = _Bar(not args.quiet)
-    t0 = time.perf_counter()
-    try:
-        from birotor.montecarlo.report import write_report
-        from birotor.montecarlo.runner import run_study
+    out = outdir.prepare(args.out)
+    with outdir.locked(out, "montecarlo"):  # a second study into --out is refused from here on
+        outdir.inside(out, "chunks/_")  # a linked chunks/ is refused before a cluster starts
+        enable_compile_cache()
+        client, cluster = _client(args)
+        bar = _Bar(not args.quiet)
+        t0 = time.perf_counter()
+        try:
+            from birotor.montecarlo.report import write_report
+            from birotor.montecarlo.runner import run_study
 
-        result = run_study(study, out, args.resume, client, bar)
-        bar.close()
-        where = ("this process" if client is None else
-                 f"{args.workers} local Dask workers" if cluster is not None else f"Dask at {args.scheduler}")
-        summary = write_report(out, study, result, argv, time.perf_counter() - t0, where, SUMMARY_METRICS)
-    finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
+            result = run_study(study, out, args.resume, client, bar, complete=False)
+            bar.close()
+            where = ("this process" if client is None else f"{args.workers} local Dask workers"
+                     if cluster is not None else f"Dask at {args.scheduler}")
+            summary = write_report(out, study, result, argv, time.perf_counter() - t0, where,
+                                   SUMMARY_METRICS)
+            outdir.finish(out, "montecarlo", fingerprint=study.fingerprint)
+        finally:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
     s = summary["success"]
     if not args.quiet:
         med = summary["metrics"].get("int_e_sq", {}).get("quantiles", {}).get("q50", {})
         print(f"{spec.controller_name} on {spec.trajectory.kind}, {study.n} runs: "
               f"{s['k']}/{s['n']} completed ({100 * s['rate']:.1f} %, 95 % interval "
               f"{100 * s['low']:.1f}-{100 * s['high']:.1f} %); median int_e_sq "
-              f"{med.get('estimate', float('nan')):.4g} -> {out}")
+              f"{med.get('estimate', float('nan')):.4g} -> {outdir.label(out)}")
     return 0

@@ -21,6 +21,10 @@ from typing import Any
 MAX_ITERATIONS = 10_000
 #: Most vehicles in a robust-tuning batch.
 MAX_BATCH = 256
+#: What a tuning writes into its folder (removed when a tuning starts: an interrupted one leaves
+#: no earlier result that looks like its own; ``status.json`` says "incomplete" until the end).
+TUNE_OUTPUTS = ("gains.toml", "history.csv", "comparison.csv", "comparison.md", "convergence.png",
+                "run.json")
 #: Plants whose flight JAX can differentiate.
 DIFFERENTIABLE_PLANTS = ("paper", "rigid")
 
@@ -221,19 +225,10 @@ def _evaluate(spec: Any, controller: Any) -> dict[str, Any]:
 
 def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
     """Entry point of ``birotor tune``."""
-    import jax
-    import jax.numpy as jnp
-    import numpy as np
-
-    from birotor.cache import enable_compile_cache
+    from birotor import outdir
     from birotor.config import check_path
-    from birotor.controllers import gains_to_dict
-    from birotor.conventions import state_from_array
-    from birotor.experiment import dump_json, prepare_out, versions
-    from birotor.files import atomic_write_text
-    from birotor.sensors import key_data
-    from birotor.sim import float64, stack_vehicles
-    from birotor.tune import TUNE_MIN_THRUST, tune
+    from birotor.experiment import dump_json
+    from birotor.tune import TUNE_MIN_THRUST
 
     t_start = time.perf_counter()
     st = _setup(args)
@@ -251,7 +246,34 @@ def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
     if args.dry_run:
         print(dump_json(record), end="")
         return 0
-    out = prepare_out(args.out)
+    out = outdir.prepare(args.out)
+    with outdir.locked(out, "tune"):  # a second writer into --out is refused from here on
+        # an interrupted tuning must not leave an earlier one's gains looking like its own
+        outdir.begin(out, "tune", TUNE_OUTPUTS)
+        code = _tune_into(out, args, argv, st, spec, objective, record, t_start)
+        outdir.finish(out, "tune")
+    return code
+
+
+def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], st: dict[str, Any], spec: Any,
+               objective: Any, record: dict[str, Any], t_start: float) -> int:
+    """Tune, then write the outputs into the locked folder ``out``."""
+    import dataclasses
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from birotor import outdir
+    from birotor.cache import enable_compile_cache
+    from birotor.controllers import gains_to_dict
+    from birotor.conventions import state_from_array
+    from birotor.experiment import dump_json, versions
+    from birotor.files import atomic_write_text
+    from birotor.sensors import key_data
+    from birotor.sim import float64, stack_vehicles
+    from birotor.tune import tune
+
+    schedule = st["schedule"]
     enable_compile_cache()
     bar = _Bar(not args.quiet)
     batched = len(st["vehicles"]) > 1 or bool(st["drawn"])
@@ -274,7 +296,6 @@ def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
             bar.close()
         tune_s = time.perf_counter() - t_start
         before, after = _evaluate(spec, spec.controller), _evaluate(spec, res.controller)
-    del jax
     tuned_gains = gains_to_dict(res.controller.gains)
     header = [f"birotor tune: {spec.controller_name} on {spec.trajectory.kind}, {args.iterations} "
               f"iterations, seed {spec.seed}",
@@ -287,7 +308,6 @@ def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
     _write_comparison(out, spec, before, after, res)
     _figure(out / "convergence.png", res, spec)
     status = "ok" if after["status"] in ("ok", "saturated") else "failed"
-    import dataclasses
 
     # run.json as a config flies the tuned gains (simulate --config run.json); the start beside
     record["config_start"] = record["config"]
@@ -303,7 +323,7 @@ def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
     if not args.quiet:
         print(f"{spec.controller_name} on {spec.trajectory.kind}: objective {res.initial_cost:.5g} -> "
               f"{res.best_cost:.5g}; int e^2 {before['int_e_sq']:.4g} -> {after['int_e_sq']:.4g}; "
-              f"{after['status']}; {tune_s:.0f} s; {out}/gains.toml")
+              f"{after['status']}; {tune_s:.0f} s; {outdir.label(out / 'gains.toml')}")
     return 0 if status == "ok" else 1
 
 

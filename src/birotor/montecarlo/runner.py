@@ -33,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from birotor import outdir
 from birotor.actuators import ActuatorModel, actuator_model
-from birotor.config import ConfigError
+from birotor.config import ConfigError, file_label
 from birotor.conventions import ACTUATOR_NAMES, INPUT_NAMES
 from birotor.experiment import RunSpec, dump_json, resolve
 from birotor.files import atomic_path
@@ -255,39 +256,63 @@ def write_chunk(out: Path, study: Study, c: int, result: dict[str, Any]) -> None
     """Write chunk ``c``'s rows and kept series, each atomically (series first: a chunk file on
     disk means its series are too)."""
     _, pq = _pa()
-    (out / "chunks").mkdir(parents=True, exist_ok=True)
+    outdir.subdir(out, "chunks")
     with atomic_path(series_path(out, c)) as tmp, open(tmp, "wb") as f:
         np.savez(f, run=result["series_run"], t=result["series_t"], error=result["series_error"])
     with atomic_path(chunk_path(out, c)) as tmp:
         pq.write_table(_table(result["rows"], study.columns, study.fingerprint), tmp)
 
 
+def _chunk_intact(out: Path, study: Study, c: int) -> bool:
+    """Whether chunk ``c``'s files read back whole: every page of the rows (not the footer
+    alone) with the runs of the chunk in order, and every array of the series.  A damaged or
+    torn chunk is flown again."""
+    _, pq = _pa()
+    try:
+        table = pq.read_table(chunk_path(out, c))
+        if table.column("run").to_pylist() != list(study.chunk_runs(c)):
+            return False
+        if tuple(table.column_names) != study.columns:
+            return False
+        with np.load(series_path(out, c)) as z:
+            for k in ("run", "t", "error"):
+                z[k]  # noqa: B018 - reads (and checks the CRC of) each array
+    except Exception:  # noqa: BLE001 - any damage (OSError, ArrowInvalid, BadZipFile...): fly again
+        return False
+    return True
+
+
 def done_chunks(out: Path, study: Study) -> set[int]:
-    """The chunks of this study already on disk (``--resume``); a chunk of another study is an
-    error naming the folder."""
+    """The chunks of this study already on disk and intact (``--resume``); a chunk of another
+    study, or of this study chunked differently, is an error naming the folder."""
     _, pq = _pa()
     done = set()
+    chunks = out / "chunks"
+    if chunks.is_symlink() or not chunks.is_dir():
+        return done
     for c in range(study.n_chunks):
         p = chunk_path(out, c)
-        if not p.exists():
+        if not p.is_file() or p.is_symlink():
             continue
         try:
             meta = pq.read_schema(p).metadata or {}
+            num_rows = pq.read_metadata(p).num_rows
         except Exception as exc:  # noqa: BLE001 - a torn or foreign file: fly the chunk again
             del exc
             continue
         fp = meta.get(b"birotor_study", b"").decode()
         if fp != study.fingerprint:
-            raise ConfigError(f"--resume: {out} holds chunks of another study (its configuration, "
-                              "seed, number of runs or uncertainty differ); use another --out, or "
-                              "run without --resume to start again")
+            raise ConfigError(f"--resume: {file_label(out)} holds chunks of another study (its "
+                              "configuration, seed, number of runs or uncertainty differ); use another "
+                              "--out, or run without --resume to start again")
         runs = study.chunk_runs(c)
         first = meta.get(b"birotor_first_run", b"-1").decode()
-        if first != str(runs[0]) or pq.read_metadata(p).num_rows != len(runs):
-            raise ConfigError(f"--resume: the chunks in {out} were written with another --chunk "
-                              f"(chunk {c} starts at run {first}, not {runs[0]}); resume with the "
-                              "chunk size of the interrupted study (its run.json), or start again")
-        if not series_path(out, c).exists():
+        if first != str(runs[0]) or num_rows != len(runs):
+            raise ConfigError(f"--resume: the chunks in {file_label(out)} were written with another "
+                              f"--chunk: chunk {c} holds {num_rows} runs from run {first}, with --chunk "
+                              f"{study.chunk} it would hold {len(runs)} runs from run {runs[0]}; resume "
+                              "with the chunk size of the interrupted study (its run.json), or start again")
+        if not series_path(out, c).is_file() or not _chunk_intact(out, study, c):
             continue
         done.add(c)
     return done
@@ -299,15 +324,17 @@ OUTPUTS = ("runs.parquet", "summary.json", "summary.md", "series.npz", "run.json
            "mc-histograms.png", "mc-histograms.svg", "mc-envelope.png", "mc-envelope.svg")
 
 
-def clear_chunks(out: Path) -> None:
-    """Remove the chunks and outputs of an earlier study in ``out`` (a study started again)."""
-    d = out / "chunks"
-    if d.is_dir():
+def clear_chunks(out: Path, chunks: bool = True) -> None:
+    """Remove the outputs of an earlier study in ``out`` and (``chunks``) its chunks (a study
+    started again), never through a symbolic link (:mod:`birotor.outdir`): a linked ``chunks/``
+    is refused."""
+    if chunks:
+        d = outdir.subdir(out, "chunks")
         for p in d.iterdir():
             if p.name.startswith(("chunk-", "series-")):
-                p.unlink()
+                outdir.remove(out, Path("chunks") / p.name)
     for name in OUTPUTS:
-        (out / name).unlink(missing_ok=True)
+        outdir.remove(out, name)
 
 
 def assemble(out: Path, study: Study) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
@@ -337,19 +364,78 @@ def assemble(out: Path, study: Study) -> tuple[dict[str, np.ndarray], dict[str, 
 # --------------------------------------------------------------------------------------------
 
 
-def local_cluster(workers: int):
+#: Workers per core above which ``--workers`` is refused (a warning above one per core).
+MAX_WORKERS_PER_CORE = 4
+
+
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity, else the machine's count)."""
+    import os
+
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+def check_workers(workers: int, what: str = "--workers") -> str | None:
+    """Refuse ``workers`` far above the cores (more than :data:`MAX_WORKERS_PER_CORE` each: the
+    processes would only compete, each compiling its own flights); a warning (returned) above
+    one per core, ``None`` otherwise."""
+    n = cores()
+    if workers > MAX_WORKERS_PER_CORE * n:
+        raise ConfigError(f"{what}: {workers} worker processes on {n} core{'s' * (n > 1)} is far more "
+                          f"than this machine can run (at most {MAX_WORKERS_PER_CORE * n}, "
+                          f"{MAX_WORKERS_PER_CORE} per core; one per core is fastest)")
+    if workers > n:
+        return (f"{what} {workers} exceeds the {n} core{'s' * (n > 1)} of this machine: the workers "
+                f"compete for them and the study is slower than with --workers {n}")
+    return None
+
+
+def start_timeout(workers: int) -> float:
+    """Seconds a local cluster of ``workers`` processes may take to start (each imports Dask)."""
+    return 60.0 + 10.0 * workers
+
+
+def local_cluster(workers: int, timeout: float | None = None):
     """A local Dask cluster of ``workers`` processes (``spawn``: JAX and ``fork`` do not mix), one
     Dask thread each, and XLA's Eigen thread pool off in each (``--xla_cpu_multi_thread_eigen=
-    false`` added to the worker's ``XLA_FLAGS`` before JAX is imported there)."""
+    false`` added to the worker's ``XLA_FLAGS`` before JAX is imported there).
+
+    Every worker ends when this process ends, however it ends (the preload
+    :mod:`birotor.montecarlo.watchdog`).  Dask's warnings (a nanny restarting or killing a worker
+    at close) stay off stderr.  ``workers`` is bounded by :func:`check_workers`; a cluster not
+    started within ``timeout`` seconds (default :func:`start_timeout`) is closed and a
+    :class:`ConfigError` raised.
+    """
+    import logging
     import os
 
     import dask
     from dask.distributed import LocalCluster
 
+    from birotor.montecarlo.watchdog import PARENT_ENV
+
+    check_workers(workers)
+    timeout = start_timeout(workers) if timeout is None else timeout
     flags = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+    env = {"XLA_FLAGS": flags, "OMP_NUM_THREADS": "1", PARENT_ENV: str(os.getpid())}
     with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                            dashboard_address=None, env={"XLA_FLAGS": flags, "OMP_NUM_THREADS": "1"})
+        cluster = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
+                               env=env, preload=["birotor.montecarlo.watchdog"],
+                               silence_logs=logging.ERROR)
+        try:
+            cluster.scale(workers)
+            cluster.wait_for_workers(workers, timeout=timeout)
+        except BaseException as exc:
+            cluster.close(timeout=10)
+            if isinstance(exc, (TimeoutError, OSError)) or type(exc).__name__ == "TimeoutError":
+                raise ConfigError(f"--workers: the local Dask cluster of {workers} worker processes did "
+                                  f"not start within {timeout:g} s (too many workers for this machine's "
+                                  "cores or memory?); use fewer --workers") from None
+            raise
+    return cluster
 
 
 def _results(study: Study, todo: list[int], client: Any) -> Iterator[tuple[int, dict[str, Any]]]:
@@ -372,36 +458,46 @@ def _results(study: Study, todo: list[int], client: Any) -> Iterator[tuple[int, 
 
 
 def run_study(study: Study, out: Path, resume: bool = False, client: Any = None,
-              progress: Callable[[int, int, int], None] | None = None) -> dict[str, Any]:
+              progress: Callable[[int, int, int], None] | None = None,
+              complete: bool = True) -> dict[str, Any]:
     """Fly every chunk not yet on disk, then assemble ``runs.parquet``.
 
+    The folder is locked for the study (:func:`birotor.outdir.locked`: a second writer is
+    refused) and marked incomplete until the end (``status.json``); ``complete=False`` leaves it
+    so, for a caller that writes more (the command's report) and marks it itself.
     ``progress(runs_done, runs_total, runs_flown_now)`` is called after each chunk.  Returns the
     columns, the kept series, and the timing.
     """
-    out.mkdir(parents=True, exist_ok=True)
-    if resume:
-        done = done_chunks(out, study)
-    else:
-        clear_chunks(out)
-        done = set()
-    todo = [c for c in range(study.n_chunks) if c not in done]
-    n_done = sum(len(study.chunk_runs(c)) for c in done)
-    t0 = time.perf_counter()
-    flown = 0
-    if progress:
-        progress(n_done, study.n, 0)
-    for c, result in _results(study, todo, client):
-        write_chunk(out, study, c, result)
-        n_done += len(study.chunk_runs(c))
-        flown += len(study.chunk_runs(c))
+    out = Path(out)
+    with outdir.locked(out, "montecarlo"):
+        outdir.subdir(out, "chunks")  # a linked chunks/ is refused before anything is removed
+        outdir.mark(out, "montecarlo", "incomplete", fingerprint=study.fingerprint)
+        if resume:
+            clear_chunks(out, chunks=False)
+            done = done_chunks(out, study)
+        else:
+            clear_chunks(out)
+            done = set()
+        todo = [c for c in range(study.n_chunks) if c not in done]
+        n_done = sum(len(study.chunk_runs(c)) for c in done)
+        t0 = time.perf_counter()
+        flown = 0
         if progress:
-            progress(n_done, study.n, flown)
-    fly_s = time.perf_counter() - t0
-    cols, series = assemble(out, study)
+            progress(n_done, study.n, 0)
+        for c, result in _results(study, todo, client):
+            write_chunk(out, study, c, result)
+            n_done += len(study.chunk_runs(c))
+            flown += len(study.chunk_runs(c))
+            if progress:
+                progress(n_done, study.n, flown)
+        fly_s = time.perf_counter() - t0
+        cols, series = assemble(out, study)
+        if complete:
+            outdir.finish(out, "montecarlo", fingerprint=study.fingerprint)
     return {"columns": cols, "series": series, "timing": {"fly_s": fly_s, "runs_flown": flown,
                                                           "chunks_resumed": len(done)}}
 
 
-__all__ = ["BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "Study", "assemble", "chunk_task",
-           "done_chunks", "local_cluster", "run_chunk", "run_study", "study_from_dict",
-           "study_log_every", "write_chunk"]
+__all__ = ["BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "MAX_WORKERS_PER_CORE", "Study", "assemble",
+           "check_workers", "chunk_task", "cores", "done_chunks", "local_cluster", "run_chunk", "run_study",
+           "start_timeout", "study_from_dict", "study_log_every", "write_chunk"]

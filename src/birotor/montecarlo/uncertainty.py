@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from birotor.actuators import IDEAL, PARAM_NAMES, ActuatorModel
-from birotor.config import ConfigError, check_float, file_label, load_toml, shorten, suggest
+from birotor.config import ConfigError, check_float, field_bound, file_label, load_toml, shorten, suggest
 from birotor.vehicle import Vehicle
 
 #: The vehicle's parameters that can be uncertain (every number of a vehicle).
@@ -240,8 +240,27 @@ def _distribution(name: str, table: Any, nominal: Vehicle | ActuatorModel, where
     if support[1] < lo or support[0] > hi:
         raise ConfigError(f"{where}: the bounds [{lo:g}, {hi:g}] exclude the distribution "
                           f"(it lies within [{support[0]:.6g}, {support[1]:.6g}])")
-    # (a draw outside the vehicle's own range of values is recorded as an invalid run)
+    _check_reaches_valid(name, (max(lo, support[0]), min(hi, support[1])), nominal, where)
+    # (a draw outside the parameter's own range of values is recorded as an invalid run)
     return Distribution(name, dist, float(a), float(b), float(lo), float(hi))
+
+
+def _check_reaches_valid(name: str, draws: tuple[float, float], nominal: Vehicle | ActuatorModel,
+                         where: str) -> None:
+    """Refuse a distribution whose draws (within ``draws``, its support cut by ``min``/``max``)
+    all lie outside the declared range of the parameter: every run would be invalid."""
+    bound = field_bound(type(nominal), name)
+    if bound is None or bound.choices is not None:
+        return
+    a, b = draws
+    low = bound.gt if bound.gt is not None else bound.ge
+    high = bound.lt if bound.lt is not None else bound.le
+    below = low is not None and (b < low or (b == low and bound.gt is not None))
+    above = high is not None and (a > high or (a == high and bound.lt is not None))
+    if below or above:
+        raise ConfigError(f"{where}: the distribution lies wholly outside the valid values of "
+                          f"'{name}' ({bound.describe()}" + (f": {bound.why}" if bound.why else "")
+                          + f"): its draws fall within [{a:.6g}, {b:.6g}], so every run would be invalid")
 
 
 #: Where each actuator number acts (the nominal model's structure it needs).

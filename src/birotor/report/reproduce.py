@@ -30,12 +30,12 @@ The output folder holds one *generation* of results at a time, described by ``ma
 from __future__ import annotations
 
 import hashlib
-import shutil
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from birotor import outdir
 from birotor.config import ConfigError
 from birotor.experiment import (
     RunSpec,
@@ -68,14 +68,6 @@ def run_names() -> list[str]:
             for var in ("strict", "bounded", "tuned") for c in ctrls]
 
 
-def _inside(out: Path, rel: str) -> Path | None:
-    """``out / rel`` if ``rel`` is a relative path that stays inside ``out``."""
-    p = Path(rel)
-    if p.is_absolute() or ".." in p.parts or not p.parts:
-        return None
-    return out / p
-
-
 def read_manifest(out: Path) -> dict[str, Any] | None:
     """The folder's manifest, or None when it has none (or an unreadable one)."""
     import json
@@ -99,31 +91,43 @@ def _write_manifest(out: Path, status: str, items: list[str], files: list[str]) 
 
 
 def begin_generation(out: Path, items: list[str]) -> None:
-    """Mark ``out`` incomplete, then remove the previous generation's files (module docstring)."""
+    """Mark ``out`` incomplete, then remove the previous generation's files (module docstring).
+
+    Nothing is followed through a symbolic link (:mod:`birotor.outdir`): a listed file whose
+    folder is a link is left alone, and a link where a reproduction writes a folder
+    (``figures/``, ``runs/``) is refused before anything is removed.
+    """
+    for d in ("figures", "runs"):
+        outdir.inside(out, f"{d}/_")  # the one-line error naming a link there
     old = read_manifest(out) or {}
     _write_manifest(out, "incomplete", items, [])
-    doomed: list[Path] = [out / f for f in TOP_FILES]
+    doomed: list[str] = list(TOP_FILES)
     for e in old.get("files", []) if isinstance(old.get("files"), list) else []:
-        p = _inside(out, e.get("path", "")) if isinstance(e, dict) else None
-        if p is not None and p.name != MANIFEST:
-            doomed.append(p)
-    doomed += [out / "figures" / f"{it}.{ext}" for it in (*FIGURES, "tuned") for ext in FIGURE_EXTS]
+        rel = e.get("path", "") if isinstance(e, dict) else ""
+        if isinstance(rel, str) and rel and Path(rel).name != MANIFEST:
+            doomed.append(rel)
+    doomed += [f"figures/{it}.{ext}" for it in (*FIGURES, "tuned") for ext in FIGURE_EXTS]
     for d in (out, out / "figures"):
-        if d.is_dir():
-            doomed += [p for p in d.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp")]
-    for p in doomed:
-        if p.is_file() or p.is_symlink():
-            p.unlink()
+        if d.is_dir() and not d.is_symlink():
+            doomed += [p.relative_to(out).as_posix() for p in d.iterdir()
+                       if p.name.startswith(".") and p.name.endswith(".tmp")]
+    for rel in doomed:
+        try:
+            outdir.remove(out, rel)
+        except (OSError, ValueError):  # a name the file system refuses: nothing of ours
+            pass
     for name in run_names():
-        if (out / "runs" / name).is_dir():
-            shutil.rmtree(out / "runs" / name)
+        outdir.remove_tree(out, f"runs/{name}")
     for d in (VALIDATION_DIR, RETUNE_DIR):
-        if (out / d).is_dir():
-            shutil.rmtree(out / d)
+        outdir.remove_tree(out, d)
     # folders left empty by an older generation (a listed file in a subfolder, runs/, figures/)
-    for d in sorted({p.parent for p in doomed} | {out / "runs"}, key=lambda q: -len(q.parts)):
-        if d != out and d.is_dir() and not any(d.iterdir()):
-            d.rmdir()
+    parents = set()
+    for rel in doomed:
+        try:
+            parents |= {q.as_posix() for q in Path(rel).parents if q.parts}
+        except (TypeError, ValueError):
+            continue
+    outdir.remove_empty_dirs(out, parents | {"runs"})
 
 
 def finish_generation(out: Path, items: list[str], files: list[Path]) -> None:
@@ -238,7 +242,13 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
 
     ``retune``: the ``tuned`` item tunes its gains again (``birotor tune``, the commands
     recorded with the shipped gains, into ``out/tuned-gains/``) instead of flying the shipped ones.
+    The folder is locked meanwhile (:func:`birotor.outdir.locked`: a second writer is refused).
     """
+    with outdir.locked(out, "reproduce"):
+        return _reproduce(out, items, progress, retune)
+
+
+def _reproduce(out: Path, items: list[str], progress: bool, retune: bool) -> dict[str, Any]:
     from birotor.report import figures as F
     from birotor.report.html import write_report
     from birotor.report.table4 import table4_rows, write_table4
@@ -267,7 +277,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
     if retune:
         from birotor.report.tuned import retune as run_retune
 
-        tuned_dir = out / RETUNE_DIR
+        tuned_dir = outdir.subdir(out, RETUNE_DIR)
         bar.step("tuning (birotor tune)")
         run_retune(tuned_dir, bar.advance)
         written.append(tuned_dir)
@@ -277,7 +287,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
         spec = run_spec(sc, var, c, tuned_dir)
         t0 = time.perf_counter()
         res = simulate(spec.controller, spec.trajectory, spec.sim, spec.vehicle)
-        written.append(write_outputs(out / "runs" / f"{sc}-{var}-{c}", spec, res,
+        written.append(write_outputs(outdir.subdir(out, f"runs/{sc}-{var}-{c}"), spec, res,
                                      {"simulate_s": time.perf_counter() - t0}, argv=["reproduce"]))
         results[(sc, var, c)] = (spec, res)
         bar.advance(f"{c} on {sc} ({var}): {res.status_enum().name.lower()}")
@@ -291,7 +301,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
         for c in SCENARIOS[sc][1]:
             if runs[c].status_enum().failed and (sc, "bounded", c) in results:
                 runs[f"{c} (bounded)"] = results[(sc, "bounded", c)][1]
-        fig_files[it] = F.save(F.KINDS[kind](runs, title), out / "figures", it)
+        fig_files[it] = F.save(F.KINDS[kind](runs, title), outdir.subdir(out, "figures"), it)
         written += fig_files[it]
         bar.advance(f"{it}")
 
@@ -309,8 +319,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
     if "validation" in items:
         from birotor.validation import validate
 
-        vdir = out / VALIDATION_DIR
-        vdir.mkdir(parents=True, exist_ok=True)
+        vdir = outdir.subdir(out, VALIDATION_DIR)
         extra["validation"] = validate(vdir, duration=DURATION, progress=bar.advance)
         written.append(vdir)
 
@@ -325,7 +334,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
                 bar.advance(f"tuned {c} on {sc}: {spreads[(sc, c)]['completed']} complete")
         tuned_rows = T.tuned_rows(results, spreads)
         written += T.write_tuned(tuned_rows, out)
-        fig_files["tuned"] = F.save(T.tuned_figure(results), out / "figures", "tuned")
+        fig_files["tuned"] = F.save(T.tuned_figure(results), outdir.subdir(out, "figures"), "tuned")
         written += fig_files["tuned"]
         extra["tuned"] = {"rows": tuned_rows, "verdict": T.verdict(tuned_rows),
                           "gains": "retuned" if retune else "shipped",
