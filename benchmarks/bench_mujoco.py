@@ -17,7 +17,9 @@ The flight is the default run of :func:`birotor.experiment.resolve` (CBFL, Table
 paraboloid of eq. 91) with ``sim.duration`` and ``plant.name`` set: each plant is flown once to
 compile and then ``--repeat`` times; the best time is printed with the run's reason (a run that
 ends early, e.g. with status ``singular``, is flagged: its time does not cover the whole
-flight).  The last line is the ratio MuJoCo / paper.
+flight), with the process's CPU time (every thread; on a loaded machine the wall time grows
+with the other processes' load, the CPU time much less).  The last line is the ratio MuJoCo /
+paper.
 
 ``--batch N`` flies ``simulate_batch`` of N runs of the same flight (``--batch-duration`` s,
 default 10), each from the start moved by a few millimetres (so the runs differ), not pinned
@@ -73,16 +75,18 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         res, _ = run(spec)  # compile (and a first flight)
         first = time.perf_counter() - t0
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res, _ = run(spec)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         best[plant] = min(times)
         end = float(res.end_time)
         flag = "" if end >= args.duration - 1e-9 else f"  [ENDED EARLY at {end:g} s: not a full flight]"
         print(f"{plant:>7}: {best[plant]:8.3f} s warm ({best[plant] / spec.sim.n_steps * 1e6:7.1f} us/step; "
-              f"first run {first:.2f} s); {res.status_enum()}: {res.reason()}{flag}")
+              f"CPU time {min(cpu):.3f} s; first run {first:.2f} s); {res.status_enum()}: "
+              f"{res.reason()}{flag}")
     if {"mujoco", "paper", "rigid"} <= set(best):
         print(f"ratio mujoco/paper: {best['mujoco'] / best['paper']:.1f}; "
               f"rigid/paper: {best['rigid'] / best['paper']:.2f}")
@@ -95,7 +99,7 @@ def batch(n: int, duration: float, repeat: int, plants: list[str]) -> int:
 
     import birotor
     from birotor.experiment import resolve
-    from birotor.sim import simulate_batch
+    from birotor.sim import simulate_batch, stack_vehicles
 
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"birotor from {Path(birotor.__file__).parent}; {cpus} CPUs")
@@ -105,19 +109,21 @@ def batch(n: int, duration: float, repeat: int, plants: list[str]) -> int:
         spec = resolve({"plant": {"name": plant}, "sim": {"duration": duration}})
         x0 = np.tile(np.asarray(spec.x0, dtype=np.float64), (n, 1))
         x0[:, [0, 2, 4]] += 1e-3 * np.random.default_rng(0).normal(size=(n, 3))  # x, y, z
-        fly = functools.partial(simulate_batch, spec.controller, spec.trajectory, spec.sim,
-                                spec.the_plant, x0)
+        plant = spec.the_plant.replace_vehicle(stack_vehicles([spec.the_plant.vehicle] * n))
+        fly = functools.partial(simulate_batch, spec.controller, spec.trajectory, spec.sim, plant, x0)
         t0 = time.perf_counter()
         res = fly()
         first = time.perf_counter() - t0
-        times = []
+        times, cpu = [], []
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = fly()
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         ok = sum(1 for s in res.statuses() if s.name == "OK")
         print(f"{plant:>7}: {min(times):8.3f} s warm ({min(times) / (n * spec.sim.n_steps) * 1e6:6.2f} us "
-              f"per run-step; first batch {first:.2f} s); {ok}/{n} completed")
+              f"per run-step; CPU time of all threads {min(cpu):.2f} s; first batch {first:.2f} s); "
+              f"{ok}/{n} completed")
     return 0
 
 

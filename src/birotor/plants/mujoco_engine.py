@@ -45,6 +45,7 @@ import ctypes
 import dataclasses
 import functools
 import os
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
@@ -422,11 +423,15 @@ def _build_for_handler(row: Any, n: int, h: float, address: Any, error: Any, siz
 
 
 def _poll_cancel() -> int:
-    """Called by the handler at most every 50 ms: 1 if a cancel is requested (Ctrl-C)."""
+    """Called by the handler at most every 50 ms: 1 if a cancel is requested (Ctrl-C) through
+    :func:`birotor.cancel.request`, or through the interrupt flag of ``birotor.xla_ffi.wait``
+    (the simulator's wait until it moves to :mod:`birotor.cancel`)."""
     try:
-        from birotor import cancel
-
-        return int(cancel.requested())
+        cancel = sys.modules.get("birotor.cancel")
+        if cancel is not None and cancel.requested():
+            return 1
+        waiting = sys.modules.get("birotor.xla_ffi")
+        return int(waiting is not None and waiting._CANCEL.is_set())
     except BaseException:  # noqa: BLE001 - never raise into C
         return 0
 
