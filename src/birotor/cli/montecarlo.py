@@ -108,13 +108,13 @@ def _client(args: argparse.Namespace):
         except OSError as exc:
             raise ConfigError(f"--scheduler: cannot reach a Dask scheduler at {args.scheduler}: "
                               f"{exc}") from None
-    from birotor.montecarlo.runner import local_cluster
+    from birotor.montecarlo.runner import close_cluster, local_cluster
 
     cluster = local_cluster(args.workers)
     try:
         return Client(cluster, timeout="60s"), cluster
     except BaseException:
-        cluster.close()
+        close_cluster(cluster)
         raise
 
 
@@ -201,7 +201,9 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
             if client is not None:
                 client.close()
             if cluster is not None:
-                cluster.close()
+                from birotor.montecarlo.runner import close_cluster
+
+                close_cluster(cluster)
     s = summary["success"]
     if not args.quiet:
         med = summary["metrics"].get("int_e_sq", {}).get("quantiles", {}).get("q50", {})

@@ -429,13 +429,34 @@ def local_cluster(workers: int, timeout: float | None = None):
             cluster.scale(workers)
             cluster.wait_for_workers(workers, timeout=timeout)
         except BaseException as exc:
-            cluster.close(timeout=10)
-            if isinstance(exc, (TimeoutError, OSError)) or type(exc).__name__ == "TimeoutError":
+            close_cluster(cluster)
+            if isinstance(exc, TimeoutError):
                 raise ConfigError(f"--workers: the local Dask cluster of {workers} worker processes did "
                                   f"not start within {timeout:g} s (too many workers for this machine's "
                                   "cores or memory?); use fewer --workers") from None
             raise
     return cluster
+
+
+def close_cluster(cluster: Any, timeout: float = 30.0) -> None:
+    """Close a local cluster; worker processes that do not end within ``timeout`` (one still
+    starting, or stuck) are killed."""
+    import os
+    import signal
+
+    pids = []
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
+        if isinstance(pid, int):
+            pids.append(pid)
+    try:
+        cluster.close(timeout=timeout)
+    except Exception:  # noqa: BLE001 - a close that times out: end the processes ourselves
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
 
 
 def _results(study: Study, todo: list[int], client: Any) -> Iterator[tuple[int, dict[str, Any]]]:
@@ -499,5 +520,5 @@ def run_study(study: Study, out: Path, resume: bool = False, client: Any = None,
 
 
 __all__ = ["BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "MAX_WORKERS_PER_CORE", "Study", "assemble",
-           "check_workers", "chunk_task", "cores", "done_chunks", "local_cluster", "run_chunk", "run_study",
-           "start_timeout", "study_from_dict", "study_log_every", "write_chunk"]
+           "check_workers", "chunk_task", "close_cluster", "cores", "done_chunks", "local_cluster",
+           "run_chunk", "run_study", "start_timeout", "study_from_dict", "study_log_every", "write_chunk"]
