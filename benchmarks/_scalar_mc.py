@@ -23,7 +23,7 @@ actuator numbers are the model's in every run), and optionally
 * **wind** (:class:`birotor.wind.WindModel`, mean + Dryden turbulence; no gust, no external
   load): the filters of :func:`birotor.wind.dryden` (exact discretisation; block structure
   1 + 2 + 2 used, checked), drawn from their stationary law at ``t = 0``, advanced once per control
-  period with 5 fresh normals; the world-frame force ``gamma * w`` (``birotor.sim.external``)
+  period with 5 fresh normals; the world-frame force ``gamma * w`` (``birotor.wind.WindModel.load``)
   divided by the run's mass is added to the translational accelerations (``PaperPlant.step``);
 * **sensors** (:class:`birotor.sensors.SensorModel`): ``y_k = x_{k-d} + bias + sigma * n_k``
   (one fresh normal per step for each state with noise, as birotor draws them) with a ring
@@ -85,28 +85,29 @@ def noise_layout(sensors: SensorModel, wind: WindModel, n_steps: int) -> tuple[i
 def jax_normals(keys: np.ndarray, sensors: SensorModel, wind: WindModel, n_steps: int) -> np.ndarray:
     """birotor's own normals for runs of raw keys ``keys`` (``(N, 2)`` uint32,
     :func:`birotor.sensors.key_data`), in the layout of :func:`noise_layout`: the turbulence's
-    initial draw (``jax.random.normal`` of ``fold_in(key, WIND_INIT)``), then per step the
-    normals of the sensor and turbulence streams (:func:`birotor.noise.normals`)."""
+    initial draw (``jax.random.normal`` of the wind stream's initial key,
+    :func:`birotor.noise.stream_keys`), then per step the normals of the sensor and turbulence
+    streams (:func:`birotor.noise.normals`)."""
     import jax
     import jax.numpy as jnp
 
     from birotor import noise
-    from birotor.sim import WIND_INIT, streams
 
     n_init, n_s, n_w, length = noise_layout(sensors, wind, n_steps)
     ks = jnp.arange(n_steps)
 
     def one(raw):
         key = jax.random.wrap_key_data(raw)
-        st = streams(key)
+        (sensor_words, _), (wind_words, wind_key) = (noise.stream_keys(key, "sensors"),
+                                                     noise.stream_keys(key, "wind"))
         parts = []
         if n_init:
-            parts.append(jax.random.normal(jax.random.fold_in(key, WIND_INIT), (N_WIND,), jnp.float64))
+            parts.append(jax.random.normal(wind_key, (N_WIND,), jnp.float64))
         per = []
         if n_s:
-            per.append(jnp.stack(noise.normals(st.sensor, ks, n_s), -1))
+            per.append(jnp.stack(noise.normals(sensor_words, ks, n_s), -1))
         if n_w:
-            per.append(jnp.stack(noise.normals(st.wind, ks, N_WIND), -1))
+            per.append(jnp.stack(noise.normals(wind_words, ks, N_WIND), -1))
         if per:
             parts.append(jnp.concatenate(per, axis=1).reshape(-1))
         return jnp.concatenate(parts) if parts else jnp.zeros(0)

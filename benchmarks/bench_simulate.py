@@ -8,9 +8,10 @@ Run from the repository root::
 It prints one table, measured in one process (ratios are only meaningful within a run):
 
 1. one 50 s CBFL flight along the paraboloid (eq. 91) at 1 kHz: the first call of the jitted
-   single-run function of ``birotor.sim._compiled`` (trace + compile + run, with JAX's own
-   trace / lowering / XLA-compile durations), its run time once compiled (best of 3), and the
-   wall time of the public ``birotor.simulate`` (run + conversion to NumPy, best of 3);
+   single-run function (``birotor.make_flight`` jitted; before issue 19
+   ``birotor.sim._compiled``: trace + compile + run, with JAX's own trace / lowering /
+   XLA-compile durations), its run time once compiled (best of 3), and the wall time of the
+   public ``birotor.simulate`` (run + conversion to NumPy, best of 3);
 2. trajectory-steps per second of ``birotor.simulate_batch`` on batches of such flights with
    small random initial offsets (``log_every=100`` to bound memory; the Table 4 integrals are
    still accumulated at every step).  The batch function is compiled ahead of time first, so
@@ -50,7 +51,14 @@ import numpy as np
 import birotor
 import birotor.sim as bsim
 from birotor.conventions import State, state_from_array
-from birotor.sim import _compiled, _initial_state, stack_vehicles
+
+try:
+    from birotor.sim import _compiled, _initial_state, stack_vehicles
+except ImportError:  # since issue 19: birotor.sim is a package, gains are data, no padding
+    from birotor.sim import stack_vehicles
+    from birotor.sim.api import _initial_state
+
+    _compiled = None
 
 try:
     from _scalar_model import build_flight
@@ -114,7 +122,7 @@ def _plant(v: Any) -> Any:
 
 def _keys(n: int | None) -> tuple:
     """The run's key argument (after the sensors came in), or nothing."""
-    if "sensors" not in inspect.signature(_compiled).parameters:
+    if _compiled is not None and "sensors" not in inspect.signature(_compiled).parameters:
         return ()
     from birotor.sensors import key_data
 
@@ -130,6 +138,9 @@ def single_run(ctrl: Any, ref: Any, cfg: Any) -> tuple[Any, tuple, str]:
     ``jit(vmap(run))``; ``simulate`` then pads a batch of one to two, see ``_run_padded``).
     """
     x0 = initial_state(None)
+    if _compiled is None:  # the whole flight, jitted, its gains as data (simulate flies it in segments)
+        fn = jax.jit(bsim.make_flight(ref, cfg, limited=False))
+        return fn, (ctrl, _plant(ctrl.vehicle), x0, *_keys(None)), "jit(flight), gains as data"
     if "batched" in inspect.signature(_compiled).parameters:
         return _compiled(ctrl, ref, cfg, False), (_plant(ctrl.vehicle), x0, *_keys(None)), "jit(run)"
     xs = jax.tree_util.tree_map(lambda a: a[None], x0)
@@ -155,6 +166,9 @@ def batch_fn(ctrl: Any, ref: Any, cfg: Any, n: int) -> tuple[Any, tuple]:
         n += n % 2
     plants = stack_vehicles([ctrl.vehicle] * n)
     xs = initial_state(np.zeros((n, 12)))
+    if _compiled is None:
+        fn = jax.jit(jax.vmap(bsim.make_flight(ref, cfg, limited=False), in_axes=(None, 0, 0, 0)))
+        return fn, (ctrl, _plant(plants), xs, *_keys(n))
     if "batched" in inspect.signature(_compiled).parameters:
         return _compiled(ctrl, ref, cfg, True), (_plant(plants), xs, *_keys(n))
     return _compiled(ctrl, ref, cfg), (plants, xs)
@@ -358,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     tab.add("run, compiled, log_every=10 (best of 3)", t_run10, n_steps, rate_jax,
             note=f"{t_run10 / n_steps * 1e6:.2f} us/step; logging every step costs "
                  f"{(t_run - t_run10) / n_steps * 1e6:.2f} us/step")
-    if "batched" not in inspect.signature(_compiled).parameters:
+    if _compiled is not None and "batched" not in inspect.signature(_compiled).parameters:
         # for comparison: the same single run without vmap/padding, plain jit(run)
         f1 = jax.jit(bsim._make_run(ctrl, ref, cfg))
         a1 = (ctrl.vehicle, initial_state(None))

@@ -8,13 +8,25 @@ their own JAX code would (see docs/conventions.md, "Floating point").
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 import jax
 import numpy as np
 import pytest
 
 import birotor
+from birotor.cache import enable_compile_cache
 
 jax.config.update("jax_enable_x64", True)
+
+# One persistent compilation cache for the whole session: this process and every command the
+# tests start (``birotor ...`` in a subprocess, or ``main([...])`` in this one) share compiled
+# flights, so a flight compiles once per session (set BIROTOR_CACHE_DIR to keep it between
+# sessions).  It never touches the user's own cache (~/.cache/birotor).
+os.environ.pop("BIROTOR_NO_CACHE", None)
+os.environ.setdefault("BIROTOR_CACHE_DIR", tempfile.mkdtemp(prefix="birotor-test-cache-"))
+enable_compile_cache()
 
 
 @pytest.fixture(scope="session")

@@ -24,9 +24,7 @@ BIROTOR = Path(sys.executable).parent / "birotor"
 
 def _cli(args: list[str], cwd: Path, timeout: float = 60.0) -> subprocess.CompletedProcess:
     exe = [str(BIROTOR)] if BIROTOR.exists() else [sys.executable, "-m", "birotor.cli"]
-    env = {**os.environ, "BIROTOR_NO_CACHE": "1"}
-    return subprocess.run(exe + args, cwd=cwd, capture_output=True, text=True, timeout=timeout,
-                          env=env)
+    return subprocess.run(exe + args, cwd=cwd, capture_output=True, text=True, timeout=timeout)
 
 
 def _write(path: Path, data: str | bytes) -> Path:
@@ -151,8 +149,7 @@ def test_20000_waypoints_load_in_seconds(tmp_path):
 def test_interrupt_exits_130_without_a_crash(tmp_path):
     exe = [str(BIROTOR)] if BIROTOR.exists() else [sys.executable, "-m", "birotor.cli"]
     p = subprocess.Popen([*exe, "simulate", "--duration", "50", "--out", "o"], cwd=tmp_path,
-                         stderr=subprocess.PIPE, text=True,
-                         env={**os.environ, "BIROTOR_NO_CACHE": "1"})
+                         stderr=subprocess.PIPE, text=True)
     time.sleep(5.0)  # past the imports, inside compilation or the run
     p.send_signal(signal.SIGINT)
     err = p.communicate(timeout=60)[1]
@@ -178,7 +175,6 @@ def _run(args, capsys):
 
 
 def test_explicit_flags_beat_the_config_file(tmp_path, capsys, monkeypatch):
-    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
     cfg = _write(tmp_path / "c.toml", "seed = 5\n[controller]\nname = 'bs'\n[trajectory]\nkind = "
                  "'circle'\nradius = 3.0\n[sim]\nduration = 7.0\ndt = 0.002\n")
     code, out, err = _run(["simulate", "--config", str(cfg), "--controller", "cbfl", "--duration",
@@ -204,7 +200,6 @@ def test_explicit_flags_beat_the_config_file(tmp_path, capsys, monkeypatch):
 
 
 def test_rerun_from_run_json_is_bit_identical(tmp_path, capsys, monkeypatch):
-    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
     wp = _write(tmp_path / "wp.csv", "t,x,y,z,psi\n0,0,0,0,0\n1,0.5,0.2,1,0.1\n2,1,0,1.5,0\n")
     a, b = tmp_path / "a", tmp_path / "b"
     code, _, err = _run(["simulate", "--waypoints", str(wp), "--duration", "2", "--log-every", "2",
@@ -222,7 +217,6 @@ def test_rerun_from_run_json_is_bit_identical(tmp_path, capsys, monkeypatch):
 
 
 def test_outputs_are_strict_json_with_one_convention(tmp_path, capsys, monkeypatch):
-    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
     out = tmp_path / "o"
     code, _, _ = _run(["simulate", "--duration", "1", "--set", "sim.max_position=0.5", "--out",
                        str(out)], capsys)

@@ -17,11 +17,6 @@ ISSUE_COLUMNS = (
 ).split(", ")
 
 
-@pytest.fixture(autouse=True)
-def _no_cache(monkeypatch):
-    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
-
-
 def _run(args, capsys):
     try:
         code = main(args)

@@ -71,7 +71,6 @@ def test_eq61_hurwitz_refused_ki_routh(vehicle):
 
 
 def test_eq61_hurwitz_refused_by_cli(tmp_path, capsys, monkeypatch):
-    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
     out = tmp_path / "run"
     code = main(["simulate", "--set", "controller.kp=[2,-1,2]", "--out", str(out)])
     err = capsys.readouterr().err

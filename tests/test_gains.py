@@ -18,9 +18,8 @@ from birotor.config import ConfigError
 from birotor.controllers import controller_batch_size, stack_controllers
 from birotor.conventions import state_from_array
 from birotor.plants import as_plant
-from birotor.sensors import IDEAL, key_data
-from birotor.sim import SimConfig, _jitted, float64, make_flight, simulate, simulate_batch
-from birotor.wind import STILL
+from birotor.sensors import key_data
+from birotor.sim import SimConfig, compiled_flight, float64, make_flight, simulate, simulate_batch
 
 SHORT = SimConfig(duration=2.0, log_every=10)
 
@@ -72,19 +71,33 @@ def test_new_gains_reuse_the_compiled_flight(vehicle, ref):
     # a batch of gain sets: another batch of the same size and structure compiles nothing
     x0s = np.tile(_x0(), (2, 1))
     r1 = simulate_batch(stack_controllers([a, b]), ref, SHORT, x0=x0s)
-    f = _jitted(ref, SHORT, True, IDEAL, STILL, False)
-    traces, misses = f._cache_size(), _jitted.cache_info().misses
+    f = compiled_flight(ref, SHORT, (), False, True, True)
+    traces, misses = f._cache_size(), compiled_flight.cache_info().misses
     assert traces >= 1  # the very function the batch flew
     r2 = simulate_batch(stack_controllers([b, b.replace_gains(kd=(2.5, 2.5, 3.0))]), ref, SHORT, x0=x0s)
-    assert f._cache_size() == traces and _jitted.cache_info().misses == misses
-    np.testing.assert_array_equal(r1.state[1], r2.state[0])  # gain set b, in either batch
+    assert f._cache_size() == traces and compiled_flight.cache_info().misses == misses
+    np.testing.assert_allclose(r1.state[1], r2.state[0], rtol=1e-12, atol=1e-12)  # gain set b
     assert float(r1.metrics["int_ex_sq"][1]) == pytest.approx(float(eb), rel=1e-12)
 
 
+def test_simulate_with_new_gains_compiles_nothing(vehicle, ref):
+    """``simulate`` flies gains as data: a second gain set of the same controller reuses the
+    compiled single flight (0 new traces, 0 new cache entries), and gives its own results."""
+    a = birotor.make_controller("cbfl", vehicle)
+    b = a.replace_gains(kp=(3.0, 2.5, 2.0))
+    ra = simulate(a, ref, SHORT, x0=_x0())
+    f = compiled_flight(ref, SHORT, (), False, False)
+    traces, misses = f._cache_size(), compiled_flight.cache_info().misses
+    rb = simulate(b, ref, SHORT, x0=_x0())
+    assert (f._cache_size(), compiled_flight.cache_info().misses) == (traces, misses)
+    assert float(ra.metrics["int_e_sq"]) != float(rb.metrics["int_e_sq"])
+    np.testing.assert_array_equal(simulate(a, ref, SHORT, x0=_x0()).state, ra.state)
+
+
 def test_batch_over_gain_sets_equals_a_loop_of_single_runs(vehicle, ref):
-    """Run ``i`` of a batch of gain sets is the single run of gain set ``i`` (to round-off: the
-    single run's gains are compile-time constants, which XLA contracts into FMAs differently),
-    whatever the other gain sets."""
+    """Run ``i`` of a batch of gain sets is the single run of gain set ``i`` (to round-off: XLA
+    contracts products into FMAs differently in a batch's vector code and a single run's
+    scalar code), whatever the other gain sets."""
     base = birotor.make_controller("fl", vehicle)
     sets = [base.replace_gains(kp=(2.5, 2.0, 2.2)), base.replace_gains(kd_att=(9.0, 6.5, 8.0))]
     stacked = stack_controllers(sets)
@@ -98,9 +111,9 @@ def test_batch_over_gain_sets_equals_a_loop_of_single_runs(vehicle, ref):
         for k in one.metrics:
             np.testing.assert_allclose(batch.metrics[k][i], one.metrics[k], rtol=1e-12, err_msg=k)
     assert not np.allclose(batch.state[0], batch.state[1])
-    # the same gain set in another batch: the same bits
+    # the same gain set in another batch: the same run to round-off
     again = simulate_batch(stack_controllers([sets[1], sets[0]]), ref, SHORT, x0=x0)
-    np.testing.assert_array_equal(again.state[1], batch.state[0])
+    np.testing.assert_allclose(again.state[1], batch.state[0], rtol=1e-12, atol=1e-12)
 
 
 def test_stacked_controllers_are_checked(vehicle, ref):

@@ -20,11 +20,6 @@ from birotor.experiment import dump_json, resolve
 from birotor.report.reproduce import FIGURES, ITEMS, needed_runs, parse_only
 
 
-@pytest.fixture(autouse=True)
-def _no_cache(monkeypatch):
-    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
-
-
 @pytest.fixture(scope="module")
 def table4_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro")

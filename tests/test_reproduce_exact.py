@@ -17,11 +17,6 @@ from birotor.report.items import BOUNDED, ITEMS
 from birotor.sim import Status
 
 
-@pytest.fixture(autouse=True)
-def _no_cache(monkeypatch):
-    monkeypatch.setenv("BIROTOR_NO_CACHE", "1")
-
-
 def test_the_matrix_covers_every_variant_plant_path_and_start():
     """The variants of the issue: the paper's gains, bounded, the exact inversion (and bounded),
     for each cascade controller, LQR, and the tuned gains on the paths that have them; on the

@@ -34,7 +34,7 @@ from birotor.metrics import METRIC_KEYS
 from birotor.montecarlo.uncertainty import uncertainty_from_mapping
 from birotor.plants import External, PaperPlant
 from birotor.sensors import key_data, sensors_from_mapping
-from birotor.sim import SimConfig, Status, external, simulate_batch, stack_vehicles
+from birotor.sim import SimConfig, Status, simulate_batch, stack_vehicles
 from birotor.wind import dryden, wind_advance, wind_from_mapping, wind_init
 
 _DIR = Path(__file__).resolve().parents[1] / "benchmarks"
@@ -136,7 +136,7 @@ def test_actuator_substep_matches_advance(model, tilt_max, veh, cbfl, paraboloid
 
 def test_dryden_and_wind_force_match(veh, cbfl, paraboloid):
     """``dryden_init`` / ``dryden_step`` are ``wind_init`` / ``wind_advance`` given the same
-    normals; ``air_force`` is the force of ``birotor.sim.external``."""
+    normals; ``air_force`` is the force of the wind's load (``WindModel.load``)."""
     d = dryden(WIND, SHORT.dt)
     ns = mc.build_mc(veh, cbfl.gains, paraboloid, SHORT, wind=WIND)
     plant = PaperPlant(veh)
@@ -149,7 +149,7 @@ def test_dryden_and_wind_force_match(veh, cbfl, paraboloid):
         z = np.asarray(noise.normals(words, 7, 5))
         x1 = wind_advance(d, tuple(jnp.asarray(x0)), words, 7)
         np.testing.assert_allclose(ns.dryden_step(*x0, *z), np.asarray(x1), rtol=POINT_RTOL, atol=1e-15)
-        f = np.asarray(external(WIND, d, plant, x1, jnp.asarray(0.1)).force)
+        f = np.asarray(WIND.load(x1, plant, None, None, jnp.asarray(0.1), SHORT.dt).force)
         np.testing.assert_allclose(ns.air_force(*x1), f, rtol=POINT_RTOL, atol=1e-14)
     # without turbulence, the mean wind alone: gamma * mean
     assert ns.air_force(0.0, 0.0, 0.0, 0.0, 0.0) == (0.5 * 3.0, 0.0, 0.0)
@@ -176,7 +176,6 @@ def test_jax_normals_are_birotors_streams(veh, cbfl, paraboloid):
     """``jax_normals`` lays out the normals birotor draws: those ``measure`` adds to the state
     (sensor stream, folded with the step) and those ``wind_advance`` and ``wind_init`` use."""
     from birotor.sensors import measure, sensor_init
-    from birotor.sim import streams
 
     n_steps = 4
     raw = key_data(0, 3)
@@ -192,11 +191,11 @@ def test_jax_normals_are_birotors_streams(veh, cbfl, paraboloid):
     sig = np.asarray(SENSORS.noise)
     for k in range(n_steps):
         zi = n_init + k * (n_s + n_w)
-        y, st = measure(SENSORS, st, s, streams(key).sensor, k)
+        y, st = measure(SENSORS, st, s, noise.stream_keys(key, "sensors")[0], k)
         noisy = sig > 0
         np.testing.assert_allclose(((np.asarray(y) - np.asarray(s)) / np.where(noisy, sig, 1.0))[noisy],
                                    Z[zi:zi + n_s], rtol=1e-9, atol=1e-9)
-        x1 = np.asarray(wind_advance(d, tuple(jnp.asarray(x0)), streams(key).wind, k))
+        x1 = np.asarray(wind_advance(d, tuple(jnp.asarray(x0)), noise.stream_keys(key, "wind")[0], k))
         np.testing.assert_allclose(ns.dryden_step(*x0, *Z[zi + n_s:zi + n_s + n_w]), x1, rtol=POINT_RTOL,
                                    atol=1e-15)
 

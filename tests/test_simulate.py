@@ -11,7 +11,7 @@ import birotor
 import birotor.trig
 from birotor.metrics import POSITION
 from birotor.plants import make_plant
-from birotor.sim import SimConfig, Status, _jitted, simulate, simulate_batch, stack_vehicles
+from birotor.sim import SimConfig, Status, compiled_flight, simulate, simulate_batch, stack_vehicles
 
 SHORT = SimConfig(duration=3.0)
 
@@ -36,7 +36,10 @@ def test_cbfl_tracks_paper_paths_from_rest(cbfl, traj):
     assert float(res.info["loop_residual"].max()) < 1e-6  # decision (a): loop solved exactly
 
 
-def test_batch_equals_loop_exactly(cbfl, vehicle, rng):
+def test_batch_equals_single_runs_to_round_off(cbfl, vehicle, rng):
+    """A run inside a batch is the same run alone to 1e-12 relative (the contract of
+    ``simulate_batch``: XLA's vector code of a batch and the scalar code of a single run
+    contract products into FMAs differently), with the same status and reason."""
     ref = birotor.make_reference("paraboloid")
     x0 = np.zeros((3, 12))
     x0[:, POSITION] = rng.normal(scale=0.5, size=(3, 3))
@@ -44,17 +47,19 @@ def test_batch_equals_loop_exactly(cbfl, vehicle, rng):
     batch = simulate_batch(cbfl, ref, SHORT, plants=stack_vehicles(plants), x0=x0)
     for i in range(3):
         single = simulate(cbfl, ref, SHORT, plant=plants[i], x0=x0[i])
-        np.testing.assert_array_equal(batch.state[i], single.state)
-        np.testing.assert_array_equal(batch.inputs[i], single.inputs)
-        np.testing.assert_array_equal(batch.final_state[i], single.final_state)
+        close = lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+        close(batch.state[i], single.state)
+        close(batch.inputs[i], single.inputs)
+        close(batch.final_state[i], single.final_state)
+        assert batch.status_of(i) is single.status_enum() and batch.reason(i) == single.reason()
         for k in single.metrics:
-            np.testing.assert_array_equal(batch.metrics[k][i], single.metrics[k])
+            close(batch.metrics[k][i], single.metrics[k])
 
 
 def test_same_config_is_bit_identical(cbfl):
     ref = birotor.make_reference("circle")
     a = simulate(cbfl, ref, SHORT)
-    _jitted.cache_clear()  # recompile from scratch
+    compiled_flight.cache_clear()  # recompile from scratch
     b = simulate(cbfl, ref, SHORT)
     np.testing.assert_array_equal(a.state, b.state)
     np.testing.assert_array_equal(a.actuators, b.actuators)

@@ -29,6 +29,8 @@ batch, the chunk or the worker), but they are not ``jax.random.normal``'s number
 
 from __future__ import annotations
 
+import zlib
+
 import jax
 import jax.numpy as jnp
 from jax import Array
@@ -40,10 +42,31 @@ _PARITY = 0x1BD11BDA  # its key-schedule constant
 _HALF = 2.0**-53  # u = (j + 1/2) 2^-52
 
 
+#: The numbers of the named streams of a run (``jax.random.fold_in(key, number)``): the per-step
+#: stream and the initial draw of each built-in component.  Any other name gets numbers from its
+#: CRC-32 (:func:`stream_numbers`), so a component's draws depend on its stream's name only.
+STREAMS: dict[str, tuple[int, int]] = {"sensors": (0, 3), "wind": (1, 2)}
+
+
+def stream_numbers(name: str) -> tuple[int, int]:
+    """``(per-step, initial)`` stream numbers of the stream called ``name``."""
+    if name in STREAMS:
+        return STREAMS[name]
+    h = zlib.crc32(name.encode())
+    return (h | 16) & 0xFFFFFFFE, (h | 16) | 1  # never one of the built-in numbers (0-3)
+
+
 def stream_words(key: Array, which: int) -> tuple[Array, Array]:
     """The two 32-bit words of a run's stream ``which``: ``fold_in(key, which)``'s key data."""
     d = jax.random.key_data(jax.random.fold_in(key, which))
     return d[..., 0], d[..., 1]
+
+
+def stream_keys(key: Array, name: str) -> tuple[tuple[Array, Array], Array]:
+    """The per-step words (:func:`stream_words`) and the initial key of the stream ``name`` of a
+    run's (typed) ``key``."""
+    step, init = stream_numbers(name)
+    return stream_words(key, step), jax.random.fold_in(key, init)
 
 
 def _rotl(x: Array, r: int) -> Array:

@@ -19,13 +19,14 @@ true state.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
 from birotor import noise
+from birotor.components import Component
 from birotor.config import ConfigError, check_float, shorten, suggest
 from birotor.conventions import STATE_NAMES, State
 
@@ -34,20 +35,34 @@ MAX_DELAY = 1000
 
 
 @dataclasses.dataclass(frozen=True)
-class SensorModel:
+class SensorModel(Component):
     """Noise (standard deviations), bias and delay of the measured states (static).
 
     ``noise`` and ``bias`` hold 12 numbers in the order of eq. (36) (:data:`STATE_NAMES`); see
-    :func:`sensors_from_mapping` for the config form (tables by state name).
+    :func:`sensors_from_mapping` for the config form (tables by state name).  A loop
+    :class:`~birotor.components.Component` acting on the observation (its stream: ``"sensors"``).
     """
 
     noise: tuple[float, ...] = (0.0,) * 12
     bias: tuple[float, ...] = (0.0,) * 12
     delay_steps: int = 0
 
+    stream: ClassVar[str | None] = "sensors"
+
     @property
     def ideal(self) -> bool:
         return self.delay_steps == 0 and not any(self.noise) and not any(self.bias)
+
+    @property
+    def inert(self) -> bool:
+        return self.ideal
+
+    def init(self, plant: Any, s0: State, dt: float, key: Array | None) -> SensorState:
+        return sensor_init(self, s0)
+
+    def observe(self, state: SensorState, y: State, k: Array, dt: float, words: Any
+                ) -> tuple[State, SensorState]:
+        return measure(self, state, y, words, k)
 
     def to_dict(self) -> dict[str, Any]:
         return {"noise": dict(zip(STATE_NAMES, self.noise, strict=True)),

@@ -52,7 +52,7 @@ import functools
 import math
 import operator
 from collections.abc import Sequence
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -60,6 +60,7 @@ import numpy as np
 from jax import Array
 
 from birotor import noise, trig
+from birotor.components import Component
 from birotor.config import (
     Bound,
     ConfigError,
@@ -69,6 +70,7 @@ from birotor.config import (
     shorten,
     suggest,
 )
+from birotor.plants.base import External
 
 KNOT = 0.514444  # m/s
 FOOT = 0.3048  # m
@@ -85,8 +87,10 @@ PROFILE_HEADERS = (("t", "fx", "fy", "fz"), ("t", "fx", "fy", "fz", "mx", "my", 
 
 
 @dataclasses.dataclass(frozen=True)
-class WindModel:
-    """Wind and external loads (static; see the module's docstring)."""
+class WindModel(Component):
+    """Wind and external loads (static; see the module's docstring).  A loop
+    :class:`~birotor.components.Component`: its state is the turbulence filters' (its stream:
+    ``"wind"``), its load the force and torque of :meth:`load`."""
 
     mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
     w20: float = 0.0  # m/s; 0: no turbulence
@@ -135,6 +139,33 @@ class WindModel:
         n = math.hypot(mx, my)
         ux, uy = (mx / n, my / n) if n > 0 else (1.0, 0.0)
         return np.array([[ux, -uy, 0.0], [uy, ux, 0.0], [0.0, 0.0, 1.0]])
+
+    stream: ClassVar[str | None] = "wind"
+
+    @property
+    def inert(self) -> bool:
+        return self.still
+
+    def init(self, plant: Any, s0: Any, dt: float, key: Array | None) -> tuple[Array, ...]:
+        """The turbulence filters' state, drawn from their stationary distribution."""
+        return wind_init(self, dryden_of(self, dt), key) if self.turbulent else ()
+
+    def load(self, state: Any, plant: Any, s: Any, act: Any, t: Array, dt: float) -> External:
+        """The external load over the step at ``t``: the wind's force ``gamma * w`` through
+        eq. (15) on the air-relative velocity, plus the load of the ``[wind]`` table."""
+        v = plant.vehicle
+        w = air_velocity(self, dryden_of(self, dt), state, t)
+        gamma = jnp.stack([jnp.asarray(v.gamma_x), jnp.asarray(v.gamma_y), jnp.asarray(v.gamma_z)], -1)
+        on = ((t >= self.load_start) & (t < self.load_end)).astype(jnp.float64)
+        force, torque = gamma * w + on * jnp.asarray(self.force), on * jnp.asarray(self.torque)
+        if self.load_profile:  # the time profile of the external load (load_file / load_profile)
+            f, m = profile_load(self, t)
+            force, torque = force + f, torque + m
+        return External(force, torque)
+
+    def advance(self, state: Any, k: Array, dt: float, words: Any) -> Any:
+        """The Dryden filters, one control period on."""
+        return wind_advance(dryden_of(self, dt), state, words, k) if self.turbulent else state
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -342,6 +373,12 @@ def dryden(m: WindModel, h: float) -> Dryden:
         C[j, sl] = Cj[0]
         i += n
     return Dryden(A, B, C, P0)
+
+
+@functools.lru_cache(maxsize=64)
+def dryden_of(wind: WindModel, dt: float) -> Dryden | None:
+    """The Dryden filters of ``wind`` at the control period (``None`` without turbulence)."""
+    return dryden(wind, dt) if wind.turbulent else None
 
 
 def gust(m: WindModel, t: Array) -> Array:

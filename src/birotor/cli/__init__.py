@@ -165,15 +165,10 @@ def main(argv: list[str] | None = None) -> int:
 def entry() -> NoReturn:
     """The ``birotor`` command: :func:`main`, then exit with its code.
 
-    After an interrupt it leaves at once (``os._exit``): tearing the interpreter down while
-    XLA's threads still run can crash with a segmentation fault instead of exiting with 130.
+    An interrupt ends the flights it stops before it reaches :func:`main`'s handler
+    (:mod:`birotor.cancel`), so the interpreter exits normally, with 130.
     """
-    code = main()
-    if code == 130:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(130)
-    raise SystemExit(code)
+    raise SystemExit(main())
 
 
 if __name__ == "__main__":

@@ -1,0 +1,144 @@
+"""Loop components (birotor.components): a disturbance written here, outside ``src/``, flies
+without touching the loop; loads add as the built-in wind's do; streams are per name."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import birotor
+from birotor import noise
+from birotor.components import Component
+from birotor.config import ConfigError
+from birotor.dynamics import rotation_matrix
+from birotor.plants import External
+from birotor.sensors import SensorModel
+from birotor.sim import SimConfig, Status, simulate, simulate_batch
+from birotor.wind import WindModel
+
+#: The short hover of this module (one compiled flight per component set; a loop body of one
+#: step compiles several times faster than the default four).
+HOVER = SimConfig(duration=1.0, dt=0.005, unroll=1, log_every=10)
+
+
+@dataclasses.dataclass(frozen=True)
+class GroundEffect(Component):
+    """More thrust near the ground: below ``height`` (m) the rotors' thrust grows by ``gain``
+    times its value (a crude in-ground-effect model, for the test only)."""
+
+    height: float = 0.5
+    gain: float = 0.3
+
+    def load(self, state: Any, plant: Any, s: Any, act: Any, t: Any, dt: float) -> External:
+        v = plant.vehicle
+        thrust = v.b * (act.omega1 ** 2 + act.omega2 ** 2)  # eq. (12), both rotors, untilted
+        R = rotation_matrix(s.phi, s.theta, s.psi)  # eq. (1): body z in the world
+        extra = jnp.where(s.z < self.height, self.gain * thrust, 0.0)
+        force = jnp.stack([extra * R[0][2], extra * R[1][2], extra * R[2][2]], -1)
+        return External(force, jnp.zeros(3))
+
+
+@dataclasses.dataclass(frozen=True)
+class ConstantPush(Component):
+    """A constant world force (N): what ``WindModel(force=...)`` applies."""
+
+    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def load(self, state, plant, s, act, t, dt):
+        return External(jnp.asarray(self.force), jnp.zeros(3))
+
+
+@dataclasses.dataclass(frozen=True)
+class DriftingBias(Component):
+    """A sensor bias on x that random-walks (its own state and stream)."""
+
+    sigma: float = 0.01  # m per sqrt(step)
+    stream = "drifting-bias"
+
+    def init(self, plant, s0, dt, key):
+        return jnp.zeros_like(s0.x)
+
+    def observe(self, state, y, k, dt, words):
+        return y._replace(x=y.x + state), state
+
+    def advance(self, state, k, dt, words):
+        (z,) = noise.normals(words, k, 1)
+        return state + self.sigma * z
+
+
+@pytest.fixture(scope="module")
+def cbfl(vehicle):
+    return birotor.make_controller("cbfl", vehicle, dt=HOVER.dt)
+
+
+@pytest.fixture(scope="module")
+def hover():
+    return birotor.make_reference("hover", {"z": 0.3})
+
+
+def test_a_ground_effect_written_outside_src_flies(cbfl, hover):
+    """The test's own ground effect flies through ``simulate(components=...)``: below 0.5 m the
+    vehicle is pushed up, so it overshoots a 0.3 m hover more than without it; above the
+    height nothing changes."""
+    free = simulate(cbfl, hover, HOVER)
+    ge = simulate(cbfl, hover, HOVER, components=(GroundEffect(),))
+    assert free.status_enum() is Status.OK and ge.status_enum() is Status.OK
+    assert ge.state[:, 4].max() > free.state[:, 4].max() + 1e-3
+    high = birotor.make_reference("hover", {"z": 3.0})
+    x0 = np.zeros(12)
+    x0[4] = 3.0
+    a = simulate(cbfl, high, HOVER, x0=x0)
+    b = simulate(cbfl, high, HOVER, x0=x0, components=(GroundEffect(),))
+    np.testing.assert_array_equal(a.state, b.state)
+
+
+def test_a_component_load_equals_the_built_in_load(cbfl, hover):
+    """A component's load goes where the wind's goes: a constant push equals ``WindModel(force)``
+    bit for bit, and two components' loads add."""
+    push = simulate(cbfl, hover, HOVER, components=(ConstantPush((0.5, -0.2, 0.0)),))
+    wind = simulate(cbfl, hover, HOVER, wind=WindModel(force=(0.5, -0.2, 0.0)))
+    np.testing.assert_array_equal(push.state, wind.state)
+    both = simulate(cbfl, hover, HOVER, components=(ConstantPush((0.5, 0.0, 0.0)),
+                                                    ConstantPush((0.0, -0.2, 0.0))))
+    np.testing.assert_allclose(both.state, push.state, rtol=1e-12, atol=1e-12)
+    assert not np.allclose(push.state, simulate(cbfl, hover, HOVER).state)
+
+
+def test_a_component_with_state_and_stream_is_reproducible(cbfl, hover):
+    """A component's own state and random stream: the same seed gives the same run, another
+    seed another; in a batch, each run draws from its own key; and the built-in sensor noise
+    is not moved by another component's stream."""
+    comp = (DriftingBias(),)
+    a = simulate(cbfl, hover, HOVER, components=comp, seed=1)
+    b = simulate(cbfl, hover, HOVER, components=comp, seed=1)
+    c = simulate(cbfl, hover, HOVER, components=comp, seed=2)
+    np.testing.assert_array_equal(a.state, b.state)
+    assert not np.array_equal(a.state, c.state)
+    keys = np.stack([birotor.sensors.key_data(1), birotor.sensors.key_data(2)])
+    batch = simulate_batch(cbfl, hover, HOVER, n=2, components=comp, keys=keys)
+    np.testing.assert_allclose(batch.state[0], a.state, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(batch.state[1], c.state, rtol=1e-12, atol=1e-12)
+    noisy = SensorModel(noise=(0.01,) + (0.0,) * 11)
+    n1 = simulate(cbfl, hover, HOVER, sensors=noisy, seed=3)
+    n2 = simulate(cbfl, hover, HOVER, sensors=noisy, seed=3, components=(DriftingBias(sigma=0.0),))
+    np.testing.assert_array_equal(n1.state, n2.state)  # sigma 0: the sensor draws are unchanged
+
+
+def test_components_are_checked(cbfl, hover):
+    with pytest.raises(ConfigError, match="list or tuple"):
+        simulate(cbfl, hover, HOVER, components=GroundEffect())
+    with pytest.raises(ConfigError, match="Component"):
+        simulate(cbfl, hover, HOVER, components=("ground",))
+    with pytest.raises(ConfigError, match="same random stream"):
+        simulate(cbfl, hover, HOVER, components=(DriftingBias(), DriftingBias(sigma=0.1)))
+
+    @dataclasses.dataclass(frozen=True)
+    class Unhashable(Component):
+        table: Any = None
+
+    with pytest.raises(ConfigError, match="hashable"):
+        simulate(cbfl, hover, HOVER, components=(Unhashable(table={}),))
