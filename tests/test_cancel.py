@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import signal
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -58,7 +57,7 @@ def test_ctrl_c_stops_a_flight_between_two_segments():
         main = threading.main_thread().ident
 
         def segment(*a):
-            calls.append(time.perf_counter())
+            calls.append(len(calls))
             if len(calls) == 2:  # while the second segment runs
                 signal.pthread_kill(main, signal.SIGINT)
             return fn.segment(*a)

@@ -6,9 +6,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import hypothesis.strategies as st
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
 
 import birotor
 from birotor import noise
@@ -142,3 +144,33 @@ def test_components_are_checked(cbfl, hover):
 
     with pytest.raises(ConfigError, match="hashable"):
         simulate(cbfl, hover, HOVER, components=(Unhashable(table={}),))
+
+
+_NUM = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6),
+                 st.just("1"), st.none())
+_WIND_FIELDS = ("w20", "altitude", "airspeed_min", "gust_start", "gust_length", "load_start",
+                "load_end")
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(st.dictionaries(st.sampled_from(_WIND_FIELDS + ("mean", "gust", "force", "torque")),
+                       st.one_of(_NUM, st.lists(_NUM, min_size=0, max_size=4).map(tuple)), max_size=4))
+def test_fuzz_wind_and_sensor_constructors(kw):
+    """``WindModel(...)`` and ``SensorModel(...)`` built in Python are checked as their tables
+    are: a valid model (which survives its ``to_dict``) or one ConfigError line, nothing else."""
+    from birotor.wind import wind_from_mapping
+
+    try:
+        m = WindModel(**kw)
+    except ConfigError as e:
+        assert "\n" not in str(e) and str(e).startswith("WindModel: ")
+    else:
+        assert wind_from_mapping(m.to_dict(), "run.json [wind]") == m
+    vals = [v for v in kw.values() if not isinstance(v, tuple)]
+    for field in ("noise", "bias"):
+        try:
+            s = SensorModel(**{field: tuple(vals) + (0.0,) * (12 - len(vals))})
+        except ConfigError as e:
+            assert "\n" not in str(e) and str(e).startswith("SensorModel: ")
+        else:
+            assert all(np.isfinite(getattr(s, field)))

@@ -27,7 +27,7 @@ from jax import Array
 
 from birotor import noise
 from birotor.components import Component
-from birotor.config import ConfigError, check_float, shorten, suggest
+from birotor.config import ConfigError, Validated, check_float, param, shorten, suggest
 from birotor.conventions import STATE_NAMES, State
 
 #: Longest measurement delay accepted, in control steps.
@@ -35,19 +35,27 @@ MAX_DELAY = 1000
 
 
 @dataclasses.dataclass(frozen=True)
-class SensorModel(Component):
+class SensorModel(Validated, Component):
     """Noise (standard deviations), bias and delay of the measured states (static).
 
     ``noise`` and ``bias`` hold 12 numbers in the order of eq. (36) (:data:`STATE_NAMES`); see
     :func:`sensors_from_mapping` for the config form (tables by state name).  A loop
     :class:`~birotor.components.Component` acting on the observation (its stream: ``"sensors"``).
+    Built in Python it is checked as a ``[sensors]`` table is.
     """
 
-    noise: tuple[float, ...] = (0.0,) * 12
-    bias: tuple[float, ...] = (0.0,) * 12
-    delay_steps: int = 0
+    noise: tuple[float, ...] = param((0.0,) * 12, ge=0.0, le=1e6,
+                                     why="a standard deviation, at most 1e6")
+    bias: tuple[float, ...] = param((0.0,) * 12, ge=-1e6, le=1e6, why="a bias within +-1e6")
+    delay_steps: int = param(0, ge=0, le=MAX_DELAY, why="a delay in control steps")
 
     stream: ClassVar[str | None] = "sensors"
+
+    def validate(self, source: str) -> None:
+        for name in ("noise", "bias"):
+            if len(getattr(self, name)) != len(STATE_NAMES):
+                raise ConfigError(f"{source}: '{name}' must hold {len(STATE_NAMES)} numbers (one per "
+                                  f"state of eq. 36), got {len(getattr(self, name))}")
 
     @property
     def ideal(self) -> bool:

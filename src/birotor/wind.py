@@ -64,10 +64,13 @@ from birotor.components import Component
 from birotor.config import (
     Bound,
     ConfigError,
+    Validated,
     check_float,
+    param,
     parse_number,
     read_csv_rows,
     shorten,
+    source_of,
     suggest,
 )
 from birotor.plants.base import External
@@ -87,25 +90,41 @@ PROFILE_HEADERS = (("t", "fx", "fy", "fz"), ("t", "fx", "fy", "fz", "mx", "my", 
 
 
 @dataclasses.dataclass(frozen=True)
-class WindModel(Component):
+class WindModel(Validated, Component):
     """Wind and external loads (static; see the module's docstring).  A loop
     :class:`~birotor.components.Component`: its state is the turbulence filters' (its stream:
-    ``"wind"``), its load the force and torque of :meth:`load`."""
+    ``"wind"``), its load the force and torque of :meth:`load`.  Built in Python it is checked
+    as a ``[wind]`` table is (:func:`wind_from_mapping`)."""
 
-    mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    w20: float = 0.0  # m/s; 0: no turbulence
-    altitude: float = 6.096  # m (20 ft)
-    airspeed_min: float = 1.0  # m/s
-    gust: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gust_start: float = 0.0
-    gust_length: float = 1.0
-    force: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    torque: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    load_start: float = 0.0
-    load_end: float = math.inf
+    mean: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=-100.0, le=100.0,
+                                             why="a mean wind (m/s) within +-100")
+    #: m/s; 0: no turbulence
+    w20: float = param(0.0, ge=0.0, le=100.0, why="the wind at 20 ft (m/s), 0 for none")
+    altitude: float = param(6.096, ge=0.0, le=1e4, why="an altitude (m)")  # 20 ft
+    airspeed_min: float = param(1.0, ge=0.1, le=100.0, why="a speed (m/s)")
+    gust: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=-100.0, le=100.0,
+                                             why="a gust amplitude (m/s) within +-100")
+    gust_start: float = param(0.0, ge=0.0, le=1e6, why="a time (s)")
+    gust_length: float = param(1.0, ge=1e-3, le=1e4, why="a duration (s)")
+    force: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=-MAX_LOAD, le=MAX_LOAD,
+                                              why="a force (N) within +-1e6")
+    torque: tuple[float, float, float] = param((0.0, 0.0, 0.0), ge=-MAX_LOAD, le=MAX_LOAD,
+                                               why="a torque (N m) within +-1e6")
+    load_start: float = param(0.0, ge=0.0, le=1e6, why="a time (s)")
+    load_end: float = param(math.inf, ge=0.0, le=1e6, allow_inf=True, why="a time (s), or inf")
     #: rows ``(t, fx, fy, fz, mx, my, mz)`` of an external-load profile (world force, body
     #: torque), piecewise linear, zero outside ``[t_first, t_last]``; ``()``: none
     load_profile: tuple[tuple[float, ...], ...] = ()
+
+    def validate(self, source: str) -> None:
+        """Cross-field rules; the profile's rows as :func:`load_profile_rows` checks a file's."""
+        if not self.load_end > self.load_start:
+            raise ConfigError(f"{source}: 'load_end' ({self.load_end:g}) must be after 'load_start' "
+                              f"({self.load_start:g})")
+        if self.load_profile:
+            rows = load_profile_rows(list(self.load_profile), f"{source} 'load_profile'")
+            if any(len(r) != 7 for r in self.load_profile):
+                object.__setattr__(self, "load_profile", rows)  # rows of 4 get their zero torque
 
     @property
     def still(self) -> bool:
@@ -226,11 +245,8 @@ def wind_from_mapping(table: Any, source: str) -> WindModel:
         kw["load_profile"] = load_profile_file(table["load_file"], f"{source} 'load_file'")
     elif "load_profile" in table and table["load_profile"] != []:  # [] (as run.json has it): none
         kw["load_profile"] = load_profile_rows(table["load_profile"], f"{source} 'load_profile'")
-    m = WindModel(**kw)
-    if not m.load_end > m.load_start:
-        raise ConfigError(f"{source}: 'load_end' ({m.load_end:g}) must be after 'load_start' "
-                          f"({m.load_start:g})")
-    return m
+    with source_of(source):  # the cross-field rules (WindModel.validate) name the table
+        return WindModel(**kw)
 
 
 def load_profile_rows(rows: Any, source: str, lines: list[int] | None = None
