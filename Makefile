@@ -12,18 +12,25 @@ OUT    ?= results
 # The MuJoCo plant's compiled step (an XLA FFI handler, birotor.plants.mujoco_build).
 FFI    := src/birotor/plants/_mujoco_ffi.so
 
-.PHONY: setup browser render reproduce test test-slow lint bench clean
+.PHONY: setup lock browser render reproduce test test-slow lint bench clean
 
 setup: $(STAMP) $(FFI)
 
-$(STAMP): pyproject.toml
+# The package and its test extras at the versions of requirements.lock (the set CI passed with:
+# a constraints file, so pip installs exactly those versions of what pyproject.toml requires).
+$(STAMP): pyproject.toml requirements.lock
 	@$(PYTHON) -m venv $(VENV) || { echo "python3 -m venv failed: installing Debian's python3-venv"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq python3-venv >/dev/null && \
 	  rm -rf $(VENV) && $(PYTHON) -m venv $(VENV); }
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet -c requirements.lock -e ".[test]"
 	@touch $(STAMP)
+
+# Write requirements.lock from .venv (after a change of dependencies, once the suite passes there).
+lock:
+	@{ sed -n '/^#/p' requirements.lock; $(BIN)/python -m pip freeze --exclude-editable | grep -v '^#'; } \
+	  > requirements.lock.tmp && mv requirements.lock.tmp requirements.lock
 
 # Built against the headers jaxlib and mujoco ship, with Debian's g++ when no C++ compiler is
 # there. A failed build does not fail the setup: the package imports, the paper and rigid plants

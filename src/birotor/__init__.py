@@ -5,6 +5,7 @@ Public API (everything else is internal):
 
 from importlib.metadata import PackageNotFoundError, version
 
+from birotor import _compat  # noqa: F401 - first: JAX and MuJoCo within the supported versions (one line)
 from birotor.config import ConfigError
 from birotor.controllers import CONTROLLERS, AbstractController, make_controller, register, stack_controllers
 from birotor.conventions import Actuators, Inputs, State, StateIndex
