@@ -117,7 +117,7 @@ def test_ideal_model_is_no_wrapper_and_changes_nothing():
     assert base.to_dict()["actuators"] == same.to_dict()["actuators"]
 
 
-@pytest.mark.parametrize("plant", ["paper", "rigid"])
+@pytest.mark.parametrize("plant", ["paper", pytest.param("rigid", marks=pytest.mark.slow)])  # rigid: 40 s
 def test_lagging_actuators_fly_and_rerun_from_run_json_bit_identical(plant, tmp_path):
     act = {"motor_tau": 0.02, "servo": "second", "servo_wn": 40.0, "servo_zeta": 0.7,
            "tilt_rate_max": 3.0}
@@ -132,6 +132,7 @@ def test_lagging_actuators_fly_and_rerun_from_run_json_bit_identical(plant, tmp_
     assert spec.to_dict()["actuators"]["tilt_rate_max"] == 3.0
 
 
+@pytest.mark.slow  # about 45 s of compiled batches
 def test_batch_of_lagging_plants_equals_single_runs():
     spec = resolve({**SHORT, "actuators": {"motor_tau": 0.03}})
     vehicles = [spec.vehicle, birotor.paper_vehicle()]

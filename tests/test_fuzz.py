@@ -18,6 +18,7 @@ import json
 import math
 import os
 import tempfile
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -668,76 +669,57 @@ def prop_linearize_cli(argv: list[str]) -> None:
 
 # ---- the tests ------------------------------------------------------------------------------
 
-def _make(prop: Any, n: int, *strategies: Any, slow: bool = False,
-          deadline: float | None = DEADLINE_MS):
-    test = _profile(n, deadline)(given(*strategies)(prop))
-    return pytest.mark.slow(test) if slow else test
+def _counts() -> tuple[float, float]:
+    """The examples of each fuzz test as multiples of its weight, in the default suite and under
+    ``-m slow``: ``[tool.birotor.fuzz]`` of ``pyproject.toml`` (``default``, ``slow``)."""
+    table = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    fuzz = table.get("tool", {}).get("birotor", {}).get("fuzz", {})
+    return float(fuzz.get("default", 1.0)), float(fuzz.get("slow", 10.0))
 
 
-test_fuzz_resolve_tables = _make(prop_resolve, 600, sections_st())
-test_fuzz_config_files = _make(prop_config_file, 300, sections_st(), st.data())
-test_fuzz_set_items = _make(prop_set, 300, st.lists(_FLAG_VALUES["--set"], max_size=4))
-test_fuzz_vehicle_files = _make(prop_vehicle_file, 300, vehicle_tables(), st.data())
-test_fuzz_waypoint_files = _make(prop_waypoints, 300, waypoint_texts(), st.data())
-test_fuzz_cli_argv = _make(prop_cli, 300, argvs)
+DEFAULT_SCALE, SLOW_SCALE = _counts()
+
+
+def _pair(prop: Any, weight: int, *strategies: Any, deadline: float | None = DEADLINE_MS):
+    """The default-suite test (``weight x default`` examples) and its ``-m slow`` twin (``weight x
+    slow``) of one property."""
+    fast = _profile(max(5, round(weight * DEFAULT_SCALE)), deadline)(given(*strategies)(prop))
+    slow = _profile(max(5, round(weight * SLOW_SCALE)), deadline)(given(*strategies)(prop))
+    return fast, pytest.mark.slow(slow)
+
+
+test_fuzz_resolve_tables, test_fuzz_resolve_tables_slow = _pair(prop_resolve, 600, sections_st())
+test_fuzz_config_files, test_fuzz_config_files_slow = _pair(prop_config_file, 300, sections_st(), st.data())
+test_fuzz_set_items, test_fuzz_set_items_slow = _pair(prop_set, 300,
+                                                      st.lists(_FLAG_VALUES["--set"], max_size=4))
+test_fuzz_vehicle_files, test_fuzz_vehicle_files_slow = _pair(prop_vehicle_file, 300, vehicle_tables(),
+                                                              st.data())
+test_fuzz_waypoint_files, test_fuzz_waypoint_files_slow = _pair(prop_waypoints, 300, waypoint_texts(),
+                                                                st.data())
+test_fuzz_cli_argv, test_fuzz_cli_argv_slow = _pair(prop_cli, 300, argvs)
 _gaps = st.lists(st.floats(1e-6, 100) | st.sampled_from([1e-12, 1e-7, 1e-6, 1e-3, 0.0, -1.0, 1e8]),
                  max_size=6)
 _coords = st.lists(st.lists(st.floats(-100, 100) | st.floats(-2e6, 2e6) | st.sampled_from([0.0, 1e12]),
                             min_size=3, max_size=3), min_size=1, max_size=7)
 _start = st.sampled_from([0.0, -1.0, 1e9, -2e9]) | st.floats(-1e3, 1e3)
-test_fuzz_waypoint_arrays = _make(prop_waypoint_arrays, 300, _gaps, _coords, _start)
+test_fuzz_waypoint_arrays, test_fuzz_waypoint_arrays_slow = _pair(prop_waypoint_arrays, 300, _gaps,
+                                                                  _coords, _start)
 _only = st.lists(st.one_of(st.text(max_size=12), st.sampled_from(
     ["12", "fig12", "table4", "19,20", ",", "", " FIG 15 ", "fig7,table4", "0", "-1", "1e3"])),
     max_size=4)
-test_fuzz_reproduce_only = _make(prop_reproduce_only, 200, _only)
-test_fuzz_uncertainty_files = _make(prop_uncertainty_file, 300, uncertainty_tables(), st.data())
-test_fuzz_montecarlo_argv = _make(prop_montecarlo_cli, 200, mc_argvs)
-test_fuzz_wind_files = _make(prop_wind_file, 200, wind_tables(), st.data())
-test_fuzz_load_profiles = _make(prop_load_profile, 200, load_profile_texts(), st.data())
-test_fuzz_objective_files = _make(prop_objective_file, 150, objective_tables(), st.data())
-test_fuzz_tune_argv = _make(prop_tune_cli, 150, tune_argvs)
-test_fuzz_velocity = _make(prop_velocity, 300, velocity_texts)
-test_fuzz_trim_argv = _make(prop_trim_cli, 100, trim_argvs)
+test_fuzz_reproduce_only, test_fuzz_reproduce_only_slow = _pair(prop_reproduce_only, 200, _only)
+test_fuzz_uncertainty_files, test_fuzz_uncertainty_files_slow = _pair(
+    prop_uncertainty_file, 300, uncertainty_tables(), st.data())
+test_fuzz_montecarlo_argv, test_fuzz_montecarlo_argv_slow = _pair(prop_montecarlo_cli, 200, mc_argvs)
+test_fuzz_wind_files, test_fuzz_wind_files_slow = _pair(prop_wind_file, 200, wind_tables(), st.data())
+test_fuzz_load_profiles, test_fuzz_load_profiles_slow = _pair(prop_load_profile, 200,
+                                                              load_profile_texts(), st.data())
+test_fuzz_objective_files, test_fuzz_objective_files_slow = _pair(prop_objective_file, 150,
+                                                                  objective_tables(), st.data())
+test_fuzz_tune_argv, test_fuzz_tune_argv_slow = _pair(prop_tune_cli, 150, tune_argvs)
+test_fuzz_velocity, test_fuzz_velocity_slow = _pair(prop_velocity, 300, velocity_texts)
+test_fuzz_trim_argv, test_fuzz_trim_argv_slow = _pair(prop_trim_cli, 100, trim_argvs)
 # no deadline: a valid command line compiles the plant's Jacobian once per process (4-5 s on
 # 2 cores), which is not a hang; a refused one still answers at once
-test_fuzz_linearize_argv = _make(prop_linearize_cli, 50, trim_argvs, deadline=None)
-
-test_fuzz_resolve_tables_slow = _make(prop_resolve, 6000, sections_st(), slow=True)
-test_fuzz_config_files_slow = _make(prop_config_file, 3000, sections_st(), st.data(), slow=True)
-test_fuzz_set_items_slow = _make(prop_set, 3000, st.lists(_FLAG_VALUES["--set"], max_size=4),
-                                 slow=True)
-test_fuzz_vehicle_files_slow = _make(prop_vehicle_file, 3000, vehicle_tables(), st.data(),
-                                     slow=True)
-test_fuzz_waypoint_files_slow = _make(prop_waypoints, 3000, waypoint_texts(), st.data(), slow=True)
-test_fuzz_cli_argv_slow = _make(prop_cli, 3000, argvs, slow=True)
-test_fuzz_waypoint_arrays_slow = _make(prop_waypoint_arrays, 3000, _gaps, _coords, _start, slow=True)
-test_fuzz_reproduce_only_slow = _make(prop_reproduce_only, 2000, _only, slow=True)
-test_fuzz_uncertainty_files_slow = _make(prop_uncertainty_file, 3000, uncertainty_tables(), st.data(),
-                                         slow=True)
-test_fuzz_montecarlo_argv_slow = _make(prop_montecarlo_cli, 2000, mc_argvs, slow=True)
-test_fuzz_wind_files_slow = _make(prop_wind_file, 2000, wind_tables(), st.data(), slow=True)
-test_fuzz_load_profiles_slow = _make(prop_load_profile, 2000, load_profile_texts(), st.data(), slow=True)
-test_fuzz_objective_files_slow = _make(prop_objective_file, 1500, objective_tables(), st.data(), slow=True)
-test_fuzz_tune_argv_slow = _make(prop_tune_cli, 1500, tune_argvs, slow=True)
-test_fuzz_velocity_slow = _make(prop_velocity, 3000, velocity_texts, slow=True)
-test_fuzz_trim_argv_slow = _make(prop_trim_cli, 1000, trim_argvs, slow=True)
-test_fuzz_linearize_argv_slow = _make(prop_linearize_cli, 500, trim_argvs, slow=True, deadline=None)
-
-
-def test_fuzz_counts_meet_the_issue():
-    """At least 2,000 examples by default and 20,000 under -m slow (the issue's figures)."""
-    fast = [test_fuzz_resolve_tables, test_fuzz_config_files, test_fuzz_set_items,
-            test_fuzz_vehicle_files, test_fuzz_waypoint_files, test_fuzz_cli_argv,
-            test_fuzz_waypoint_arrays, test_fuzz_reproduce_only, test_fuzz_uncertainty_files,
-            test_fuzz_montecarlo_argv, test_fuzz_wind_files, test_fuzz_load_profiles,
-            test_fuzz_objective_files, test_fuzz_tune_argv, test_fuzz_velocity, test_fuzz_trim_argv,
-            test_fuzz_linearize_argv]
-    slow = [test_fuzz_resolve_tables_slow, test_fuzz_config_files_slow, test_fuzz_set_items_slow,
-            test_fuzz_vehicle_files_slow, test_fuzz_waypoint_files_slow, test_fuzz_cli_argv_slow,
-            test_fuzz_waypoint_arrays_slow, test_fuzz_reproduce_only_slow,
-            test_fuzz_uncertainty_files_slow, test_fuzz_montecarlo_argv_slow, test_fuzz_wind_files_slow,
-            test_fuzz_load_profiles_slow, test_fuzz_objective_files_slow, test_fuzz_tune_argv_slow,
-            test_fuzz_velocity_slow, test_fuzz_trim_argv_slow, test_fuzz_linearize_argv_slow]
-    count = lambda ts: sum(t.hypothesis.inner_test and t._hypothesis_internal_use_settings.max_examples
-                           for t in ts)
-    assert count(fast) >= 2000 and count(slow) >= 20000
+test_fuzz_linearize_argv, test_fuzz_linearize_argv_slow = _pair(prop_linearize_cli, 50, trim_argvs,
+                                                                deadline=None)

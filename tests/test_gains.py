@@ -51,6 +51,8 @@ def test_controller_is_a_pytree_of_its_gains(vehicle):
     assert jax.tree_util.tree_structure(c.replace_gains(kp=(3.0, 3.0, 3.0))) == tree
 
 
+@pytest.mark.slow  # a batch of gain sets compiled (about 40 s); the default suite counts the single
+# run's compilations: test_simulate_with_new_gains_compiles_nothing
 def test_new_gains_reuse_the_compiled_flight(vehicle, ref):
     """A new gain set of the same structure is flown by the same compiled loop (counted): through
     the pure flight, and through a batch of gain sets; its results are its own.  A new structure
@@ -94,6 +96,7 @@ def test_simulate_with_new_gains_compiles_nothing(vehicle, ref):
     np.testing.assert_array_equal(simulate(a, ref, SHORT, x0=_x0()).state, ra.state)
 
 
+@pytest.mark.slow  # about 50 s; the batch contract: test_simulate.py (single runs, to round-off)
 def test_batch_over_gain_sets_equals_a_loop_of_single_runs(vehicle, ref):
     """Run ``i`` of a batch of gain sets is the single run of gain set ``i`` (to round-off: XLA
     contracts products into FMAs differently in a batch's vector code and a single run's

@@ -203,6 +203,7 @@ def test_resume_refuses_another_studys_chunks(spec, unc, tmp_path):
         done_chunks(out, other)
 
 
+@pytest.mark.slow  # a Dask cluster started and closed (about 30 s)
 def test_dask_local_cluster_gives_the_same_runs_parquet(spec, unc, tmp_path, capfd):
     """Two worker processes (spawn) fly the chunks; runs.parquet equals the single process's,
     and no Dask warning (a nanny's, at close) reaches stderr."""

@@ -204,6 +204,7 @@ def test_rigid_tilt_rate_torque_is_the_rotor_momentum_change(vehicle):
     np.testing.assert_allclose(impulse, expect, rtol=2e-2, atol=1e-2 * np.abs(expect).max())
 
 
+@pytest.mark.slow  # about 30 s; the batch contract is in test_simulate.py
 def test_rigid_plant_batch_equals_single_runs_to_round_off(vehicle):
     """Same code path; XLA vectorises the quaternion algebra of a batch differently from a
     single run, so they agree to round-off (the paper plant agrees bit for bit)."""

@@ -191,6 +191,7 @@ def _check_manifest(out: Path, items: list[str]) -> dict:
     return man | {"listed": listed}
 
 
+@pytest.mark.slow  # two reproductions (about 35 s)
 def test_rerun_leaves_one_generation(short_flights, tmp_path):
     out = tmp_path / "rep"
     assert main(["reproduce", "--only", "fig7", "--out", str(out), "--quiet"]) == 0

@@ -76,6 +76,7 @@ def test_ideal_sensors_change_nothing_whatever_the_seed():
     np.testing.assert_array_equal(a.state, b.state)
 
 
+@pytest.mark.slow  # about 35 s of compiled batches
 def test_batch_with_noise_equals_single_runs_with_the_same_keys():
     spec = resolve({**SHORT, "sensors": NOISE})
     keys = np.stack([key_data(3), key_data(4)])

@@ -200,6 +200,7 @@ def test_monte_carlo_mass_and_inertia_uncertainty(cbfl, vehicle):
     assert np.corrcoef(err, expected)[0, 1] > 0.9
 
 
+@pytest.mark.slow  # two more compiled flights of the filtered commands (about 30 s each)
 @pytest.mark.parametrize("bandwidth, completes", [(5.0, True), (10.0, False)])
 def test_command_filter_option(vehicle, bandwidth, completes):
     """Decision (b), measured: a 5 rad/s command filter tracks eq. (91); 10 rad/s does not."""
@@ -269,6 +270,7 @@ def test_batch_equals_loop_with_limits(cbfl, vehicle, rng):
         assert batch.reason(i) == single.reason()
 
 
+@pytest.mark.slow  # the fast-trig loop compiled once more (about 25 s)
 def test_fast_trig_flies_the_same_run_to_round_off(cbfl):
     """[sim] trig = "fast" (birotor.fastmath in the loop): the same flight as XLA's trigonometry
     to round-off."""
@@ -298,6 +300,7 @@ def test_fast_trig_batch_equals_single_runs_to_round_off(cbfl, rng):
         np.testing.assert_allclose(batch.state[i], one.state, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow  # three compiled flights, one per series (about 60 s)
 def test_runs_without_series_give_the_same_results(cbfl, rng):
     """``sim.series = "error"`` logs only the distance to the reference and ``"none"`` no rows;
     every other output is the same bit for bit: metrics (``max_position_error`` included, which

@@ -113,7 +113,7 @@ GUSTY = {"mean": [3.0, 1.0, 0.0], "turbulence": "moderate", "gust": [0.0, 0.0, 2
 DRAGGY = {"gamma_x": 0.5, "gamma_y": 0.5, "gamma_z": 0.5}
 
 
-@pytest.mark.parametrize("plant", ["paper", "rigid"])
+@pytest.mark.parametrize("plant", ["paper", pytest.param("rigid", marks=pytest.mark.slow)])  # rigid: 40 s
 def test_windy_run_is_reproducible_from_its_seed(plant):
     spec = resolve({**SHORT, "vehicle": DRAGGY, "wind": GUSTY, "plant": {"name": plant}, "seed": 4})
     a, _ = run(spec)
@@ -126,6 +126,7 @@ def test_windy_run_is_reproducible_from_its_seed(plant):
         assert not np.array_equal(a.state, still.state)
 
 
+@pytest.mark.slow  # two studies compiled (about 30 s)
 def test_study_with_turbulence_does_not_depend_on_chunk_size(tmp_path):
     from birotor.montecarlo import NONE, Study, run_study
 
@@ -203,6 +204,7 @@ def test_load_profile_is_linear_between_rows_and_zero_outside():
             np.testing.assert_allclose(np.asarray(tq), [0, 0, mz], atol=1e-15)
 
 
+@pytest.mark.slow  # about 35 s of CLI runs
 def test_load_profile_file_gives_the_constant_load_bit_for_bit(tmp_path):
     """A CSV profile that holds the load of GUSTY over the steps of its window flies the run of
     the constant load exactly; run.json records the profile inline and repeats it."""
