@@ -12,7 +12,7 @@ OUT    ?= results
 # The MuJoCo plant's compiled step (an XLA FFI handler, birotor.plants.mujoco_build).
 FFI    := src/birotor/plants/_mujoco_ffi.so
 
-.PHONY: setup lock browser render reproduce test test-slow lint bench clean
+.PHONY: setup lock browser render reproduce test test-slow test-all lint bench clean
 
 setup: $(STAMP) $(FFI)
 
@@ -79,6 +79,10 @@ test: setup browser render
 
 test-slow: setup
 	$(BIN)/python -m pytest -m slow
+
+# Every tier: the default suite and the slow one (50 s flights, whole commands, 10x the fuzzing).
+test-all: setup browser render
+	BIROTOR_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -m "slow or not slow"
 
 lint: setup
 	$(BIN)/ruff check .

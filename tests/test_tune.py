@@ -150,7 +150,7 @@ def _cli(args, capsys):
     return code, out.out, out.err
 
 
-@pytest.mark.slow  # the whole tune command (about 100 s); the objective's gradient is checked in the default suite
+@pytest.mark.slow  # the whole tune command (about 100 s); the default suite checks the gradient
 def test_cli_tune_writes_gains_history_figure_and_table(tmp_path, capsys):
     """A robust tuning run on two drawn vehicles: ``gains.toml`` is a config for ``simulate``,
     ``history.csv`` has a row per iteration with every gain, ``run.json`` records it all."""
