@@ -63,6 +63,19 @@ def test_a_second_writer_into_the_same_out_is_refused(tmp_path, capsys, argv):
     assert code == 2 and err.count("\n") == 1 and "in use by birotor montecarlo" in err, err
 
 
+@pytest.mark.parametrize("argv", [
+    ["montecarlo", "--n", "2", *HOVER],
+    ["tune", "--duration", "0.4", "--horizons", "0.4", "--iterations", "1"],
+])
+def test_a_dangling_out_link_is_named_not_file_exists(tmp_path, capsys, argv):
+    link = tmp_path / "out"
+    link.symlink_to(tmp_path / "gone")
+    code = main([*argv, "--out", str(link)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "which does not exist" in err, err
+    assert "File exists" not in err and not (tmp_path / "gone").exists()
+
+
 def test_reproduce_and_validate_take_the_lock(tmp_path):
     from birotor.report.reproduce import reproduce
     from birotor.validation import validate
