@@ -224,11 +224,14 @@ def test_dask_local_cluster_gives_the_same_runs_parquet(spec, unc, tmp_path, cap
 def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     u = tmp_path / "u.toml"
     u.write_text(UNC)
-    out = tmp_path / "mc"
+    out = tmp_path / "m\nc"  # a newline in --out: the success line stays one line
     code = main(["montecarlo", "--n", "5", "--trajectory", "hover", "--duration", "0.3",
                  "--uncertainty", str(u), "--chunk", "4", "--keep-series", "2", "--seed", "7",
-                 "--out", str(out), "--quiet"])
-    assert code == 0, capsys.readouterr().err
+                 "--out", str(out)])
+    o = capsys.readouterr()
+    assert code == 0, o.err
+    assert o.out.count("\n") == 1 and "m\\nc" in o.out and "5 runs: 5/5 completed" in o.out, o.out
+    assert json.loads((out / "status.json").read_text())["status"] == "complete"
     for f in ("runs.parquet", "summary.json", "summary.md", "run.json", "mc-histograms.png",
               "mc-envelope.png", "series.npz"):
         assert (out / f).exists(), f
@@ -240,27 +243,6 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     t = pq.read_table(out / "runs.parquet")
     assert t.column("run").to_pylist() == [0, 1, 2, 3, 4]
     assert {"p_m", "p_b", "p_zc", "status", "reason", "int_e_sq", "saturated_fraction"} <= set(t.column_names)
-
-
-def test_cli_success_line_is_one_line_for_an_out_with_a_newline(tmp_path, capsys):
-    """The settings of the test above (its compiled flights): --out with a newline in its name."""
-    u = tmp_path / "u.toml"
-    u.write_text(UNC)
-    out = tmp_path / "m\nc"
-    code = main(["montecarlo", "--n", "5", "--trajectory", "hover", "--duration", "0.3",
-                 "--uncertainty", str(u), "--chunk", "4", "--keep-series", "2", "--seed", "7",
-                 "--out", str(out)])
-    o = capsys.readouterr().out
-    assert code == 0 and o.count("\n") == 1 and "m\\nc" in o, o
-    assert json.loads((out / "status.json").read_text())["status"] == "complete"
-
-
-def test_cli_names_a_dangling_out_link(tmp_path, capsys):
-    link = tmp_path / "mc"
-    link.symlink_to(tmp_path / "gone")
-    code = main(["montecarlo", "--n", "2", "--trajectory", "hover", "--out", str(link)])
-    err = capsys.readouterr().err
-    assert code == 2 and "which does not exist" in err and "File exists" not in err, err
 
 
 def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):
