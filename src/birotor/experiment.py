@@ -313,16 +313,12 @@ def status_dict(res: Result) -> dict[str, Any]:
 
 
 def prepare_out(out: str | Path) -> Path:
-    """Create the output folder and check that it is writable (before any simulation runs)."""
-    d = check_path(out, "--out")
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        probe = d / ".birotor-write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ConfigError(f"--out: cannot write to {d}: {exc.strerror or exc}") from None
-    return d
+    """Create the output folder and check that it is writable (before any simulation runs):
+    :func:`birotor.outdir.prepare` (a dangling link, a file in the way or an unwritable folder
+    is refused in one line)."""
+    from birotor import outdir
+
+    return outdir.prepare(out)
 
 
 def _clean(o: Any) -> Any:

@@ -107,6 +107,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from birotor import cancel
+
+    previous = cancel.install()  # a Ctrl-C swallowed by a callback is raised again (birotor.cancel)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:  # also while the parser imports the library
+        print("birotor: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        cancel.restore(previous)
+
+
+def _main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -168,7 +181,11 @@ def entry() -> NoReturn:
     An interrupt ends the flights it stops before it reaches :func:`main`'s handler
     (:mod:`birotor.cancel`), so the interpreter exits normally, with 130.
     """
-    raise SystemExit(main())
+    try:
+        code = main()
+    except KeyboardInterrupt:  # between the handler and the exit
+        code = 130
+    raise SystemExit(code)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from birotor import outdir
+
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     """Entry point of ``birotor reproduce``."""
@@ -26,7 +28,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     summary = reproduce(out, items, progress=not args.quiet, retune=args.retune)
     if not args.quiet:
         failed = [k for k, r in summary["runs"].items() if r["failed"]]
-        print(f"reproduced {', '.join(items)} in {summary['elapsed_s']:.0f} s -> {out / 'report.html'}")
+        where = outdir.label(out / "report.html")
+        print(f"reproduced {', '.join(items)} in {summary['elapsed_s']:.0f} s -> {where}")
         if failed:
             print(f"runs that stopped early (reported, not errors): {', '.join(failed)}")
     return 0

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from birotor import outdir
+
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``validate`` sub-command."""
@@ -41,7 +43,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     bar.close()
     if not args.quiet:
         lim = summary["open_loop"].get("paper_model_limit", {})
-        print(f"validated {summary['vehicle']} in {summary['elapsed_s']:.0f} s -> {out / 'validation.md'}")
+        where = outdir.label(out / "validation.md")
+        print(f"validated {summary['vehicle']} in {summary['elapsed_s']:.0f} s -> {where}")
         for case, c in summary["cases"].items():
             rm = next((a for a in c["agreement"] if a["pair"] == "rigid vs mujoco"), None)
             print(f"  {case}: " + ", ".join(f"{p} {r['status']}" for p, r in c["runs"].items())

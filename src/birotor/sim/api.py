@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from birotor import cancel
 from birotor.components import Component, active
 from birotor.config import ConfigError, shorten
 from birotor.controllers.base import AbstractController, concrete_controller, controller_batch_size
@@ -87,9 +88,16 @@ def fly(fn: Compiled, cfg: SimConfig, controller: Any, plant: Any, x0: Any, key:
     n, le = cfg.n_steps, cfg.log_every
     parts = []
     for k0 in range(0, n, fn.length):
-        carry, rows = fn.segment(controller, plant, carry, key, jnp.asarray(k0, jnp.int32))
+        cancel.check()  # a Ctrl-C that a callback swallowed (birotor.cancel)
+        try:
+            carry, rows = fn.segment(controller, plant, carry, key, jnp.asarray(k0, jnp.int32))
+        except Exception:
+            if cancel.requested():  # a plant's compiled step ended its call on the request
+                raise KeyboardInterrupt from None
+            raise
         if rows is not None:
             parts.append(np.asarray(rows))
+    cancel.check()
     rows = None
     if parts:  # the logged rows: (..., rows, columns), the padding cut off
         axis = parts[0].ndim - 2
