@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -198,3 +200,30 @@ def test_start_outside_envelope_and_oversized_log_are_config_errors(tmp_path, ca
                           "rad exceeds sim.max_tilt = 1.5708 rad") in err
     code, _, err = _run(["simulate", "--duration", "90000", "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "--log-every" in err and "GiB" in err
+
+
+def test_the_catalog_is_the_registries():
+    """The command line's names (birotor.catalog, importable without JAX) are the library's."""
+    from birotor import catalog
+    from birotor.controllers import CONTROLLERS
+    from birotor.montecarlo.runner import CHUNK, MAX_RUNS
+    from birotor.plants import PLANT_NAMES
+    from birotor.references import TRAJECTORY_NAMES
+
+    assert set(catalog.CONTROLLER_NAMES) <= set(CONTROLLERS)
+    assert {n for n in CONTROLLERS if CONTROLLERS[n].__module__.startswith("birotor.")} \
+        == set(catalog.CONTROLLER_NAMES)
+    assert catalog.PLANT_NAMES == PLANT_NAMES and catalog.TRAJECTORY_NAMES == TRAJECTORY_NAMES
+    assert (catalog.MC_CHUNK, catalog.MC_MAX_RUNS) == (CHUNK, MAX_RUNS)
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["simulate", "--help"], ["montecarlo", "--n", "-3"],
+                                  ["tune", "--help"], ["simulate", "--duration", "x"]])
+def test_help_and_refused_arguments_do_not_import_jax(argv):
+    """``--help`` and a refused argument are answered before JAX (or MuJoCo, Dask) loads."""
+    code = ("import sys\nfrom birotor.cli import main\n"
+            f"try:\n    main({argv!r})\nexcept SystemExit:\n    pass\n"
+            "heavy = [m for m in ('jax', 'mujoco', 'distributed', 'matplotlib') if m in sys.modules]\n"
+            "print('HEAVY', heavy)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert "HEAVY []" in p.stdout, (p.stdout[-500:], p.stderr[-500:])

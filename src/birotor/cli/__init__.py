@@ -51,9 +51,8 @@ def number(name: str, integer: bool = False, minimum: float = 0.0, below: int = 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from birotor.controllers import CONTROLLERS
-    from birotor.plants import PLANT_NAMES
-    from birotor.references import TRAJECTORY_NAMES
+    from birotor.catalog import CONTROLLER_NAMES as CONTROLLERS
+    from birotor.catalog import PLANT_NAMES, TRAJECTORY_NAMES
 
     p = _Parser(prog="birotor", description="Bi-rotor modelling, control and simulation.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser, required=True)

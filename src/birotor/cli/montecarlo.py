@@ -24,11 +24,11 @@ _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[\w.\-\[\]:]+(:\d{1,5})?$
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``montecarlo`` sub-command."""
+    from birotor.catalog import CONTROLLER_NAMES as CONTROLLERS
+    from birotor.catalog import MC_CHUNK as CHUNK
+    from birotor.catalog import MC_MAX_RUNS as MAX_RUNS
+    from birotor.catalog import PLANT_NAMES, TRAJECTORY_NAMES
     from birotor.cli import number
-    from birotor.controllers import CONTROLLERS
-    from birotor.montecarlo.runner import CHUNK, MAX_RUNS
-    from birotor.plants import PLANT_NAMES
-    from birotor.references import TRAJECTORY_NAMES
 
     s = sub.add_parser("montecarlo", help="fly many runs of drawn vehicles (parameter uncertainty); "
                        "runs.parquet, a summary with intervals and figures")

@@ -31,9 +31,9 @@ DIFFERENTIABLE_PLANTS = ("paper", "rigid")
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``tune`` sub-command."""
+    from birotor.catalog import CONTROLLER_NAMES as CONTROLLERS
+    from birotor.catalog import TRAJECTORY_NAMES
     from birotor.cli import number
-    from birotor.controllers import CONTROLLERS
-    from birotor.references import TRAJECTORY_NAMES
 
     s = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the "
                        "simulator; gains.toml, history.csv, a convergence figure, a before/after table")

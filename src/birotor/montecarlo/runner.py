@@ -35,6 +35,7 @@ import numpy as np
 
 from birotor import outdir
 from birotor.actuators import ActuatorModel, actuator_model
+from birotor.catalog import MC_CHUNK, MC_MAX_RUNS
 from birotor.config import ConfigError, file_label
 from birotor.conventions import ACTUATOR_NAMES, INPUT_NAMES
 from birotor.experiment import RunSpec, dump_json, resolve
@@ -46,9 +47,9 @@ from birotor.sim import SimConfig, simulate_batch, stack_vehicles
 from birotor.vehicle import Vehicle
 
 #: Most runs of a study (a sanity bound: 1e7 runs of the paper's 50 s is a month on one core).
-MAX_RUNS = 10_000_000
+MAX_RUNS = MC_MAX_RUNS
 #: Default runs per chunk (a batch of this many flights: about 60 MB of logged rows).
-CHUNK = 256
+CHUNK = MC_CHUNK
 #: Most logged rows per run in a study (the logging interval is chosen to keep at most this).
 MAX_ROWS = 1000
 #: Columns of ``runs.parquet`` besides the drawn parameters (``p_<name>``) and the metrics.

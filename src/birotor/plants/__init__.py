@@ -12,13 +12,12 @@ import dataclasses
 import typing
 from typing import Any
 
+from birotor.catalog import PLANT_NAMES
 from birotor.config import ConfigError, shorten, suggest
 from birotor.plants.base import NO_FAULT, PLANTS, AbstractPlant, External, register_plant
 from birotor.plants.paper import PaperPlant
 from birotor.plants.rigid import RigidPlant
 from birotor.vehicle import Vehicle
-
-PLANT_NAMES: tuple[str, ...] = ("paper", "rigid", "mujoco")
 
 
 def make_plant(name: str, vehicle: Vehicle, options: dict[str, Any] | None = None,
