@@ -174,3 +174,20 @@ def test_fuzz_wind_and_sensor_constructors(kw):
             assert "\n" not in str(e) and str(e).startswith("SensorModel: ")
         else:
             assert all(np.isfinite(getattr(s, field)))
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(st.sampled_from(["m", "Ix", "q", ""]), st.sampled_from(["normal", "uniform", "lognormal", "x"]),
+       _NUM, _NUM, st.one_of(_NUM, st.just(-np.inf)), st.one_of(_NUM, st.just(np.inf)))
+def test_fuzz_distribution_constructor(name, dist, a, b, lo, hi):
+    """A ``Distribution`` built in Python: a valid one (which draws within its bounds or NaN)
+    or one ConfigError line."""
+    from birotor.montecarlo.uncertainty import Distribution
+
+    try:
+        d = Distribution(name, dist, a, b, lo, hi)
+    except ConfigError as e:
+        assert "\n" not in str(e) and str(e).startswith("Distribution: ")
+    else:
+        x = d.draw(np.random.default_rng(0))
+        assert np.isnan(x) or d.lo <= x <= d.hi

@@ -51,13 +51,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from birotor.actuators import IDEAL, PARAM_NAMES, ActuatorModel
-from birotor.config import ConfigError, check_float, field_bound, file_label, load_toml, shorten, suggest
+from birotor.config import (
+    ConfigError,
+    check_float,
+    field_bound,
+    file_label,
+    load_toml,
+    shorten,
+    suggest,
+)
 from birotor.vehicle import Vehicle
 
 #: The vehicle's parameters that can be uncertain (every number of a vehicle).
@@ -78,14 +87,41 @@ MAX_TRIES = 1000
 
 @dataclasses.dataclass(frozen=True)
 class Distribution:
-    """One parameter's distribution (resolved: every number explicit)."""
+    """One parameter's distribution (resolved: every number explicit).  Built in Python it is
+    checked as the table of a file is (the rules that need no nominal vehicle)."""
 
     param: str
     dist: str
     a: float  # normal: mean; uniform: low; lognormal: median
     b: float  # normal: std; uniform: high; lognormal: sigma
-    lo: float = -math.inf  # truncation bounds
+    lo: float = -math.inf  # truncation bounds (either may be infinite)
     hi: float = math.inf
+
+    def __post_init__(self) -> None:
+        src = "Distribution"
+        if self.param not in PARAMETERS:
+            raise ConfigError(f"{src}: 'param' must be a vehicle or actuator parameter, got "
+                              f"{shorten(self.param)}{suggest(self.param, PARAMETERS)}")
+        if self.dist not in DISTRIBUTIONS:
+            raise ConfigError(f"{src}: 'dist' must be one of {', '.join(DISTRIBUTIONS)}, got "
+                              f"{shorten(self.dist)}")
+        for k in ("a", "b"):
+            object.__setattr__(self, k, check_float(k, getattr(self, k), src))
+        for k in ("lo", "hi"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or math.isnan(v):
+                raise ConfigError(f"{src}: '{k}' must be a number (or +-inf), got {shorten(v)}")
+            object.__setattr__(self, k, float(v))
+        if not self.lo < self.hi:
+            raise ConfigError(f"{src}: 'lo' ({self.lo:g}) must be below 'hi' ({self.hi:g})")
+        if self.dist == "normal" and not self.b >= 0:
+            raise ConfigError(f"{src}: a normal distribution's std 'b' must be >= 0, got {self.b:g}")
+        if self.dist == "uniform" and not self.a <= self.b:
+            raise ConfigError(f"{src}: a uniform distribution's low 'a' ({self.a:g}) must not exceed "
+                              f"its high 'b' ({self.b:g})")
+        if self.dist == "lognormal" and not (self.a > 0 and 0 <= self.b <= 10):
+            raise ConfigError(f"{src}: a lognormal distribution needs a median 'a' > 0 and a sigma "
+                              f"'b' in [0, 10], got {self.a:g} and {self.b:g}")
 
     def draw(self, rng: np.random.Generator) -> float:
         """One value (NaN if :data:`MAX_TRIES` draws all fell outside the bounds)."""
