@@ -109,8 +109,8 @@ def batch(n: int, duration: float, repeat: int, plants: list[str]) -> int:
         spec = resolve({"plant": {"name": plant}, "sim": {"duration": duration}})
         x0 = np.tile(np.asarray(spec.x0, dtype=np.float64), (n, 1))
         x0[:, [0, 2, 4]] += 1e-3 * np.random.default_rng(0).normal(size=(n, 3))  # x, y, z
-        plant = spec.the_plant.replace_vehicle(stack_vehicles([spec.the_plant.vehicle] * n))
-        fly = functools.partial(simulate_batch, spec.controller, spec.trajectory, spec.sim, plant, x0)
+        stacked = spec.the_plant.replace_vehicle(stack_vehicles([spec.the_plant.vehicle] * n))
+        fly = functools.partial(simulate_batch, spec.controller, spec.trajectory, spec.sim, stacked, x0)
         t0 = time.perf_counter()
         res = fly()
         first = time.perf_counter() - t0

@@ -539,7 +539,8 @@ def test_handler_fails_the_call_on_a_cancel_request(paper, rng):
     ``KeyboardInterrupt``."""
     import time
 
-    cancel = pytest.importorskip("birotor.cancel")  # the simulator's cancel (issue 19, in progress)
+    from birotor import cancel
+
     p = mujoco_engine.vehicle_params(paper)[None]
     x, act = random_state(rng)[None], random_act(rng)[None]
     handler_advance(p, x, act, 1, 1e-3)
@@ -575,7 +576,7 @@ def test_build_command_uses_the_shipped_headers():
     from birotor.plants import mujoco_build
 
     cmd = mujoco_build.command("c++", Path("/tmp/x.so"))
-    assert f"-I{jax.ffi.include_dir()}" in cmd
-    assert f"-I{Path(mujoco.__file__).parent / 'include'}" in cmd
+    headers = {cmd[i + 1] for i, c in enumerate(cmd) if c == "-isystem"}
+    assert headers == {str(jax.ffi.include_dir()), str(Path(mujoco.__file__).parent / "include")}
     assert any(c.startswith("-l:libmujoco.so") for c in cmd)
     assert mujoco_engine.handler_problem() is None  # built here (make setup)

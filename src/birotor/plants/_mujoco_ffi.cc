@@ -24,6 +24,7 @@
 #include <memory>
 #include <mutex>
 #include <string>
+#include <system_error>
 #include <thread>
 #include <unordered_map>
 #include <vector>
@@ -274,9 +275,17 @@ ffi::Error Advance(ffi::Buffer<ffi::F64> in, ffi::ResultBuffer<ffi::F64> out, in
   int T = static_cast<int>(std::min<int64_t>(g_threads.load(), rows));
   if (rows * std::max<int64_t>(substeps, 1) < 16) T = 1;
   std::vector<std::thread> pool;
-  for (int t = 1; t < T; ++t) pool.emplace_back(Worker, &w, t, T);
-  Worker(&w, 0, T);
+  bool spawned = true;
+  for (int t = 1; t < T && spawned; ++t) {
+    try {
+      pool.emplace_back(Worker, &w, t, T);
+    } catch (const std::system_error&) {  // no thread to be had: the whole call on this one
+      spawned = false;
+    }
+  }
+  if (spawned) Worker(&w, 0, T);
   for (auto& th : pool) th.join();
+  if (!spawned) Worker(&w, 0, 1);  // the engine is stateless: rows stepped twice give the same bits
   if (w.cancelled) return ffi::Error(ffi::ErrorCode::kCancelled, "cancelled by Ctrl-C");
   if (!w.error.empty()) return ffi::Error::InvalidArgument(w.error);
   return ffi::Error::Success();

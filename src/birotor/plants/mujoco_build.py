@@ -44,7 +44,8 @@ def command(cxx: str, out: Path) -> list[str]:
         lib = candidates[0]
     src = Path(__file__).with_name("_mujoco_ffi.cc")
     return [cxx, "-O2", "-std=c++17", "-shared", "-fPIC", "-Wall", "-Wno-unused-function",
-            f"-I{jax.ffi.include_dir()}", f"-I{mj / 'include'}", str(src), "-o", str(out),
+            # the shipped headers as system headers: their own warnings are not ours
+            "-isystem", str(jax.ffi.include_dir()), "-isystem", str(mj / "include"), str(src), "-o", str(out),
             f"-L{mj}", f"-l:{lib.name}", f"-Wl,-rpath,{mj}", "-pthread"]
 
 

@@ -11,7 +11,8 @@ the same sequence of writes and ``mj_step`` calls, so they give the same bits:
   :data:`THREADS` threads), keeps one copy of the model and data per vehicle, timestep and
   thread, and calls Python only to build the model of a vehicle it has not seen (through
   :func:`_build_for_handler`) and, at most every 50 ms, to read the cancel request
-  (:func:`birotor.cancel.requested`): Ctrl-C fails the running call with "cancelled by Ctrl-C".
+  (:func:`birotor.cancel.requested`): a request fails the running call with "cancelled by
+  Ctrl-C", and the simulator raises ``KeyboardInterrupt``.
 
 No Python runs inside ``mj_step``: friction is the free joint's damping and the rotor speeds
 are held by the spin joints' armature (:mod:`birotor.plants.mjcf`).
@@ -423,15 +424,11 @@ def _build_for_handler(row: Any, n: int, h: float, address: Any, error: Any, siz
 
 
 def _poll_cancel() -> int:
-    """Called by the handler at most every 50 ms: 1 if a cancel is requested (Ctrl-C) through
-    :func:`birotor.cancel.request`, or through the interrupt flag of ``birotor.xla_ffi.wait``
-    (the simulator's wait until it moves to :mod:`birotor.cancel`)."""
+    """Called by the handler at most every 50 ms: 1 if a cancel is requested (Ctrl-C,
+    :func:`birotor.cancel.request`)."""
     try:
-        cancel = sys.modules.get("birotor.cancel")
-        if cancel is not None and cancel.requested():
-            return 1
-        waiting = sys.modules.get("birotor.xla_ffi")
-        return int(waiting is not None and waiting._CANCEL.is_set())
+        cancel = sys.modules.get("birotor.cancel")  # not imported: nobody can have asked
+        return int(cancel is not None and cancel.requested())
     except BaseException:  # noqa: BLE001 - never raise into C
         return 0
 
