@@ -67,6 +67,7 @@ def build(cxx: str | None = None, quiet: bool = False) -> Path:
         if res.returncode != 0:
             tail = " ".join((res.stderr or res.stdout).split())[-600:]
             raise RuntimeError(f"{found} failed to build {target.name}: {tail}")
+        os.chmod(tmp, 0o755)  # mkstemp made it private
         os.replace(tmp, target)  # atomic: a process loading it sees the old or the new one
     finally:
         if os.path.exists(tmp):
