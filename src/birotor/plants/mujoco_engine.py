@@ -380,8 +380,6 @@ TARGET = "birotor_mujoco_advance"
 #: Version of the handler's interface (operand layout, attributes, C functions); the library
 #: reports the one it was built with, and a stale build is refused.
 ABI = 1
-#: Threads the handler steps a batch on (``BIROTOR_MUJOCO_THREADS``; default: the CPUs this
-#: process may use).
 
 
 def _threads() -> int:
@@ -391,6 +389,8 @@ def _threads() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
+#: Threads the handler steps a batch on (``BIROTOR_MUJOCO_THREADS``; default: the CPUs this
+#: process may use, when it is imported).
 THREADS = _threads()
 
 _BUILDER = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_double), ctypes.c_int, ctypes.c_double,
