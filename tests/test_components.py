@@ -85,29 +85,35 @@ def hover():
 def test_a_ground_effect_written_outside_src_flies(cbfl, hover):
     """The test's own ground effect flies through ``simulate(components=...)``: below 0.5 m the
     vehicle is pushed up, so it overshoots a 0.3 m hover more than without it; above the
-    height nothing changes."""
+    height its load is zero."""
     free = simulate(cbfl, hover, HOVER)
     ge = simulate(cbfl, hover, HOVER, components=(GroundEffect(),))
     assert free.status_enum() is Status.OK and ge.status_enum() is Status.OK
     assert ge.state[:, 4].max() > free.state[:, 4].max() + 1e-3
-    high = birotor.make_reference("hover", {"z": 3.0})
-    x0 = np.zeros(12)
-    x0[4] = 3.0
-    a = simulate(cbfl, high, HOVER, x0=x0)
-    b = simulate(cbfl, high, HOVER, x0=x0, components=(GroundEffect(),))
-    np.testing.assert_array_equal(a.state, b.state)
+    from birotor.conventions import Actuators, state_from_array
+    from birotor.plants import PaperPlant
+
+    high = state_from_array(jnp.zeros(12).at[4].set(3.0))
+    act = Actuators(*(jnp.asarray(v) for v in (400.0, 400.0, 0.1, 0.1)))
+    load = GroundEffect().load((), PaperPlant(cbfl.vehicle), high, act, 0.0, HOVER.dt)
+    np.testing.assert_array_equal(np.asarray(load.force), 0.0)
 
 
 def test_a_component_load_equals_the_built_in_load(cbfl, hover):
     """A component's load goes where the wind's goes: a constant push equals ``WindModel(force)``
-    bit for bit, and two components' loads add."""
+    bit for bit; the loads of several components add (``total_load``)."""
+    from birotor.conventions import Actuators, state_from_array
+    from birotor.plants import PaperPlant
+    from birotor.sim.loop import total_load
+
     push = simulate(cbfl, hover, HOVER, components=(ConstantPush((0.5, -0.2, 0.0)),))
     wind = simulate(cbfl, hover, HOVER, wind=WindModel(force=(0.5, -0.2, 0.0)))
     np.testing.assert_array_equal(push.state, wind.state)
-    both = simulate(cbfl, hover, HOVER, components=(ConstantPush((0.5, 0.0, 0.0)),
-                                                    ConstantPush((0.0, -0.2, 0.0))))
-    np.testing.assert_allclose(both.state, push.state, rtol=1e-12, atol=1e-12)
     assert not np.allclose(push.state, simulate(cbfl, hover, HOVER).state)
+    s, act = state_from_array(jnp.zeros(12)), Actuators(*(jnp.asarray(400.0),) * 2, *(jnp.asarray(0.0),) * 2)
+    both = total_load((ConstantPush((0.5, 0.0, 0.0)), ConstantPush((0.0, -0.2, 1.0))), ((), ()),
+                      PaperPlant(cbfl.vehicle), s, act, 0.0, HOVER.dt)
+    np.testing.assert_array_equal(np.asarray(both.force), [0.5, -0.2, 1.0])
 
 
 def test_a_component_with_state_and_stream_is_reproducible(cbfl, hover):
@@ -124,10 +130,9 @@ def test_a_component_with_state_and_stream_is_reproducible(cbfl, hover):
     batch = simulate_batch(cbfl, hover, HOVER, n=2, components=comp, keys=keys)
     np.testing.assert_allclose(batch.state[0], a.state, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(batch.state[1], c.state, rtol=1e-12, atol=1e-12)
-    noisy = SensorModel(noise=(0.01,) + (0.0,) * 11)
-    n1 = simulate(cbfl, hover, HOVER, sensors=noisy, seed=3)
-    n2 = simulate(cbfl, hover, HOVER, sensors=noisy, seed=3, components=(DriftingBias(sigma=0.0),))
-    np.testing.assert_array_equal(n1.state, n2.state)  # sigma 0: the sensor draws are unchanged
+    # streams by name: the sensors keep their number, another name gets its own
+    assert noise.stream_numbers("sensors") == (0, 3)
+    assert not set(noise.stream_numbers("drifting-bias")) & {0, 1, 2, 3}
 
 
 def test_components_are_checked(cbfl, hover):
