@@ -29,6 +29,7 @@ def test_segments_cover_the_run_in_equal_parts():
     assert segment_steps(SimConfig(duration=10.0), 256) == 250  # about 256 steps at least
     odd = SimConfig(duration=1.0, dt=1e-3 / 7, log_every=7)  # 7000 steps, log every 7th
     m = segment_steps(odd, 16)
+    assert segment_steps(SimConfig(duration=50.0), 1, cost=4.0) == 3847  # MuJoCo: 13 parts
     assert m % 7 == 0 and m * -(-7000 // m) >= 7000
 
 
@@ -37,7 +38,7 @@ def test_a_run_in_segments_is_the_run_in_one(monkeypatch):
     ctrl = birotor.make_controller("cbfl", birotor.paper_vehicle(), dt=CFG.dt)
     ref = birotor.make_reference("circle")
     whole = simulate(ctrl, ref, CFG)
-    monkeypatch.setattr("birotor.sim.api.segment_steps", lambda cfg, n: 96)  # 600 = 6 x 96 + 24
+    monkeypatch.setattr("birotor.sim.api.segment_steps", lambda cfg, n, cost: 96)  # 600 = 6 x 96 + 24
     parts = simulate(ctrl, ref, CFG)
     np.testing.assert_array_equal(parts.state, whole.state)
     np.testing.assert_array_equal(parts.info["phi_cmd"], whole.info["phi_cmd"])

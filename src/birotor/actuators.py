@@ -240,6 +240,10 @@ class ActuatedPlant(AbstractPlant):
     model: ActuatorModel
     params: ActuatorParams | None = None
 
+    @property
+    def step_cost(self) -> float:  # type: ignore[override]
+        return self.inner.step_cost
+
     def __post_init__(self) -> None:
         if self.params is None:
             object.__setattr__(self, "params", params_of(self.model, _batch(self.inner.vehicle)))

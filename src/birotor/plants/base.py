@@ -57,6 +57,9 @@ class AbstractPlant(abc.ABC):
     vehicle: Vehicle
     #: whether gradients flow through ``step`` (MuJoCo's C engine: no)
     differentiable: ClassVar[bool] = True
+    #: the cost of one step relative to the paper's model (the simulator flies a run in segments
+    #: of about the same wall time whatever the plant, so Ctrl-C stops it as soon)
+    step_cost: ClassVar[float] = 1.0
 
     @abc.abstractmethod
     def init(self, x0: State) -> Any:

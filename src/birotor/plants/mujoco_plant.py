@@ -58,6 +58,7 @@ class MujocoPlant(AbstractPlant):
 
     vehicle: Vehicle
     differentiable: ClassVar[bool] = False
+    step_cost: ClassVar[float] = 4.0  # MuJoCo's RK4 step: 12-45 us, the paper's 3-10 us
 
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
         """Refuse, in one line naming ``source``: a vehicle MuJoCo cannot build (with the values),

@@ -40,12 +40,13 @@ from birotor.wind import WindModel
 SEGMENT_WORK = 2**14
 
 
-def segment_steps(cfg: SimConfig, n_runs: int) -> int:
+def segment_steps(cfg: SimConfig, n_runs: int, cost: float = 1.0) -> int:
     """The length of the segments a flight of ``n_runs`` runs is flown in: ``n_steps`` split in
-    equal parts of at most about :data:`SEGMENT_WORK` / ``n_runs`` steps (at least 256), each
-    a multiple of ``log_every`` (the last part is padded with steps that change nothing)."""
+    equal parts of at most about :data:`SEGMENT_WORK` / (``n_runs`` x ``cost``) steps (at least
+    256; ``cost``: the plant's ``step_cost``), each a multiple of ``log_every`` (the last part
+    is padded with steps that change nothing)."""
     n, le = cfg.n_steps, cfg.log_every
-    target = max(256, SEGMENT_WORK // max(1, n_runs))
+    target = max(256, int(SEGMENT_WORK / max(1, n_runs) / max(1.0, cost)))
     if n <= target:
         return n
     parts = -(-n // target)
@@ -239,7 +240,7 @@ def simulate(
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     with float64():
         fn = compiled_flight(reference, cfg, comps, has_limits(plant.vehicle), False,
-                             length=segment_steps(cfg, 1))
+                             length=segment_steps(cfg, 1, plant.step_cost))
         out = fly(fn, cfg, controller, plant, state_from_array(jnp.asarray(xs)), key)
     why = reasons(jax.tree_util.tree_map(lambda a: np.asarray(a)[None], out), controller, cfg, plant)
     return to_result(out, np.asarray(why[0], dtype=object))
@@ -315,7 +316,7 @@ def simulate_batch(
                           f"{keys.dtype} {keys.shape}")
     with float64():
         fn = compiled_flight(reference, cfg, comps, has_limits(plant.vehicle), True, n_ctrl is not None,
-                             segment_steps(cfg, nb))
+                             segment_steps(cfg, nb, plant.step_cost))
         out = fly(fn, cfg, controller, plant, state_from_array(jnp.asarray(xs)), jnp.asarray(keys))
     return to_result(out, reasons(out, controller, cfg, plant))
 
