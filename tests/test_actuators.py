@@ -107,6 +107,7 @@ def test_limits_are_never_exceeded(servo, r, tau, zeta, cmds):
                     assert lo_t - 1e-12 <= ti <= hi_t + 1e-12
 
 
+@pytest.mark.slow  # about 40 s of compiled flights
 def test_ideal_model_is_no_wrapper_and_changes_nothing():
     base = resolve(SHORT)
     same = resolve({**SHORT, "actuators": {"motor_tau": 0.0, "servo": "ideal"}})
@@ -117,7 +118,8 @@ def test_ideal_model_is_no_wrapper_and_changes_nothing():
     assert base.to_dict()["actuators"] == same.to_dict()["actuators"]
 
 
-@pytest.mark.parametrize("plant", ["paper", pytest.param("rigid", marks=pytest.mark.slow)])  # rigid: 40 s
+@pytest.mark.slow  # CLI runs (about 55 s each); the default suite reruns a run.json in test_boundary.py
+@pytest.mark.parametrize("plant", ["paper", "rigid"])
 def test_lagging_actuators_fly_and_rerun_from_run_json_bit_identical(plant, tmp_path):
     act = {"motor_tau": 0.02, "servo": "second", "servo_wn": 40.0, "servo_zeta": 0.7,
            "tilt_rate_max": 3.0}

@@ -277,6 +277,7 @@ def test_import_does_not_switch_jax_to_float64(tmp_path):
     assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr[-2000:]
 
 
+@pytest.mark.slow  # a second interpreter session (about 60 s)
 def test_float64_results_match_a_global_float64_session(vehicle):
     """float64 by context (a fresh process) gives the same bits as the global flag (this suite)."""
     ctrl = birotor.make_controller("cbfl", vehicle)

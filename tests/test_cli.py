@@ -51,6 +51,7 @@ def test_simulate_writes_outputs(tmp_path, capsys):
     assert "simulate_s" in run["timing"]
 
 
+@pytest.mark.slow  # two more compiled series (about 55 s)
 @pytest.mark.parametrize("series", ["error", "none"])
 def test_simulate_without_full_rows_writes_no_time_series(tmp_path, capsys, series):
     """``sim.series`` other than "full": the metrics and run.json are written (the same

@@ -467,6 +467,7 @@ def test_each_controller_tracks_circle_and_paraboloid(controllers, traj):
         assert err.max() < 0.3, name
 
 
+@pytest.mark.slow  # about 30 s
 def test_bounded_options_do_not_change_cbfl_tracking(controllers):
     """The limits only act during the initial transient: CBFL ends where it ends without them."""
     ref = birotor.make_reference("circle")
@@ -547,6 +548,7 @@ class _PolePlacedCBFL(CascadeController):
                        inner=BSLaw.axes(self.gains.c))
 
 
+@pytest.mark.slow  # about 40 s
 def test_a_users_law_composes_into_a_cascade_and_flies_as_the_equivalent_pd(vehicle):
     ctrl = _PolePlacedCBFL(vehicle, CBFLGains(), 1e-3)
     kp = tuple(w**2 for w in (1.2, 1.2, 1.5))

@@ -47,8 +47,9 @@ from birotor.vehicle import Vehicle, load_vehicle
 #: Longest error message accepted: values are cut to 80 characters, file names to 200.
 MAX_MESSAGE = 700
 #: Per-example time bound (ms).  Validation never compiles or simulates; the bound is loose
-#: for slow CI machines but catches hangs (a step count or an unroll factor in the millions).
-DEADLINE_MS = 3000
+#: for slow or loaded machines (a first example that imports a module took 4.5 s on a 2-core
+#: machine at load 6) but catches hangs (a step count or an unroll factor in the millions).
+DEADLINE_MS = 10_000
 
 _TMP = Path(tempfile.mkdtemp(prefix="birotor-fuzz-"))
 

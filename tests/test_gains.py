@@ -73,7 +73,7 @@ def test_new_gains_reuse_the_compiled_flight(vehicle, ref):
     # a batch of gain sets: another batch of the same size and structure compiles nothing
     x0s = np.tile(_x0(), (2, 1))
     r1 = simulate_batch(stack_controllers([a, b]), ref, SHORT, x0=x0s)
-    f = compiled_flight(ref, SHORT, (), False, True, True)
+    f = compiled_flight(ref, SHORT, (), False, True, True, SHORT.n_steps).segment
     traces, misses = f._cache_size(), compiled_flight.cache_info().misses
     assert traces >= 1  # the very function the batch flew
     r2 = simulate_batch(stack_controllers([b, b.replace_gains(kd=(2.5, 2.5, 3.0))]), ref, SHORT, x0=x0s)
@@ -88,7 +88,7 @@ def test_simulate_with_new_gains_compiles_nothing(vehicle, ref):
     a = birotor.make_controller("cbfl", vehicle)
     b = a.replace_gains(kp=(3.0, 2.5, 2.0))
     ra = simulate(a, ref, SHORT, x0=_x0())
-    f = compiled_flight(ref, SHORT, (), False, False)
+    f = compiled_flight(ref, SHORT, (), False, False, length=SHORT.n_steps).segment
     traces, misses = f._cache_size(), compiled_flight.cache_info().misses
     rb = simulate(b, ref, SHORT, x0=_x0())
     assert (f._cache_size(), compiled_flight.cache_info().misses) == (traces, misses)

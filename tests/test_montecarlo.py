@@ -116,6 +116,7 @@ def test_invalid_draw_is_recorded_and_the_batch_goes_on(spec):
     assert math.isnan(rows["int_e_sq"][j]) and np.isfinite(rows["int_e_sq"][st.index("ok")])
 
 
+@pytest.mark.slow  # about 40 s
 def test_no_uncertainty_equals_todays_batch_of_the_nominal_vehicle_bit_for_bit(spec, tmp_path):
     """Without uncertainty every run is today's batch run of the nominal vehicle, bit for bit
     (and the single run to round-off: on a hover at the origin the lateral channel is pure
@@ -262,6 +263,7 @@ def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):
     assert "chunk 0 holds 3 runs from run 0, with --chunk 2 it would hold 2 runs from run 0" in str(exc.value)
 
 
+@pytest.mark.slow  # about 30 s
 def test_clipped_fraction_of_each_actuator_is_recorded(tmp_path):
     """A rotor-speed limit just above hover: the runs complete `saturated`, each rotor's clipped
     fraction is recorded (at most the fraction of steps with anything clipped), the unlimited
@@ -304,6 +306,7 @@ def test_a_study_started_again_removes_the_earlier_outputs(spec, tmp_path):
 LAGGING = {"motor_tau": 0.02, "servo": "first", "servo_tau": 0.03}
 
 
+@pytest.mark.slow  # about 70 s of studies with actuators
 def test_actuator_numbers_are_drawn_per_run(tmp_path):
     """motor_tau and servo_tau drawn per run: run i flies its own actuator numbers, exactly as a
     batch built with its drawn model; a draw outside the model's range is `invalid`."""

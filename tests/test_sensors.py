@@ -91,6 +91,7 @@ def test_batch_with_noise_equals_single_runs_with_the_same_keys():
         np.testing.assert_allclose(batch.state[i], single.state, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow  # two studies (about 45 s)
 def test_study_with_noise_does_not_depend_on_chunk_size(tmp_path):
     from birotor.montecarlo import NONE, Study, run_study
 

@@ -4,8 +4,11 @@ The file was written by the simulator of commit 1076c02 (before the plant interf
 and moved once, deliberately, when the algebraic loop became checked (issue 18): the applied
 ``u1`` is now the Newton iterate from which the commands and ``u2`` come, not ``Phi`` of it,
 which moves results by about 1e-11 relative (the loop's residual, 1e-13 N, through the pitch
-law).  ``tests/test_plants.py::test_paper_plant_bit_identical_to_previous_simulator`` checks that
-the paper plant through :class:`~birotor.plants.AbstractPlant` still gives these bits.  Rerun
+law); and once more when gains became data everywhere (issue 19: single runs no longer
+compile their gains in as constants, batches are no longer padded), which moved the last bits
+of the failed case (the state by at most 1.4e-17 m, 1e-13 relative); the single, substeps and
+batch cases kept theirs.  ``tests/test_plants.py::test_paper_plant_bit_identical_to_previous_simulator``
+checks that the paper plant through :class:`~birotor.plants.AbstractPlant` still gives these bits.  Rerun
 only to move the reference deliberately, with the source tree of the reference commit first on
 the path (``git worktree add /tmp/base <commit>``)::
 

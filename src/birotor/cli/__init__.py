@@ -177,13 +177,20 @@ def _main(argv: list[str] | None = None) -> int:
 def entry() -> NoReturn:
     """The ``birotor`` command: :func:`main`, then exit with its code.
 
-    An interrupt ends the flights it stops before it reaches :func:`main`'s handler
-    (:mod:`birotor.cancel`), so the interpreter exits normally, with 130.
+    A flight stops between two segments (:mod:`birotor.cancel`), with nothing left running.
+    An interrupt can also land while JAX traces or XLA compiles on its own threads; tearing the
+    interpreter down then can end in a segmentation fault instead of 130 (seen once in
+    ``tests/test_boundary.py``), so after an interrupt the command leaves at once, its outputs
+    already marked incomplete.
     """
     try:
         code = main()
     except KeyboardInterrupt:  # between the handler and the exit
         code = 130
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
     raise SystemExit(code)
 
 
