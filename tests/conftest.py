@@ -39,6 +39,20 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 
 
+#: A process that holds a folder's lock as a running ``birotor montecarlo`` does (flock on
+#: .birotor.lock with the holder's record), then sleeps: a second writer, without importing
+#: birotor (fast).  ``python -c HOLDER path/.birotor.lock``.
+HOLDER = """
+import fcntl, json, os, sys, time
+fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT, 0o644)
+fcntl.flock(fd, fcntl.LOCK_EX)
+os.write(fd, json.dumps({"command": "montecarlo", "pid": os.getpid(), "host": "h",
+                         "started": "now"}).encode())
+print("locked", flush=True)
+time.sleep(60)
+"""
+
+
 def write(tmp_path, name: str, text: str):
     p = tmp_path / name
     p.write_text(text)

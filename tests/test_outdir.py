@@ -13,23 +13,12 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from conftest import HOLDER
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from birotor import outdir
 from birotor.config import ConfigError
-
-#: A process that holds a folder's lock as birotor does (flock on .birotor.lock with the holder's
-#: record), then sleeps: a second writer, without importing birotor (fast).
-HOLDER = """
-import fcntl, json, os, sys, time
-fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT, 0o644)
-fcntl.flock(fd, fcntl.LOCK_EX)
-os.write(fd, json.dumps({"command": "montecarlo", "pid": os.getpid(), "host": "h",
-                         "started": "now"}).encode())
-print("locked", flush=True)
-time.sleep(60)
-"""
 
 
 @pytest.fixture

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import HOLDER
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,17 +26,6 @@ HOVER = ["--trajectory", "hover", "--duration", "0.3"]
 PAPER = birotor.paper_vehicle()
 
 
-#: A process that holds a folder's lock as a running ``birotor montecarlo`` does (as in
-#: tests/test_outdir.py), without importing birotor (fast).
-HOLDER = """
-import fcntl, json, os, sys, time
-fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT, 0o644)
-fcntl.flock(fd, fcntl.LOCK_EX)
-os.write(fd, json.dumps({"command": "montecarlo", "pid": os.getpid(), "host": "h",
-                         "started": "now"}).encode())
-print("locked", flush=True)
-time.sleep(60)
-"""
 
 
 def _hold(out: Path) -> subprocess.Popen:
