@@ -9,7 +9,9 @@ Each tree is timed in its own process (the two cannot share one), alternating A,
 that drift of a noisy machine hits both alike.  Printed per tree: the best of 5 single 50 s
 CBFL flights on eq. (91) at 1 kHz (logging every step), the best of 3 batches of 256 flights of
 10 s (``log_every=100``), and the ∫e² of the single flight, which must agree to the last bit
-when the change is meant to keep results.  The last lines give the ratios B/A from the same run.
+when the change is meant to keep results; the time of a 50 s flight with a new gain set (a
+compilation where gains are constants); and the MuJoCo plant's time per step of a 10 s flight.
+The last lines give the ratios B/A from the same run.
 """
 
 from __future__ import annotations
@@ -47,8 +49,20 @@ def measure(src: str) -> dict[str, float]:
         t = time.perf_counter()
         birotor.simulate_batch(ctrl, ref, cfg_b, n=256)
         batch.append(time.perf_counter() - t)
+    # a new gain set of the same controller: compiled again (constant gains) or not (gains as data)
+    t = time.perf_counter()
+    birotor.simulate(ctrl.replace_gains(kp=(2.2, 2.2, 2.0)), ref, cfg)
+    new_gains = time.perf_counter() - t
+    # the MuJoCo plant: a 10 s flight once compiled, per step
+    cfg_m = birotor.SimConfig(duration=10.0, log_every=10)
+    plant = birotor.make_plant("mujoco", v)
+    birotor.simulate(ctrl, ref, cfg_m, plant=plant)
+    t = time.perf_counter()
+    birotor.simulate(ctrl, ref, cfg_m, plant=plant)
+    mujoco_us = (time.perf_counter() - t) / cfg_m.n_steps * 1e6
     return {"single_s": min(single), "batch_s": min(batch),
             "traj_steps_per_s": 256 * cfg_b.n_steps / min(batch),
+            "new_gains_s": new_gains, "mujoco_us_per_step": mujoco_us,
             "int_e_sq": float(res.metrics["int_e_sq"])}
 
 
@@ -68,11 +82,16 @@ def main() -> int:
             r = json.loads(out.stdout.strip().splitlines()[-1])
             runs[src].append(r)
             print(f"{src}: single 50 s {r['single_s']:.4f} s; batch 256 x 10 s {r['batch_s']:.4f} s "
-                  f"({r['traj_steps_per_s'] / 1e6:.3f} M traj-steps/s); int_e_sq={r['int_e_sq']!r}")
+                  f"({r['traj_steps_per_s'] / 1e6:.3f} M traj-steps/s); new gain set "
+                  f"{r['new_gains_s']:.3f} s; MuJoCo {r['mujoco_us_per_step']:.1f} us/step; "
+                  f"int_e_sq={r['int_e_sq']!r}")
     best = {s: {k: min(x[k] for x in v) if k != "traj_steps_per_s" else max(x[k] for x in v)
                 for k in v[0]} for s, v in runs.items()}
     print(f"ratio B/A single run time: {best[b]['single_s'] / best[a]['single_s']:.3f}")
     print(f"ratio B/A batch throughput: {best[b]['traj_steps_per_s'] / best[a]['traj_steps_per_s']:.3f}")
+    print(f"ratio B/A a new gain set's 50 s flight: {best[b]['new_gains_s'] / best[a]['new_gains_s']:.3f}")
+    mj = best[b]["mujoco_us_per_step"] / best[a]["mujoco_us_per_step"]
+    print(f"ratio B/A MuJoCo time per step: {mj:.3f}")
     print("int_e_sq bit-identical:", best[a]["int_e_sq"] == best[b]["int_e_sq"])
     return 0
 
