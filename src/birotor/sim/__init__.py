@@ -19,11 +19,12 @@ from birotor.sim.api import (
     check_initial_state,
     check_resources,
     compiled_flight,
+    has_limits,
     simulate,
     simulate_batch,
     stack_vehicles,
 )
-from birotor.sim.loop import decide_step, has_limits, make_flight, rk4_step
+from birotor.sim.loop import decide_step, make_flight, rk4_step
 from birotor.sim.outcome import Result, Status
 from birotor.sim.settings import (
     ENVELOPE,

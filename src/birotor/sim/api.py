@@ -28,7 +28,7 @@ from birotor.conventions import N_STATES, state_from_array
 from birotor.plants import AbstractPlant, as_plant
 from birotor.recorder import layout_for
 from birotor.sensors import SensorModel, key_data
-from birotor.sim.loop import check_types, has_limits, make_flight
+from birotor.sim.loop import check_types, make_flight
 from birotor.sim.outcome import Result, reasons, to_result
 from birotor.sim.settings import SimConfig, envelope_violation, float64
 from birotor.vehicle import Vehicle
@@ -105,6 +105,15 @@ def fly(fn: Compiled, cfg: SimConfig, controller: Any, plant: Any, x0: Any, key:
         rows = np.concatenate(parts, axis=axis) if len(parts) > 1 else parts[0]
         rows = np.take(rows, np.arange(n // le), axis=axis)
     return jax.device_get(fn.finish(controller, plant, carry, rows))
+
+
+def has_limits(v: Vehicle) -> bool:
+    """Whether any run of ``v`` (one vehicle or a stacked batch) has a finite actuator limit:
+    ``omega_min > 0``, a finite ``omega_max`` or a finite ``tilt_max`` (a static fact of the
+    compiled loop, :func:`decide_step`)."""
+    a = lambda f: np.asarray(getattr(v, f), dtype=float)
+    return bool(np.any(a("omega_min") > 0) or np.any(np.isfinite(a("omega_max")))
+                or np.any(np.isfinite(a("tilt_max"))))
 
 
 def _initial_state(x0: Any, shape: tuple[int, ...] = ()) -> np.ndarray:
@@ -335,5 +344,5 @@ def stack_vehicles(vehicles: list[Vehicle]) -> Vehicle:
 
 
 __all__ = ["MAX_LOG_BYTES", "SEGMENT_WORK", "Compiled", "check_initial_state", "check_resources",
-           "compiled_flight", "fly", "segment_steps", "simulate",
+           "compiled_flight", "fly", "has_limits", "segment_steps", "simulate",
            "simulate_batch", "stack_vehicles"]

@@ -99,7 +99,7 @@ def decide_step(controller: AbstractController, plant: AbstractPlant, t: Array, 
     Returns ``(controller state, info, actuators, inputs the plant receives (eq. 22 of its
     vehicle), clipped, clipped per actuator (4,), unallocated wrench (4,))``.
 
-    ``limited`` (static) is false when no run's vehicle has a finite limit (:func:`has_limits`):
+    ``limited`` (static) is false when no run's vehicle has a finite limit (:func:`~birotor.sim.api.has_limits`):
     nothing can then be clipped, and the loop is exactly the paper's (no unallocated wrench to
     form: zeros).
     """
@@ -157,7 +157,7 @@ def make_flight(reference: Any, cfg: SimConfig, sensors: Component | None = None
     ``key`` the run's raw key (2 uint32: its streams drive the components' draws);
     ``sensors``, ``wind`` and ``components``: the loop's components (:mod:`birotor.components`;
     sensors first, then wind, then the others; inert ones are left out); ``limited``: whether
-    the vehicle has actuator limits (:func:`has_limits`).  Run it under
+    the vehicle has actuator limits (:func:`~birotor.sim.api.has_limits`).  Run it under
     :data:`~birotor.sim.settings.float64`.
 
     The flight is also three pure pieces (:class:`Flight`): ``start`` (the carry before the
@@ -393,16 +393,5 @@ def check_types(controller: AbstractController | None, reference: Any, cfg: SimC
         raise ConfigError(f"cfg must be a SimConfig, got {shorten(cfg)}")
 
 
-def has_limits(v: Vehicle) -> bool:
-    """Whether any run of ``v`` (one vehicle or a stacked batch) has a finite actuator limit:
-    ``omega_min > 0``, a finite ``omega_max`` or a finite ``tilt_max`` (a static fact of the
-    compiled loop, :func:`decide_step`)."""
-    import numpy as np
-
-    a = lambda f: np.asarray(getattr(v, f), dtype=float)
-    return bool(np.any(a("omega_min") > 0) or np.any(np.isfinite(a("omega_max")))
-                or np.any(np.isfinite(a("tilt_max"))))
-
-
-__all__ = ["Carry", "Failure", "Flight", "Pending", "check_types", "decide_step", "has_limits",
+__all__ = ["Carry", "Failure", "Flight", "Pending", "check_types", "decide_step",
            "make_flight", "rk4_step", "total_load"]
