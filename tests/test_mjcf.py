@@ -458,7 +458,13 @@ def test_mujoco_plant_step_is_the_engine_through_jit_and_vmap(paper, rng):
 
 
 def test_mujoco_version():
-    assert mjcf.mujoco_version() == mujoco.__version__ == "4.0.1"
+    """The MuJoCo found is the one reported, within the supported range (birotor._compat)."""
+    from birotor._compat import SUPPORTED
+
+    assert mjcf.mujoco_version() == mujoco.__version__
+    lo, hi = SUPPORTED["mujoco"]
+    as_tuple = lambda v: tuple(int(p) for p in v.split(".")[:3] if p.isdigit())
+    assert as_tuple(lo) <= as_tuple(mujoco.__version__) < as_tuple(hi)
 
 
 # ------------------------------------------------------------------------------------------
