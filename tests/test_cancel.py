@@ -1,5 +1,5 @@
 """Ctrl-C stops a flight within one segment (birotor.sim.api.fly): the compiled loop runs in
-segments of about 2**14 run-steps, and KeyboardInterrupt is raised between two of them, when
+segments of about 2**16 run-steps, and KeyboardInterrupt is raised between two of them, when
 the computation has ended (no thread is left running XLA, no host callback is needed, and the
 persistent compilation cache still stores the flight)."""
 
@@ -26,10 +26,10 @@ def test_segments_cover_the_run_in_equal_parts():
     assert segment_steps(SimConfig(duration=1.0), 1) == 1000  # short: one segment
     n = segment_steps(SimConfig(duration=50.0), 1)
     assert n <= SEGMENT_WORK and 50_000 % n == 0  # 50 s: equal parts, no padding
-    assert segment_steps(SimConfig(duration=10.0), 256) == 250  # about 256 steps at least
+    assert segment_steps(SimConfig(duration=10.0), 256) == 1000  # 1024 steps at least
     odd = SimConfig(duration=1.0, dt=1e-3 / 7, log_every=7)  # 7000 steps, log every 7th
     m = segment_steps(odd, 16)
-    assert segment_steps(SimConfig(duration=50.0), 1, cost=4.0) == 3847  # MuJoCo: 13 parts
+    assert segment_steps(SimConfig(duration=50.0), 1, cost=4.0) == 12_500  # MuJoCo: 4 parts
     assert m % 7 == 0 and m * -(-7000 // m) >= 7000
 
 

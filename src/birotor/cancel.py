@@ -1,7 +1,7 @@
 """Ctrl-C for compiled flights, without a thread or a host callback in the loop.
 
 XLA runs a jitted computation on the CPU synchronously, so Python sees a SIGINT only when the
-computation returns.  The simulator therefore flies a run in segments of about 2^14 run-steps
+computation returns.  The simulator therefore flies a run in segments of about 2^16 run-steps
 (:func:`birotor.sim.api.fly`) and checks between two of them.  Two things can hide a Ctrl-C from
 that check, and this module covers both:
 

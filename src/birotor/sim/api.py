@@ -37,16 +37,17 @@ from birotor.wind import WindModel
 #: About how many run-steps (runs x control steps) one segment of a flight holds: Ctrl-C stops a
 #: run between two segments, so a segment lasts well under a second (a paper-plant step of a
 #: single run takes about 10 us, of a large batch about 0.3 us per run; a MuJoCo step more).
-SEGMENT_WORK = 2**14
+SEGMENT_WORK = 2**16
 
 
 def segment_steps(cfg: SimConfig, n_runs: int, cost: float = 1.0) -> int:
     """The length of the segments a flight of ``n_runs`` runs is flown in: ``n_steps`` split in
     equal parts of at most about :data:`SEGMENT_WORK` / (``n_runs`` x ``cost``) steps (at least
-    256; ``cost``: the plant's ``step_cost``), each a multiple of ``log_every`` (the last part
-    is padded with steps that change nothing)."""
+    1024, so that a segment's own cost, a few ms, stays near 1 % of a batch's; ``cost``: the
+    plant's ``step_cost``), each a multiple of ``log_every`` (the last part is padded with steps
+    that change nothing)."""
     n, le = cfg.n_steps, cfg.log_every
-    target = max(256, int(SEGMENT_WORK / max(1, n_runs) / max(1.0, cost)))
+    target = max(1024, int(SEGMENT_WORK / max(1, n_runs) / max(1.0, cost)))
     if n <= target:
         return n
     parts = -(-n // target)

@@ -99,9 +99,9 @@ def decide_step(controller: AbstractController, plant: AbstractPlant, t: Array, 
     Returns ``(controller state, info, actuators, inputs the plant receives (eq. 22 of its
     vehicle), clipped, clipped per actuator (4,), unallocated wrench (4,))``.
 
-    ``limited`` (static) is false when no run's vehicle has a finite limit (:func:`~birotor.sim.api.has_limits`):
-    nothing can then be clipped, and the loop is exactly the paper's (no unallocated wrench to
-    form: zeros).
+    ``limited`` (static) is false when no run's vehicle has a finite limit
+    (:func:`~birotor.sim.api.has_limits`): nothing can then be clipped, and the loop is exactly
+    the paper's (no unallocated wrench to form: zeros).
     """
     u_cmd, cs_new, info = controller.step(t, s, ref, cs)
     if limited:
