@@ -23,6 +23,7 @@ one thread each, XLA limited to one thread each).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import math
@@ -454,10 +455,8 @@ def close_cluster(cluster: Any, timeout: float = 30.0) -> None:
         cluster.close(timeout=timeout)
     except Exception:  # noqa: BLE001 - a close that times out: end the processes ourselves
         for pid in pids:
-            try:
+            with contextlib.suppress(ProcessLookupError, PermissionError):  # already gone
                 os.kill(pid, signal.SIGKILL)
-            except OSError:
-                pass
 
 
 def _results(study: Study, todo: list[int], client: Any) -> Iterator[tuple[int, dict[str, Any]]]:

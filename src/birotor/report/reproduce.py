@@ -29,6 +29,7 @@ The output folder holds one *generation* of results at a time, described by ``ma
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import sys
 import time
@@ -112,10 +113,9 @@ def begin_generation(out: Path, items: list[str]) -> None:
             doomed += [p.relative_to(out).as_posix() for p in d.iterdir()
                        if p.name.startswith(".") and p.name.endswith(".tmp")]
     for rel in doomed:
-        try:
+        # a name the file system refuses cannot be a file of ours: nothing to remove
+        with contextlib.suppress(OSError, ValueError):
             outdir.remove(out, rel)
-        except (OSError, ValueError):  # a name the file system refuses: nothing of ours
-            pass
     for name in run_names():
         outdir.remove_tree(out, f"runs/{name}")
     for d in (VALIDATION_DIR, RETUNE_DIR):
