@@ -219,7 +219,8 @@ def test_the_catalog_is_the_registries():
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["simulate", "--help"], ["montecarlo", "--n", "-3"],
-                                  ["tune", "--help"], ["simulate", "--duration", "x"]])
+                                  ["tune", "--help"], ["simulate", "--duration", "x"],
+                                  ["montecarlo", "--n", "2", "--seed", "-1", "--out", "x"]])
 def test_help_and_refused_arguments_do_not_import_jax(argv):
     """``--help`` and a refused argument are answered before JAX (or MuJoCo, Dask) loads."""
     code = ("import sys\nfrom birotor.cli import main\n"

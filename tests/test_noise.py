@@ -92,3 +92,38 @@ def test_normals_count(n):
     with jax.enable_x64(True):
         out = noise.normals(_words(), 4, n)
     assert len(out) == n and all(jnp.shape(a) == () and a.dtype == jnp.float64 for a in out)
+
+
+@pytest.mark.parametrize("bad", [-1, 2**64, 1.0, "3", None, True, np.float64(2.0)])
+def test_check_seed_refuses_what_is_no_seed_in_one_line_naming_the_value(bad):
+    from birotor.config import ConfigError
+
+    with pytest.raises(ConfigError) as exc:
+        noise.check_seed(bad, "--seed")
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith("--seed must be an integer in [0, 2^64), got ")
+    assert repr(bad) in msg
+
+
+@pytest.mark.parametrize("good", [0, 7, 2**64 - 1, np.int64(5), np.uint64(2**63)])
+def test_check_seed_gives_a_python_int(good):
+    got = noise.check_seed(good)
+    assert type(got) is int and got == int(good)
+
+
+def test_every_seed_is_checked_by_check_seed(vehicle):
+    """simulate, resolve, the vehicle draws and the bootstraps refuse a seed with its message."""
+    import birotor
+    from birotor.config import ConfigError
+    from birotor.experiment import resolve
+    from birotor.montecarlo import NONE
+    from birotor.report.mcstats import bootstrap_quantile, summarize
+
+    for call in (lambda: birotor.simulate(birotor.make_controller("cbfl", vehicle), birotor.Hover(),
+                                          seed=-1),
+                 lambda: resolve({"seed": -1}),
+                 lambda: NONE.draw(-1, 0),
+                 lambda: bootstrap_quantile([1.0, 2.0], 0.5, seed=-1),
+                 lambda: summarize({"status": np.array(["ok"])}, [], seed=-1)):
+        with pytest.raises(ConfigError, match=r"seed'? must be an integer in \[0, 2\^64\), got -1"):
+            call()

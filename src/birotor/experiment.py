@@ -37,6 +37,7 @@ from birotor.config import (
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import ACTUATOR_NAMES, INPUT_NAMES, STATE_NAMES
 from birotor.files import atomic_path, atomic_write_text
+from birotor.noise import check_seed
 from birotor.plants import AbstractPlant, PaperPlant, make_plant
 from birotor.recorder import csv_columns, csv_table, layout_for
 from birotor.references import Waypoints, check_reference_span, make_reference, reference_to_dict
@@ -171,9 +172,7 @@ def resolve(
             raise ConfigError(f"{source}: unknown section {shorten(k)}{suggest(k, SECTIONS)}")
         if not isinstance(v, dict):
             raise ConfigError(f"{source}: '{k}' must be a table, got {shorten(v)}")
-    seed_v = sections.get("seed", 0) if seed is None else seed
-    if isinstance(seed_v, bool) or not isinstance(seed_v, int) or not 0 <= seed_v < 2**64:
-        raise ConfigError(f"{source}: 'seed' must be an integer in [0, 2^64), got {shorten(seed_v)}")
+    seed_v = check_seed(sections.get("seed", 0) if seed is None else seed, f"{source}: 'seed'")
     vsec = dict(sections.get("vehicle", {}))
     vfile = vsec.pop("file", None)
     if vehicle_file is not None:

@@ -25,21 +25,38 @@ For the same reason the callers keep the normals as separate arrays and never ``
 the loop: XLA fuses what feeds a concatenation into it, and does not vectorise that loop.
 The draws are as reproducible as before (a run's normals depend on its key only, never on the
 batch, the chunk or the worker), but they are not ``jax.random.normal``'s numbers.
+
+Every seed (a run's, a study's, a tuning's; ``--seed`` and ``seed =``) is checked by
+:func:`check_seed`, the one place that says what a seed is.  The command line checks ``--seed``
+before JAX loads, so this module imports JAX where it draws, not when it is imported.
 """
 
 from __future__ import annotations
 
+import numbers
 import zlib
+from typing import TYPE_CHECKING, Any
 
-import jax
-import jax.numpy as jnp
-from jax import Array
+from birotor.config import ConfigError, shorten
 
-from birotor import fastmath
+if TYPE_CHECKING:
+    from jax import Array
 
 _ROT = ((13, 15, 26, 6), (17, 29, 16, 24))  # Threefry-2x32's rotation constants
 _PARITY = 0x1BD11BDA  # its key-schedule constant
 _HALF = 2.0**-53  # u = (j + 1/2) 2^-52
+#: Seeds are the integers in ``[0, SEED_LIMIT)``: what ``numpy.random.SeedSequence`` takes, whose
+#: streams make a run's key (:func:`birotor.sensors.key_data`) and its drawn vehicle.
+SEED_LIMIT = 2**64
+
+
+def check_seed(seed: Any, name: str = "seed") -> int:
+    """``seed`` as an ``int`` if it is an integer in ``[0, 2^64)`` (:data:`SEED_LIMIT`); otherwise
+    a :class:`~birotor.config.ConfigError`, one line naming ``name`` and the value.  A bool is
+    not a seed."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < SEED_LIMIT:
+        raise ConfigError(f"{name} must be an integer in [0, 2^64), got {shorten(seed)}")
+    return int(seed)
 
 
 #: The numbers of the named streams of a run (``jax.random.fold_in(key, number)``): the per-step
@@ -58,6 +75,8 @@ def stream_numbers(name: str) -> tuple[int, int]:
 
 def stream_words(key: Array, which: int) -> tuple[Array, Array]:
     """The two 32-bit words of a run's stream ``which``: ``fold_in(key, which)``'s key data."""
+    import jax
+
     d = jax.random.key_data(jax.random.fold_in(key, which))
     return d[..., 0], d[..., 1]
 
@@ -65,11 +84,15 @@ def stream_words(key: Array, which: int) -> tuple[Array, Array]:
 def stream_keys(key: Array, name: str) -> tuple[tuple[Array, Array], Array]:
     """The per-step words (:func:`stream_words`) and the initial key of the stream ``name`` of a
     run's (typed) ``key``."""
+    import jax
+
     step, init = stream_numbers(name)
     return stream_words(key, step), jax.random.fold_in(key, init)
 
 
 def _rotl(x: Array, r: int) -> Array:
+    import jax.numpy as jnp
+
     return (x << jnp.uint32(r)) | (x >> jnp.uint32(32 - r))
 
 
@@ -77,6 +100,8 @@ def threefry2x32(k0: Array, k1: Array, x0: Array, x1: Array) -> tuple[Array, Arr
     """Threefry-2x32 with 20 rounds of the counter ``(x0, x1)`` under the key ``(k0, k1)`` (all
     uint32, broadcast together): ``jax.extend.random.threefry_2x32((k0, k1), [x0, x1])``, word
     by word."""
+    import jax.numpy as jnp
+
     ks = (k0, k1, k0 ^ k1 ^ jnp.uint32(_PARITY))
     x0 = x0 + ks[0]
     x1 = x1 + ks[1]
@@ -92,6 +117,8 @@ def threefry2x32(k0: Array, k1: Array, x0: Array, x1: Array) -> tuple[Array, Arr
 def uniform(words: tuple[Array, Array], k: Array, b: int) -> Array:
     """Uniform ``b`` of step ``k`` (``0 <= k < 2^32``) of the stream ``words``, in ``(0, 1)``
     (``k`` and the words broadcast together)."""
+    import jax.numpy as jnp
+
     k0, k1 = words
     shape = jnp.broadcast_shapes(jnp.shape(k0), jnp.shape(k))
     y0, y1 = threefry2x32(k0, k1, jnp.broadcast_to(jnp.asarray(k).astype(jnp.uint32), shape),
@@ -101,6 +128,9 @@ def uniform(words: tuple[Array, Array], k: Array, b: int) -> Array:
 
 def bits_to_uniform(y0: Array, y1: Array) -> Array:
     """``(j + 1/2) 2^-52`` from the 52 high bits ``j`` of the 64-bit block ``(y0, y1)``."""
+    import jax
+    import jax.numpy as jnp
+
     j = (y0.astype(jnp.uint64) << jnp.uint64(20)) | (y1 >> jnp.uint32(12)).astype(jnp.uint64)
     one_two = jax.lax.bitcast_convert_type(j | jnp.uint64(0x3FF0000000000000), jnp.float64)  # [1, 2)
     return (one_two - 1.0) + _HALF
@@ -109,6 +139,10 @@ def bits_to_uniform(y0: Array, y1: Array) -> Array:
 def normals(words: tuple[Array, Array], k: Array, n: int) -> list[Array]:
     """The ``n`` standard normals of step ``k`` of the stream ``words``, one array each (of the
     words' shape): Box-Muller on consecutive pairs of uniforms."""
+    import jax.numpy as jnp
+
+    from birotor import fastmath
+
     out: list[Array] = []
     for m in range((n + 1) // 2):
         r = jnp.sqrt(-2.0 * jnp.log(uniform(words, k, 2 * m)))
@@ -117,4 +151,5 @@ def normals(words: tuple[Array, Array], k: Array, n: int) -> list[Array]:
     return out[:n]
 
 
-__all__ = ["bits_to_uniform", "normals", "stream_words", "threefry2x32", "uniform"]
+__all__ = ["SEED_LIMIT", "bits_to_uniform", "check_seed", "normals", "stream_keys", "stream_numbers",
+           "stream_words", "threefry2x32", "uniform"]

@@ -8,10 +8,11 @@ internal error (a bug: one line, and the traceback with ``BIROTOR_DEBUG=1``); 13
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 from typing import NoReturn
+
+from birotor.argtypes import number, seed
 
 #: Longest usage-error line printed (argparse echoes values; they are cut to this).
 MAX_ERROR_LINE = 300
@@ -25,29 +26,6 @@ class _Parser(argparse.ArgumentParser):
         sub = getattr(self, "_sub", None)
         self.exit(2, f"birotor: error: {msg}" + (f" (see 'birotor {sub} --help')" if sub else "")
                   + "\n")
-
-
-def number(name: str, integer: bool = False, minimum: float = 0.0, below: int = 2**63):
-    """argparse type: a finite number > ``minimum``, or an integer in ``[minimum, below)``."""
-    from birotor.config import parse_number, shorten
-
-    what = (f"an integer >= {minimum:g} and below {below}" if integer
-            else f"a finite number > {minimum:g}")
-
-    def conv(text: str):
-        if len(text) > 40:
-            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}")
-        try:
-            if integer and not text.strip().lstrip("+-").isdigit() or not text.isascii():
-                raise ValueError(text)
-            v: float | int = int(text) if integer else parse_number(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}") from None
-        ok = minimum <= v < below if integer else (math.isfinite(v) and v > minimum)
-        if not ok:
-            raise argparse.ArgumentTypeError(f"{name} must be {what}, got {shorten(text)}")
-        return v
-    return conv
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--waypoints", metavar="FILE.csv", help="t,x,y,z[,psi] CSV (trajectory waypoints)")
     s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value, e.g. controller.kp=[2,2,2] or vehicle.m=6")
-    s.add_argument("--seed", type=number("--seed", True, 0, 2**64), help="seed of the sensor noise and "
+    s.add_argument("--seed", type=seed(), help="seed of the sensor noise and "
                    "turbulence ([sensors], [wind]); recorded in run.json (default 0; the same seed, "
                    "the same bits)")
     s.add_argument("--out", metavar="DIR", help="output folder (required unless --dry-run)")

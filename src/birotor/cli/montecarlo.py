@@ -24,11 +24,11 @@ _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[\w.\-\[\]:]+(:\d{1,5})?$
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``montecarlo`` sub-command."""
+    from birotor.argtypes import number, seed
     from birotor.catalog import CONTROLLER_NAMES as CONTROLLERS
     from birotor.catalog import MC_CHUNK as CHUNK
     from birotor.catalog import MC_MAX_RUNS as MAX_RUNS
     from birotor.catalog import PLANT_NAMES, TRAJECTORY_NAMES
-    from birotor.cli import number
 
     s = sub.add_parser("montecarlo", help="fly many runs of drawn vehicles (parameter uncertainty); "
                        "runs.parquet, a summary with intervals and figures")
@@ -52,7 +52,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     s.add_argument("--substeps", type=number("--substeps", True, 1), help="RK4 steps per period (1)")
     s.add_argument("--log-every", type=number("--log-every", True, 1),
                    help="log every n-th step (default: at most 1000 rows per run)")
-    s.add_argument("--seed", type=number("--seed", True, 0, 2**64), help="seed of the draws (0)")
+    s.add_argument("--seed", type=seed(), help="seed of the draws (0)")
     s.add_argument("--chunk", type=number("--chunk", True, 1, 100_001),
                    help=f"runs per chunk: one batch, one file, one task (default {CHUNK})")
     s.add_argument("--keep-series", type=number("--keep-series", True, 0, MAX_RUNS + 1), default=20,

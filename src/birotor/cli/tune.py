@@ -31,9 +31,9 @@ DIFFERENTIABLE_PLANTS = ("paper", "rigid")
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``tune`` sub-command."""
+    from birotor.argtypes import number, seed
     from birotor.catalog import CONTROLLER_NAMES as CONTROLLERS
     from birotor.catalog import TRAJECTORY_NAMES
-    from birotor.cli import number
 
     s = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the "
                        "simulator; gains.toml, history.csv, a convergence figure, a before/after table")
@@ -62,7 +62,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="largest global norm of a gradient (1.0)")
     s.add_argument("--horizons", metavar="S,S,...", help="flight lengths of the stages, s, increasing, "
                    "the last the full duration (default: a fifth, half, all of it)")
-    s.add_argument("--seed", type=number("--seed", True, 0, 2**64),
+    s.add_argument("--seed", type=seed(),
                    help="seed of the vehicle draws and of the sensor noise and turbulence (0)")
     s.add_argument("--out", metavar="DIR", required=True, help="output folder")
     s.add_argument("--quiet", action="store_true", help="no progress bar or summary")

@@ -11,7 +11,7 @@ from birotor import outdir
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``validate`` sub-command."""
-    from birotor.cli import number
+    from birotor.argtypes import number
 
     v = sub.add_parser("validate", help="validate the paper's model against an exact rigid body and "
                        "MuJoCo (co-simulation of eq. 89, agreement table, open-loop study)")

@@ -67,6 +67,7 @@ from birotor.config import (
     shorten,
     suggest,
 )
+from birotor.noise import check_seed
 from birotor.vehicle import Vehicle
 
 #: The vehicle's parameters that can be uncertain (every number of a vehicle).
@@ -164,7 +165,7 @@ class Uncertainty:
 
     def draw(self, seed: int, index: int) -> dict[str, float]:
         """The drawn values of run ``index`` (see the module's notes on randomness)."""
-        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
+        rng = np.random.default_rng(np.random.SeedSequence(check_seed(seed), spawn_key=(index,)))
         return {d.param: d.draw(rng) for d in self.dists}
 
     @property

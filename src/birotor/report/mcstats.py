@@ -1,5 +1,6 @@
 """Statistics of a Monte-Carlo batch: success rate with a Wilson interval, bootstrap confidence
-intervals of quantiles, a JSON-friendly summary and its markdown rendering (numpy only).
+intervals of quantiles, a JSON-friendly summary and its markdown rendering (numpy only, and
+the seed check of :mod:`birotor.noise`).
 
 A run *succeeds* when it completed: its status is ``"ok"`` or ``"saturated"``
 (:data:`SUCCESS`); the statuses ``"nan"``, ``"diverged"``, ``"singular"``, ``"fault"`` and
@@ -19,6 +20,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from birotor.noise import check_seed
 
 #: Statuses of a run, in the order the summaries list them (others found in the data follow).
 STATUSES = ("ok", "saturated", "nan", "diverged", "singular", "fault", "loop_unsolved", "invalid")
@@ -118,7 +121,7 @@ def bootstrap_quantile(x: Any, q: float, n_boot: int = 1000, level: float = 0.95
     level : float
         Confidence level of the interval, in (0, 1).
     seed : int
-        Seed of the resampling (a non-negative integer).
+        Seed of the resampling (:func:`birotor.noise.check_seed`).
 
     Returns
     -------
@@ -134,6 +137,7 @@ def bootstrap_quantile(x: Any, q: float, n_boot: int = 1000, level: float = 0.95
     if n_boot < 1:
         raise ValueError(f"n_boot must be at least 1, got {n_boot}")
     level = _check_level(level)
+    seed = check_seed(seed)
     v = np.asarray(x, dtype=float).ravel()
     v = v[np.isfinite(v)]
     n = int(v.size)
@@ -206,9 +210,9 @@ def summarize(columns: dict[str, np.ndarray], metrics: list[str], seed: int = 0,
     metrics : list of str
         The metric columns to summarise.
     seed : int
-        Seed of the bootstraps (non-negative).  Each (metric, quantile) is resampled with its
-        own seed ``SeedSequence([seed, hash(metric), q])``, so adding or reordering metrics or
-        quantiles does not change the others.
+        Seed of the bootstraps (:func:`birotor.noise.check_seed`).  Each (metric, quantile) is
+        resampled with its own seed ``SeedSequence([seed, hash(metric), q])``, so adding or
+        reordering metrics or quantiles does not change the others.
     quantiles : sequence of float
         The quantiles to estimate, each with a bootstrap interval (:func:`bootstrap_quantile`).
 
@@ -222,6 +226,7 @@ def summarize(columns: dict[str, np.ndarray], metrics: list[str], seed: int = 0,
         among the successful runs and ``quantiles`` maps :func:`quantile_key` (``"q05"``,
         ``"q50"``, ``"q95"``) to the :func:`bootstrap_quantile` dict.
     """
+    seed = check_seed(seed)
     st = _statuses(columns)
     n_runs = int(st.size)
     names, cnt = np.unique(st, return_counts=True)

@@ -25,6 +25,7 @@ from birotor.components import Component, active
 from birotor.config import ConfigError, shorten
 from birotor.controllers.base import AbstractController, concrete_controller, controller_batch_size
 from birotor.conventions import N_STATES, state_from_array
+from birotor.noise import check_seed
 from birotor.plants import AbstractPlant, as_plant
 from birotor.recorder import layout_for
 from birotor.sensors import SensorModel, key_data
@@ -189,12 +190,6 @@ def _components(sensors: Any, wind: Any, components: Any) -> tuple[Component, ..
     return active(tuple(c for c in (sensors, wind) if c is not None) + extra)
 
 
-def _check_seed(seed: Any) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < 2**64:
-        raise ConfigError(f"seed must be an integer in [0, 2^64), got {shorten(seed)}")
-    return int(seed)
-
-
 def simulate(
     controller: AbstractController, reference: Any, cfg: SimConfig | None = None,
     plant: Vehicle | AbstractPlant | None = None, x0: Any = None,
@@ -233,7 +228,7 @@ def simulate(
     """
     cfg = SimConfig() if cfg is None else cfg
     comps = _components(sensors, wind, components)
-    key = jnp.asarray(key_data(_check_seed(seed)))
+    key = jnp.asarray(key_data(check_seed(seed)))
     xs = _initial_state(x0)
     if xs.ndim != 1:
         raise ConfigError(f"simulate needs one initial state of 12 entries, got shape {xs.shape} "
