@@ -12,8 +12,11 @@ import argparse
 import re
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from birotor.progress import Progress
 
 #: Metrics summarised and plotted (the Table 4 integrals of the position error and of the
 #: inputs, and the error statistics).
@@ -71,27 +74,15 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     return s
 
 
-class _Bar:
-    """Progress on stderr: runs done, runs per second and time left."""
+def _show(bar: Progress) -> Callable[[int, int, int], None]:
+    """The study's progress callback on ``bar``: runs done, runs per second and time left."""
 
-    def __init__(self, enabled: bool) -> None:
-        self.enabled, self.tty, self.t0 = enabled, sys.stderr.isatty(), time.perf_counter()
-
-    def __call__(self, done: int, total: int, flown: int) -> None:
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.t0
+    def show(done: int, total: int, flown: int) -> None:
+        el = bar.elapsed
         rate = flown / el if el > 0 and flown else 0.0
-        left = f"{(total - done) / rate:6.0f} s left" if rate else "     ? s left"
-        fill = int(30 * done / max(total, 1))
-        msg = (f"[{'#' * fill}{'-' * (30 - fill)}] {done}/{total} runs  {rate:7.2f} runs/s  {left}"
-               f"  {el:6.0f} s")
-        sys.stderr.write(("\r" + msg.ljust(90)) if self.tty else msg + "\n")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            sys.stderr.write("\n")
+        left = f"{(total - done) / rate:.0f} s left" if rate else "? s left"
+        bar.update(done, f"{rate:.2f} runs/s, {left}", total)
+    return show
 
 
 def _client(args: argparse.Namespace):
@@ -184,14 +175,13 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
         outdir.inside(out, "chunks/_")  # a linked chunks/ is refused before a cluster starts
         enable_compile_cache()
         client, cluster = _client(args)
-        bar = _Bar(not args.quiet)
         t0 = time.perf_counter()
         try:
             from birotor.montecarlo.report import write_report
             from birotor.montecarlo.runner import run_study
 
-            result = run_study(study, out, args.resume, client, bar, complete=False)
-            bar.close()
+            with Progress(study.n, not args.quiet, unit=" runs") as bar:
+                result = run_study(study, out, args.resume, client, _show(bar), complete=False)
             where = ("this process" if client is None else f"{args.workers} local Dask workers"
                      if cluster is not None else f"Dask at {args.scheduler}")
             summary = write_report(out, study, result, argv, time.perf_counter() - t0, where,

@@ -14,8 +14,11 @@ import csv
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+from birotor.progress import Progress
 
 #: Most iterations accepted (at about 2 s each on this kind of machine, 5.5 hours).
 MAX_ITERATIONS = 10_000
@@ -183,28 +186,14 @@ def gains_toml(name: str, gains: dict[str, Any], header: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-class _Bar:
-    """Progress on stderr: iteration, stage horizon, cost, best cost of the stage, gradient norm."""
+def _show(bar: Progress) -> Callable[[dict[str, Any]], None]:
+    """The tuning's progress callback on ``bar``: iteration, stage horizon, cost, best cost of the
+    stage, gradient norm."""
 
-    def __init__(self, enabled: bool) -> None:
-        self.enabled, self.tty, self.t0 = enabled, sys.stderr.isatty(), time.perf_counter()
-
-    def __call__(self, row: dict[str, Any]) -> None:
-        if not self.enabled:
-            return
-        done, total = row["iteration"] + 1, row["total"]
-        if not self.tty and done % 10 and done != total and done != 1:
-            return
-        fill = int(30 * done / max(total, 1))
-        msg = (f"[{'#' * fill}{'-' * (30 - fill)}] {done}/{total}  horizon {row['horizon']:g} s  "
-               f"cost {row['cost']:.5g} (best {row['best']:.5g})  |grad| {row['grad_norm']:.3g}  "
-               f"{time.perf_counter() - self.t0:6.0f} s")
-        sys.stderr.write(("\r" + msg.ljust(110)) if self.tty else msg + "\n")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            sys.stderr.write("\n")
+    def show(row: dict[str, Any]) -> None:
+        bar.update(row["iteration"] + 1, f"horizon {row['horizon']:g} s, cost {row['cost']:.5g} "
+                   f"(best {row['best']:.5g}), |grad| {row['grad_norm']:.3g}", row["total"])
+    return show
 
 
 def _evaluate(spec: Any, controller: Any) -> dict[str, Any]:
@@ -275,7 +264,6 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], st: dict[st
 
     schedule = st["schedule"]
     enable_compile_cache()
-    bar = _Bar(not args.quiet)
     batched = len(st["vehicles"]) > 1 or bool(st["drawn"])
     with float64():
         if batched:
@@ -288,12 +276,11 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], st: dict[st
             plant = spec.the_plant
             x0 = state_from_array(jnp.asarray(spec.x0, dtype=float))
             keys = jnp.asarray(key_data(spec.seed))
-        try:
+        # on a terminal every iteration; in a log every tenth
+        with Progress(args.iterations, not args.quiet, every=10) as bar:
             res = tune(spec.controller, spec.trajectory, spec.sim, plant, x0, keys, objective, batched,
                        spec.sensors, spec.wind, args.iterations, args.learning_rate, args.clip, schedule,
-                       bar)
-        finally:
-            bar.close()
+                       _show(bar))
         tune_s = time.perf_counter() - t_start
         before, after = _evaluate(spec, spec.controller), _evaluate(spec, res.controller)
     tuned_gains = gains_to_dict(res.controller.gains)

@@ -29,7 +29,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from birotor.cache import enable_compile_cache
     from birotor.config import ConfigError, check_path
     from birotor.experiment import prepare_out
-    from birotor.report.reproduce import Progress
+    from birotor.progress import Progress
     from birotor.validation import STEPS, validate
     from birotor.vehicle import load_vehicle
 
@@ -38,9 +38,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     vehicle = load_vehicle(check_path(args.vehicle, "--vehicle")) if args.vehicle else load_vehicle()
     out = prepare_out(args.out)
     enable_compile_cache()
-    bar = Progress(STEPS, not args.quiet)
-    summary = validate(out, vehicle, args.duration, progress=bar.advance)
-    bar.close()
+    with Progress(STEPS, not args.quiet) as bar:
+        summary = validate(out, vehicle, args.duration, progress=bar.advance)
     if not args.quiet:
         lim = summary["open_loop"].get("paper_model_limit", {})
         where = outdir.label(out / "validation.md")

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -47,6 +46,7 @@ from birotor.experiment import (
     write_outputs,
 )
 from birotor.files import atomic_path, atomic_write_text
+from birotor.progress import Progress
 from birotor.report.items import ANIMATION, BOUNDED, CONTROLLERS, FIGURES, ITEMS, OPT_IN, SCENARIOS
 from birotor.sim import Result, simulate
 
@@ -189,36 +189,6 @@ def needed_runs(items: list[str]) -> list[tuple[str, str, str]]:
             new += [(sc, "bounded", c) for c in SCENARIOS[sc][1] if c != "cbfl"]
         runs += [r for r in new if r not in runs]
     return runs
-
-
-class Progress:
-    """A minimal progress bar on stderr (a line per step when stderr is not a terminal)."""
-
-    def __init__(self, total: int, enabled: bool = True) -> None:
-        self.total, self.done, self.enabled = total, 0, enabled
-        self.tty = sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-
-    def step(self, label: str) -> None:
-        if not self.enabled:
-            return
-        width = 30
-        fill = int(width * self.done / max(self.total, 1))
-        bar = "#" * fill + "-" * (width - fill)
-        msg = f"[{bar}] {self.done}/{self.total} {time.perf_counter() - self.t0:5.1f}s {label}"
-        if self.tty:
-            sys.stderr.write("\r" + msg.ljust(100))
-        else:
-            sys.stderr.write(msg + "\n")
-        sys.stderr.flush()
-
-    def advance(self, label: str) -> None:
-        self.done += 1
-        self.step(label)
-
-    def close(self) -> None:
-        if self.enabled and self.tty:
-            sys.stderr.write("\n")
 
 
 def run_spec(scenario: str, variant: str, controller: str, tuned_dir: Path | None = None) -> RunSpec:
