@@ -1,8 +1,10 @@
-"""``birotor animate``: the frame rule, the drawn geometry, MP4/GIF output, input checks, fuzz."""
+"""``birotor animate`` and :mod:`birotor.viz`: the frame rule, the drawn geometry, MP4/GIF output
+with both renderers, input checks, fuzz."""
 
 from __future__ import annotations
 
-import argparse
+import contextlib
+import io
 import json
 import math
 import shutil
@@ -15,10 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from birotor import animate, animate_mujoco
-from birotor.animate import (
-    AXIS_LENGTH,
-    DISC_RADIUS,
+from birotor.config import ConfigError
+from birotor.viz import (
     REQUIRED_COLUMNS,
     RenderError,
     RunTrack,
@@ -27,14 +27,16 @@ from birotor.animate import (
     frame_count,
     frame_plan,
     load_run,
-    rotation_matrices,
     vehicle_geometry,
+    vehicle_of_run,
     vehicle_scale,
 )
-from birotor.config import ConfigError
+from birotor.viz import mpl as viz_mpl
+from birotor.viz import mujoco as viz_mujoco
+from birotor.viz.scene import AXIS_LENGTH, DISC_RADIUS, rotation_matrices
 
-# ffmpeg is started with fork + exec after JAX ran the fixture's simulation: JAX warns about
-# forking a multithreaded process, which is harmless when the child execs at once
+# ffmpeg and the renderer's child are started with fork + exec after JAX ran the fixture's
+# simulation: JAX warns about forking a multithreaded process, harmless when the child execs at once
 pytestmark = pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")
 
 #: Longest error message accepted (values are cut to 80 characters, file names to 200).
@@ -82,6 +84,22 @@ def synthetic(t, position=None, reference=None, l=0.5, xc=0.0, zc=0.0, **kw) -> 
     ref = pos if reference is None else np.asarray(reference, dtype=float)
     return RunTrack(run_dir=Path("synthetic"), t=t, position=pos, euler=np.zeros((n, 3)),
                     reference=ref, tilt=np.zeros((n, 2)), xc=xc, l=l, zc=zc, **kw)
+
+
+def test_viz_modules_import_downwards():
+    """track < scene < writer < (mpl | mujoco) < animate: no module imports one after it (nor the
+    package), and the two renderers are independent -- so there is no import cycle in viz."""
+    import grimp
+
+    graph = grimp.build_graph("birotor", cache_dir=None)
+    order = ["track", "scene", "writer", "mpl", "mujoco", "animate"]
+    assert {m.rsplit(".", 1)[1] for m in graph.find_children("birotor.viz")} == set(order)
+    for i, low in enumerate(order):
+        imported = graph.find_modules_directly_imported_by(f"birotor.viz.{low}")
+        assert "birotor.viz" not in imported
+        for high in order[i + 1:]:
+            assert not graph.chain_exists(f"birotor.viz.{low}", f"birotor.viz.{high}"), (low, high)
+    assert not graph.chain_exists("birotor.viz.mujoco", "birotor.viz.mpl")
 
 
 # --------------------------------------------------------------------------------------------
@@ -163,6 +181,7 @@ def test_vehicle_geometry(rng):
         g = vehicle_geometry(track, rows, scale)
         R = rotation_matrices(track.euler)
         assert np.allclose(g["arms"][:, 1], pos)                                # the CoM
+        assert np.allclose(g["nose"][:, 1] - pos, scale * 0.5 * track.l * R[:, :, 0])  # along x_B
         for i, sign in ((0, 1.0), (1, -1.0)):
             hub_b = np.array([track.xc, sign * track.l, track.zc])
             hub = pos + scale * R @ hub_b
@@ -185,14 +204,17 @@ def test_title_says_how_a_run_ended(run_dir):
     track = load_run(run_dir)
     assert describe(track).startswith("cbfl on circle (run): ok")
     failed = RunTrack(**{**track.__dict__, "status": "diverged", "failed": True, "end_time": 0.5,
-                         "reason": "|phi| = 2 > max_tilt = 1.57 $x$"})
+                         "reason": "|phi| = 2 > max_tilt = 1.57 $x$\x07"})
     text = describe(failed)
-    assert "DIVERGED at t = 0.5 s" in text and "|phi| = 2" in text and r"\$x\$" in text  # no mathtext
+    assert "DIVERGED at t = 0.5 s" in text and "|phi| = 2" in text and text.endswith("$x$")  # printable
     assert describe(RunTrack(**{**track.__dict__, "status": None})).endswith("status unknown")
+    # matplotlib's title is not mathtext
+    scene = viz_mpl.Scene(failed, "gif", frame_plan(failed, 5, 1.0, 3), 1.0)
+    assert scene.fig.get_suptitle().endswith(r"\$x\$")
 
 
 # --------------------------------------------------------------------------------------------
-# Rendering
+# Rendering with matplotlib, the writer
 # --------------------------------------------------------------------------------------------
 
 
@@ -204,12 +226,14 @@ def _read_mp4(path: Path) -> tuple[dict, list[np.ndarray]]:
     return meta, frames
 
 
-def test_mp4_is_written_and_reads_back(run_dir):
-    info = animate_run(run_dir, fps=10)  # default output: RUN_DIR/animation.mp4
+def test_mp4_is_written_and_reads_back(run_dir, capsys):
+    info = animate_run(run_dir, fps=10, renderer="matplotlib", progress=True)  # RUN_DIR/animation.mp4
     assert info.path == run_dir / "animation.mp4" and info.path.is_file()
     assert info.format == "mp4" and info.fps == 10 and info.size == (800, 600)
     assert info.n_frames == expected_frames(1.99, 10, 1.0, 1500) == 20
     assert info.duration == pytest.approx(1.9) and info.speed == 1.0 and info.vehicle_scale == 1.0
+    assert info.renderer == "matplotlib"
+    assert capsys.readouterr().err.endswith("\rbirotor animate: frame 20/20\n")
     meta, frames = _read_mp4(info.path)
     assert meta["size"] == (800, 600) and meta["fps"] == pytest.approx(10)
     assert len(frames) == 20
@@ -217,30 +241,14 @@ def test_mp4_is_written_and_reads_back(run_dir):
     assert not [p for p in run_dir.iterdir() if p.name.endswith(".tmp")]  # written atomically
 
 
-def test_cli_gif(run_dir, tmp_path, capsys):
-    out = tmp_path / "flight.gif"
-    code, stdout, stderr = _cli(["animate", str(run_dir), "--gif", "--fps", "5", "--speed", "0.5",
-                                 "--out", str(out)], capsys)
-    n = expected_frames(1.99, 5, 0.5, 1500)
-    assert (code, stderr) == (0, "") and n == 20
-    renderer = "mujoco" if animate_mujoco.probe().ok else "matplotlib"   # auto
-    assert stdout == f"wrote {out} ({n} frames, {renderer} renderer)\n"
-    with Image.open(out) as im:
-        assert im.format == "GIF" and im.n_frames == n and im.size == (480, 360)
-    code, stdout, _ = _cli(["animate", str(run_dir), "--format", "gif", "--max-frames", "3",
-                            "--out", str(out), "--quiet"], capsys)
-    assert (code, stdout) == (0, "")
-    with Image.open(out) as im:
-        assert im.n_frames == 3
-
-
 def test_blitted_frames_match_a_full_redraw(run_dir):
     track = load_run(run_dir)
     plan = frame_plan(track, 10, 1.0, 1500)
-    scene = animate._Scene(track, "mp4", plan, 1.0)
+    scene = viz_mpl.Scene(track, "mp4", plan, 1.0)
     for k in (0, len(plan.rows) - 1):
-        fast = np.asarray(scene.render(k)).copy()
+        fast = scene.render(k).copy()
         full = scene.full_render(k)
+        assert fast.shape == full.shape == (600, 800, 3)
         differ = np.abs(fast.astype(int) - full.astype(int)).max(axis=2) > 32
         assert differ.mean() < 1e-3
 
@@ -254,10 +262,17 @@ def test_failed_and_single_row_runs_animate(copy_run, tmp_path):
     (d / "run.json").write_text(json.dumps(info))
     track = load_run(d)
     assert track.n_rows == 1 and track.failed and "DIVERGED" in describe(track)
-    res = animate_run(d, tmp_path / "one.gif")
+    res = animate_run(d, tmp_path / "one.gif", renderer="matplotlib")
     assert res.n_frames == 1 and res.duration == 0.0
     with Image.open(res.path) as im:
         assert im.n_frames == 1
+
+
+def _fake_ffmpeg(tmp_path: Path) -> Path:
+    fake = tmp_path / "ffmpeg"
+    fake.write_text("#!/bin/sh\ncat > /dev/null\necho 'noise' >&2\necho 'Unknown encoder h264' >&2\nexit 3\n")
+    fake.chmod(0o755)
+    return fake
 
 
 def test_ffmpeg_missing_or_failing(run_dir, tmp_path, monkeypatch):
@@ -268,86 +283,87 @@ def test_ffmpeg_missing_or_failing(run_dir, tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match="ffmpeg not found") as exc:
         animate_run(run_dir, tmp_path / "a.mp4", max_frames=2)
     one_line(exc.value)
-    fake = tmp_path / "ffmpeg"
-    fake.write_text("#!/bin/sh\ncat > /dev/null\necho 'noise' >&2\necho 'Unknown encoder h264' >&2\nexit 3\n")
-    fake.chmod(0o755)
-    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", lambda: str(fake))
-    with pytest.raises(RenderError, match="ffmpeg failed writing .*a.mp4: Unknown encoder h264") as exc:
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", lambda: str(tmp_path / "none"))
+    with pytest.raises(ConfigError, match="ffmpeg not found, cannot write an MP4: .*none' is not an exec"):
         animate_run(run_dir, tmp_path / "a.mp4", max_frames=2)
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", lambda: str(_fake_ffmpeg(tmp_path)))
+    with pytest.raises(RenderError, match="ffmpeg failed writing .*a.mp4: Unknown encoder h264") as exc:
+        animate_run(run_dir, tmp_path / "a.mp4", max_frames=2, renderer="matplotlib")
     one_line(exc.value)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ffmpeg"]  # no partial file left
-    code, _, stderr = _cli(["animate", str(run_dir), "--out", str(tmp_path / "a.mp4")], None)
-    assert code == 1 and stderr.count("\n") == 1 and "Unknown encoder h264" in stderr
+
+
+@pytest.mark.slow
+def test_ffmpeg_failing_cli_exit_code(run_dir, tmp_path, monkeypatch):
+    """With either renderer (auto: MuJoCo where it works), a failing ffmpeg is exit code 1."""
+    monkeypatch.setenv("IMAGEIO_FFMPEG_EXE", str(_fake_ffmpeg(tmp_path)))
+    for renderer in ("auto", "matplotlib"):
+        code, _, stderr = _cli(["animate", str(run_dir), "--renderer", renderer, "--max-frames", "3",
+                                "--out", str(tmp_path / "a.mp4")], None)
+        assert code == 1 and stderr.count("\n") == 1 and "Unknown encoder h264" in stderr, stderr
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["ffmpeg"]
 
 
 # --------------------------------------------------------------------------------------------
-# The MuJoCo renderer (birotor.animate_mujoco) and the choice of renderer
+# The MuJoCo renderer (birotor.viz.mujoco) and the choice of renderer
 # --------------------------------------------------------------------------------------------
 
 
 def _needs_mujoco_gl() -> None:
-    found = animate_mujoco.probe()
+    found = viz_mujoco.probe()
     if not found.ok:
         pytest.skip(f"MuJoCo's offscreen renderer does not work here: {found.reason}")
 
 
-def _unavailable(monkeypatch) -> None:
-    gone = animate_mujoco.Probe(None, "egl: ImportError: Unable to load EGL library")
-    monkeypatch.setattr(animate_mujoco, "probe", lambda refresh=False: gone)
+def _probe_answers(monkeypatch, backend: str | None, reason: str = "") -> None:
+    answer = viz_mujoco.Probe(backend, reason)
+    monkeypatch.setattr(viz_mujoco, "probe", lambda refresh=False: answer)
 
 
-def test_probe_is_cached_and_names_the_backend():
-    first = animate_mujoco.probe()
-    assert animate_mujoco.probe() is first
-    assert first.ok == (first.backend in animate_mujoco.KNOWN_BACKENDS)
+def test_probe_is_cached_and_names_the_backend(monkeypatch):
+    first = viz_mujoco.probe()
+    assert viz_mujoco.probe() is first
+    assert first.ok == (first.backend in viz_mujoco.KNOWN_BACKENDS)
     assert first.ok or first.reason
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    assert viz_mujoco.candidate_backends() == ("osmesa",)
+    monkeypatch.setenv("MUJOCO_GL", "vtk")
+    assert viz_mujoco.candidate_backends() == viz_mujoco.BACKENDS
 
 
-def test_mujoco_mp4_frames(run_dir, tmp_path):
-    _needs_mujoco_gl()
+def test_mujoco_frames_pose_the_model_on_a_copy(run_dir):
+    """The pose of a frame (no OpenGL needed): position, attitude and tilts, on a copy of the
+    cached model; and the clock stamped into each frame."""
     from birotor.plants.mjcf import build_model
 
-    out = tmp_path / "mj.mp4"
-    info = animate_run(run_dir, out, fps=10, renderer="mujoco")
-    assert info.renderer == "mujoco" and info.path == out and info.format == "mp4"
-    assert info.size == (800, 600) and info.n_frames == expected_frames(1.99, 10, 1.0, 1500) == 20
-    assert info.duration == pytest.approx(1.9) and info.vehicle_scale == 1.0
-    meta, frames = _read_mp4(out)
-    assert meta["size"] == (800, 600) and meta["fps"] == pytest.approx(10) and len(frames) == 20
-    for f in (frames[0], frames[10], frames[-1]):
-        assert f.astype(float).std() > 5   # not blank
-    # below the title and the clock, above the legend: the scene alone; the vehicle moves
-    scene = [f[90:560].astype(int) for f in frames]
-    assert np.abs(scene[0] - scene[-1]).max() > 100
-    assert (np.abs(scene[0] - scene[-1]).max(axis=2) > 40).mean() > 1e-3
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
-    # the tilts were set on a copy: the cached model is still untilted
-    cached = build_model(animate_mujoco.vehicle_of_run(run_dir), animate_mujoco._TIMESTEP)
-    assert np.array_equal(cached.body_quat[1:], np.tile([1.0, 0.0, 0.0, 0.0], (cached.nbody - 1, 1)))
-
-
-def test_mujoco_frames_show_the_tilts_and_the_clock(run_dir):
-    _needs_mujoco_gl()
     track = load_run(run_dir)
     plan = frame_plan(track, 5, 1.0, 1500)
-    vehicle = animate_mujoco.vehicle_of_run(run_dir)
-    with animate_mujoco.Frames(track, vehicle, plan, (320, 240), animate_mujoco.probe().backend) as fr:
-        first = fr.frame(0)
-        assert first.shape == (240, 320, 3) and first.dtype == np.uint8
-        k = len(plan.rows) - 1
-        fr.pose(k)
-        row = plan.rows[k]
-        tilt1 = fr.data.xquat[mujoco_body(fr.model, "tilt1")]
-        air = fr.data.xquat[mujoco_body(fr.model, "airframe")]
-        assert np.allclose(fr.data.xpos[mujoco_body(fr.model, "airframe")], track.position[row])
-        # the rotor 1 body is the airframe turned about y_B by tilt1
-        rel = quat_mul(quat_conj(air), tilt1)
-        half = track.tilt[row, 0] / 2
-        assert np.allclose(np.abs(rel), np.abs([np.cos(half), 0, np.sin(half), 0]), atol=1e-9)
-        last = fr.frame(k)
-    # the clock differs (top left), and the picture is not one colour
+    vehicle = vehicle_of_run(run_dir)
+    fr = viz_mujoco.Frames(track, vehicle, plan, (320, 240))
+    k = len(plan.rows) - 1
+    fr.pose(k)
+    row = plan.rows[k]
+    body = lambda name: mujoco_body(fr.model, name)
+    assert np.allclose(fr.data.xpos[body("airframe")], track.position[row])
+    air = fr.data.xquat[body("airframe")]
+    R = np.zeros(9)
+    import mujoco
+
+    mujoco.mju_quat2Mat(R, air)
+    assert np.allclose(R.reshape(3, 3), rotation_matrices(track.euler[row]), atol=1e-12)
+    # the rotor 1 body is the airframe turned about y_B by tilt1
+    rel = quat_mul(quat_conj(air), fr.data.xquat[body("tilt1")])
+    half = track.tilt[row, 0] / 2
+    assert np.allclose(np.abs(rel), np.abs([np.cos(half), 0, np.sin(half), 0]), atol=1e-9)
+    # the tilts were set on a copy: the cached model is still untilted
+    cached = build_model(vehicle, viz_mujoco._TIMESTEP, "run.json config.vehicle")
+    assert cached is not fr.model
+    assert np.array_equal(cached.body_quat[1:], np.tile([1.0, 0.0, 0.0, 0.0], (cached.nbody - 1, 1)))
+    # the clock (top left) differs between the first and the last frame
+    blank = np.zeros((240, 320, 3), dtype=np.uint8)
+    first, last = fr.stamp(blank, int(plan.rows[0])), fr.stamp(blank, int(row))
+    assert first.shape == (240, 320, 3) and first.dtype == np.uint8
     assert np.abs(first[:70, :160].astype(int) - last[:70, :160].astype(int)).max() > 100
-    assert first.astype(float).std() > 5 and last.astype(float).std() > 5
 
 
 def mujoco_body(model, name: str) -> int:
@@ -367,31 +383,63 @@ def quat_mul(a, b):
                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
-def test_auto_picks_mujoco_where_it_works(run_dir, tmp_path):
+@pytest.mark.slow
+def test_mujoco_mp4_frames(run_dir, tmp_path):
     _needs_mujoco_gl()
-    info = animate_run(run_dir, tmp_path / "auto.gif", fps=5, max_frames=4)
-    assert info.renderer == "mujoco" and info.n_frames == 4 and info.size == (480, 360)
-    with Image.open(info.path) as im:
-        assert im.format == "GIF" and im.n_frames == 4 and im.size == (480, 360)
+    out = tmp_path / "mj.mp4"
+    info = animate_run(run_dir, out, fps=10, renderer="mujoco")
+    assert info.renderer == "mujoco" and info.path == out and info.format == "mp4"
+    assert info.size == (800, 600) and info.n_frames == expected_frames(1.99, 10, 1.0, 1500) == 20
+    assert info.duration == pytest.approx(1.9) and info.vehicle_scale == 1.0
+    meta, frames = _read_mp4(out)
+    assert meta["size"] == (800, 600) and meta["fps"] == pytest.approx(10) and len(frames) == 20
+    for f in (frames[0], frames[10], frames[-1]):
+        assert f.astype(float).std() > 5   # not blank
+    # below the title and the clock, above the legend: the scene alone; the vehicle moves
+    scene = [f[90:560].astype(int) for f in frames]
+    assert np.abs(scene[0] - scene[-1]).max() > 100
+    assert (np.abs(scene[0] - scene[-1]).max(axis=2) > 40).mean() > 1e-3
+    # the clock (top left) differs
+    assert np.abs(frames[0][:70, :160].astype(int) - frames[-1][:70, :160].astype(int)).max() > 100
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
 
 
-def test_cli_renderer_matplotlib_and_mujoco(run_dir, tmp_path, capsys):
-    out = tmp_path / "mpl.gif"
+@pytest.mark.slow
+def test_cli_gif_auto_and_matplotlib(run_dir, tmp_path, capsys):
+    out = tmp_path / "flight.gif"
+    code, stdout, stderr = _cli(["animate", str(run_dir), "--gif", "--fps", "5", "--speed", "0.5",
+                                 "--out", str(out)], capsys)
+    n = expected_frames(1.99, 5, 0.5, 1500)
+    assert (code, stderr) == (0, "") and n == 20
+    renderer = "mujoco" if viz_mujoco.probe().ok else "matplotlib"   # auto
+    assert stdout == f"wrote {out} ({n} frames, {renderer} renderer)\n"
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == n and im.size == (480, 360)
+    code, stdout, _ = _cli(["animate", str(run_dir), "--format", "gif", "--max-frames", "3",
+                            "--out", str(out), "--quiet"], capsys)
+    assert (code, stdout) == (0, "")
+    with Image.open(out) as im:
+        assert im.n_frames == 3
     code, stdout, stderr = _cli(["animate", str(run_dir), "--renderer", "matplotlib", "--fps", "5",
                                  "--max-frames", "3", "--out", str(out)], capsys)
     assert (code, stderr) == (0, "") and stdout == f"wrote {out} (3 frames, matplotlib renderer)\n"
     with Image.open(out) as im:
         assert im.n_frames == 3 and im.size == (480, 360)
-    if animate_mujoco.probe().ok:
-        out = tmp_path / "mj.mp4"
-        code, stdout, stderr = _cli(["animate", str(run_dir), "--renderer", "mujoco", "--max-frames", "3",
-                                     "--out", str(out)], capsys)
-        assert (code, stderr) == (0, "") and stdout == f"wrote {out} (3 frames, mujoco renderer)\n"
-        assert len(_read_mp4(out)[1]) == 3
+
+
+@pytest.mark.slow
+def test_cli_mujoco(run_dir, tmp_path, capsys):
+    _needs_mujoco_gl()
+    out = tmp_path / "mj.gif"
+    code, stdout, stderr = _cli(["animate", str(run_dir), "--renderer", "mujoco", "--max-frames", "4",
+                                 "--out", str(out)], capsys)
+    assert (code, stderr) == (0, "") and stdout == f"wrote {out} (4 frames, mujoco renderer)\n"
+    with Image.open(out) as im:
+        assert im.format == "GIF" and im.n_frames == 4 and im.size == (480, 360)
 
 
 def test_mujoco_unavailable(run_dir, tmp_path, monkeypatch, capsys):
-    _unavailable(monkeypatch)
+    _probe_answers(monkeypatch, None, "egl: ImportError: Unable to load EGL library")
     with pytest.raises(ConfigError) as exc:
         animate_run(run_dir, tmp_path / "a.mp4", max_frames=2, renderer="mujoco")
     msg = one_line(exc.value)
@@ -405,18 +453,51 @@ def test_mujoco_unavailable(run_dir, tmp_path, monkeypatch, capsys):
     assert code == 2 and stdout == "" and stderr.count("\n") == 1 and "needs EGL" in stderr
 
 
+def test_mujoco_child_fails(run_dir, tmp_path, monkeypatch):
+    """A renderer process that fails (here: MuJoCo refuses the backend as it is imported) leaves
+    nothing behind: one line with ``--renderer mujoco``, a fallback to matplotlib with auto."""
+    _probe_answers(monkeypatch, "no-such-gl")
+    with pytest.raises(ConfigError, match=r"^--renderer mujoco: the renderer process failed \(.*MUJOCO_GL"
+                       ) as exc:
+        animate_run(run_dir, tmp_path / "a.gif", max_frames=2, renderer="mujoco")
+    one_line(exc.value)
+    assert list(tmp_path.iterdir()) == []
+    assert animate_run(run_dir, tmp_path / "a.gif", max_frames=2).renderer == "matplotlib"
+
+
+@pytest.mark.slow
+def test_mujoco_without_a_context(run_dir, tmp_path, monkeypatch):
+    """GLFW without a display: the OpenGL context fails in the renderer process."""
+    for var in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(var, raising=False)
+    track = load_run(run_dir)
+    options = {"fps": 5.0, "speed": 1.0, "max_frames": 2, "exe": None}
+    with pytest.raises(ConfigError, match=r"^--renderer mujoco: the glfw OpenGL context failed: .*needs EGL"
+                       ) as exc:
+        viz_mujoco.render_run(track, tmp_path / "a.gif", tmp_path / "a.gif", "gif", options, "glfw", print)
+    one_line(exc.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
 def test_mujoco_needs_the_whole_vehicle(copy_run, tmp_path):
     d = copy_run()
     _edit_json(d, lambda i: i["config"]["vehicle"].pop("m"))
     assert load_run(d).l > 0                                     # the matplotlib path needs xc, l, zc only
     info = animate_run(d, tmp_path / "a.gif", max_frames=2)      # auto: falls back
     assert info.renderer == "matplotlib"
-    if animate_mujoco.probe().ok:
-        match = r"--renderer mujoco: cannot rebuild the run's vehicle: .*run.json"
+    if viz_mujoco.probe().ok:
+        match = r"^--renderer mujoco: cannot rebuild the run's vehicle: .*run.json"
         with pytest.raises(ConfigError, match=match) as exc:
             animate_run(d, tmp_path / "b.gif", max_frames=2, renderer="mujoco")
         one_line(exc.value)
         assert not (tmp_path / "b.gif").exists()
+    with pytest.raises(ConfigError, match=r"run.json config.vehicle") as exc:
+        vehicle_of_run(d)
+    one_line(exc.value)
+    (d / "run.json").write_text("{}")
+    with pytest.raises(ConfigError, match=r"run.json: no 'config.vehicle' table"):
+        vehicle_of_run(d)
 
 
 # --------------------------------------------------------------------------------------------
@@ -631,41 +712,16 @@ def test_bad_output_paths(run_dir, tmp_path):
 # --------------------------------------------------------------------------------------------
 
 
-def _wired() -> bool:
-    """Whether ``birotor.cli.main`` knows ``animate`` yet."""
-    from birotor.cli import build_parser
-
-    parser = build_parser()
-    return any(isinstance(a, argparse._SubParsersAction) and "animate" in a.choices
-               for a in parser._actions)
-
-
 def _cli(argv: list[str], capsys) -> tuple[int, str, str]:
-    """Run the command in-process: through ``birotor.cli.main`` once ``animate`` is wired into it,
-    until then through a parser built with :func:`add_parser` and main's ConfigError handling."""
-    import contextlib
-    import io
-    import sys
-
-    from birotor.cli import _Parser, main
-    from birotor.cli.animate import add_parser, cmd_animate
+    """Run ``birotor.cli.main`` in-process: exit code, stdout, stderr."""
+    from birotor.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     if capsys is not None:
         capsys.readouterr()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            if _wired():
-                code = main(argv)
-            else:
-                parser = _Parser(prog="birotor")
-                add_parser(parser.add_subparsers(dest="command", parser_class=_Parser, required=True))
-                args = parser.parse_args(argv)
-                try:
-                    code = cmd_animate(args)
-                except ConfigError as exc:
-                    print(f"birotor: error: {exc}", file=sys.stderr)
-                    code = 2
+            code = main(argv)
         except SystemExit as exc:  # argparse errors
             code = int(exc.code)
     return code, out.getvalue(), err.getvalue()

@@ -29,7 +29,8 @@ def _bounded(name: str, high: float):
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``animate`` sub-command to the argparse sub-parsers object ``sub``."""
-    from birotor.animate import (
+    from birotor.cli import number
+    from birotor.viz.animate import (
         DEFAULT_MAX_FRAMES,
         FORMATS,
         FPS_BOUND,
@@ -37,7 +38,6 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         RENDERERS,
         SPEED_BOUND,
     )
-    from birotor.cli import number
 
     a = sub.add_parser("animate", help="render a run folder to a 3-D animation (MP4 or GIF)",
                        description="Render a run folder (from 'birotor simulate --out DIR') to a 3-D "
@@ -68,7 +68,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def cmd_animate(args: argparse.Namespace) -> int:
     """Run ``birotor animate``; a :class:`~birotor.config.ConfigError` propagates to ``main``."""
-    from birotor.animate import RenderError, animate_run
+    from birotor.viz import RenderError, animate_run
 
     try:
         info = animate_run(args.run_dir, args.out, fps=args.fps, speed=args.speed, fmt=args.format,

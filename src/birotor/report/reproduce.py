@@ -277,7 +277,7 @@ def _reproduce(out: Path, items: list[str], progress: bool, retune: bool) -> dic
 
     extra: dict[str, Any] = {}
     if "animation" in items:
-        from birotor.animate import animate_run
+        from birotor.viz import animate_run
 
         sc, c, fps, speed = ANIMATION
         bar.step("animation")
