@@ -213,7 +213,7 @@ def test_rerun_leaves_one_generation(short_flights, tmp_path):
 
 
 def test_interrupted_run_is_marked_incomplete(short_flights, tmp_path, monkeypatch):
-    from birotor.report import figures
+    from birotor import figures
 
     out = tmp_path / "rep"
     assert main(["reproduce", "--only", "fig7", "--out", str(out), "--quiet"]) == 0

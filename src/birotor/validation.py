@@ -14,7 +14,9 @@ plant (:class:`~birotor.plants.RigidPlant`, quaternion attitude, body rates) and
   growing amplitude; the paper's model takes the Euler rates for the body rates (eq. 9), so
   its error grows with the attitude rates; :func:`threshold` finds the amplitude at which it
   passes 1 cm and 1 degree;
-* :func:`validate`: all of it, with figures and tables, into an output folder.
+* :func:`validate`: all of it, with figures (:func:`save_cosim_figures`,
+  :func:`save_open_loop_figure`, drawn with :mod:`birotor.figures`) and tables, into an output
+  folder.
 """
 
 from __future__ import annotations
@@ -270,7 +272,6 @@ def _validate(out: Path, vehicle: Vehicle | None, duration: float,
     from birotor import outdir
     from birotor.experiment import dump_json, write_outputs
     from birotor.files import atomic_write_text
-    from birotor.report import validation_figures as vf
     from birotor.vehicle import load_vehicle
 
     t0 = time.perf_counter()
@@ -289,15 +290,56 @@ def _validate(out: Path, vehicle: Vehicle | None, duration: float,
             "runs": {p: run_summary(r) for p, r in res.items()},
             "agreement": agreement(res),
         }
-        vf.save_cosim_figures(res, outdir.subdir(out, "figures"), case, f"{veh.name}, {start} start")
+        save_cosim_figures(res, outdir.subdir(out, "figures"), case, f"{veh.name}, {start} start")
         tick(f"figures of {case}")
     ol = open_loop(v, tick=tick)
-    vf.save_open_loop_figure(ol, outdir.subdir(out, "figures"))
+    save_open_loop_figure(ol, outdir.subdir(out, "figures"))
     summary["open_loop"] = _jsonable(ol)
     summary["elapsed_s"] = time.perf_counter() - t0
     atomic_write_text(out / "validation.json", dump_json(summary))
     atomic_write_text(out / "validation.md", markdown(summary))
     return summary
+
+
+def save_cosim_figures(runs: dict[str, Any], out: Path, case: str, vehicle: str) -> list[Path]:
+    """Path (Fig. 7), Euler angles and position errors (Fig. 8-9) of the co-simulation
+    scenario, one curve per plant (``runs``: plant -> Result)."""
+    from birotor import figures
+
+    what = f"CBFL on eq. (89), {vehicle}"
+    paths = []
+    paths += figures.save(figures.fig_path3d(runs, f"Co-simulation: path, {what}"), out, f"{case}-path3d")
+    paths += figures.save(figures.fig_euler(runs, f"Co-simulation: Euler angles, {what}"), out,
+                          f"{case}-euler")
+    paths += figures.save(figures.fig_errors(runs, f"Co-simulation: position errors e = x - x_r, {what}"),
+                          out, f"{case}-errors")
+    return paths
+
+
+def save_open_loop_figure(ol: dict[str, Any], out: Path) -> list[Path]:
+    """Largest position and angle difference between plants against the amplitude of the
+    open-loop manoeuvre (log-log), with the 1 cm and 1 degree lines."""
+    from birotor.figures import plt, save
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), layout="constrained")
+    styles = {"paper vs rigid": ("C3", "-o"), "paper vs mujoco": ("C2", "--s"),
+              "rigid vs mujoco": ("k", ":^")}
+    for pair, d in ol["pairs"].items():
+        color, fmt = styles.get(pair, ("C0", "-"))
+        axes[0].loglog(ol["amplitude"], d["position_m"], fmt, color=color, ms=4, label=pair)
+        axes[1].loglog(ol["amplitude"], [math.degrees(a) for a in d["angle_rad"]], fmt, color=color,
+                       ms=4, label=pair)
+    axes[0].axhline(0.01, color="grey", lw=0.8)
+    axes[0].set_ylabel("largest position difference [m]")
+    axes[1].axhline(1.0, color="grey", lw=0.8)
+    axes[1].set_ylabel("largest Euler-angle difference [deg]")
+    for ax in axes:
+        ax.set_xlabel("manoeuvre amplitude a (relative rotor speed; tilt, rad)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Open loop from hover, {ol['duration_s']:g} s: the paper's model (eq. 9: Euler rates "
+                 "taken for body rates) against the exact rigid body and MuJoCo", fontsize=10)
+    return save(fig, out, "open-loop")
 
 
 def run_summary(r: Any) -> dict[str, Any]:

@@ -177,8 +177,8 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
         client, cluster = _client(args)
         t0 = time.perf_counter()
         try:
-            from birotor.montecarlo.report import write_report
             from birotor.montecarlo.runner import run_study
+            from birotor.report.montecarlo import write_report
 
             with Progress(study.n, not args.quiet, unit=" runs") as bar:
                 result = run_study(study, out, args.resume, client, _show(bar), complete=False)

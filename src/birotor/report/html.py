@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from birotor.report.items import FIGURE_NOTES, FIGURES, ITEMS
+from birotor.report.items import FIGURES, ITEMS
 from birotor.report.table4 import (
     CONTROLLER_ORDER,
     CONTROLLER_TITLES,
@@ -325,6 +325,8 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
     if "animation" in summary:
         parts.append(_animation_html(summary["animation"], path.parent))
     if fig_files:
+        from birotor.figures import FIGURE_NOTES
+
         parts.append("<h2>Figures</h2>")
         for it, files in fig_files.items():
             png = next(p for p in files if p.suffix == ".png")

@@ -33,14 +33,6 @@ FIGURES: dict[str, tuple[str, str, str]] = {
     "fig18": ("paraboloid", "inputs", "Fig. 18 - Control inputs, eq. (91)"),
     "fig19": ("paraboloid", "tilts", "Fig. 19 - Tilt angles, eq. (91)"),
 }
-#: figure kind -> what the figure shows beyond its title (added to its title and caption).
-FIGURE_NOTES: dict[str, str] = {
-    "inputs": "Right column zoomed: the first 10 s, y axes fitted to the CBFL curves, so the "
-              "spikes of the runs that stop early (backstepping's before 0.4 s) are clipped "
-              "there; the left column shows the full range.",
-    "path3d": "Equal scales on x, y and z; rings mark where each run starts, the dashed black "
-              "line is the reference (drawn on top).",
-}
 ITEMS: dict[str, str] = {
     **{k: v[2] for k, v in FIGURES.items()},
     "table4": "Table 4 - integrals over the eq. (91) flight, ours beside the paper's "

@@ -1,6 +1,6 @@
 """Figures of a Monte-Carlo batch: histograms of the metrics over the successful runs and the
 envelope (median, 5-95 % band) of the position error over time (PNG and SVG, via
-:func:`birotor.report.figures.save`)."""
+:func:`birotor.figures.save`)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from birotor.report.figures import plt, save
+from birotor.figures import plt, save
 from birotor.report.mcstats import success_mask
 
 #: Most individual runs drawn (thin grey lines) in the envelope figure.

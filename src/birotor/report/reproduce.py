@@ -219,7 +219,7 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
 
 
 def _reproduce(out: Path, items: list[str], progress: bool, retune: bool) -> dict[str, Any]:
-    from birotor.report import figures as F
+    from birotor import figures as F
     from birotor.report.html import write_report
     from birotor.report.table4 import table4_rows, write_table4
 

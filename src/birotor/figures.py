@@ -1,7 +1,10 @@
-"""The paper's figures 7 and 10-19, drawn from our runs (matplotlib, PNG and SVG).
+"""Figures of runs (matplotlib, PNG and SVG): the paper's figures 7 and 10-19 drawn from our runs
+(``birotor reproduce``, :mod:`birotor.report.reproduce`), the co-simulation figures of
+``birotor validate`` (:mod:`birotor.validation`) and :func:`save`, which every figure of the
+package is written with.
 
-Each figure function takes ``runs``: controller name -> :class:`~birotor.sim.Result` of one
-scenario, and returns the matplotlib figure.  Angles are plotted in degrees (labels only, the
+Each figure function takes ``runs``: name (a controller, or a plant) -> :class:`~birotor.sim.Result`
+of one scenario, and returns the matplotlib figure.  Angles are plotted in degrees (labels only, the
 documented exception to "radians everywhere"); the position error is ``e = x - x_r`` as in the
 paper's Fig. 12.  A run that stopped early is drawn up to where it stopped, with a cross at its
 end and its status in the legend; where the reproduction has it, the same controller with
@@ -29,7 +32,6 @@ import numpy as np  # noqa: E402
 
 from birotor.conventions import ACTUATOR_NAMES, StateIndex  # noqa: E402
 from birotor.files import atomic_path  # noqa: E402
-from birotor.report.items import FIGURE_NOTES  # noqa: E402
 from birotor.sim import Result  # noqa: E402
 
 STYLE = {"cbfl": ("C0", "-"), "bs": ("C3", "--"), "fl": ("C2", "-."),
@@ -41,6 +43,14 @@ NAMES = {"cbfl": "CBFL", "bs": "Backstepping", "fl": "Feedback linearization",
          "fl (bounded)": "Feedback linearization, bounded commands",
          "paper": "paper's model (eq. 29)", "rigid": "exact rigid body", "mujoco": "MuJoCo"}
 
+#: figure kind -> what the figure shows beyond its title (added to its title and caption).
+FIGURE_NOTES: dict[str, str] = {
+    "inputs": "Right column zoomed: the first 10 s, y axes fitted to the CBFL curves, so the "
+              "spikes of the runs that stop early (backstepping's before 0.4 s) are clipped "
+              "there; the left column shows the full range.",
+    "path3d": "Equal scales on x, y and z; rings mark where each run starts, the dashed black "
+              "line is the reference (drawn on top).",
+}
 #: Resolution of the PNGs (the narrowest figure is 7.5 in wide: 1125 px).
 DPI = 150
 #: Columns of ``Result.state`` drawn by the figures (eq. 36 order, see birotor.conventions).
