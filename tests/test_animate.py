@@ -384,10 +384,11 @@ def quat_mul(a, b):
 
 
 @pytest.mark.slow
-def test_mujoco_mp4_frames(run_dir, tmp_path):
+def test_mujoco_mp4_frames(run_dir, tmp_path, capsys):
     _needs_mujoco_gl()
     out = tmp_path / "mj.mp4"
-    info = animate_run(run_dir, out, fps=10, renderer="mujoco")
+    info = animate_run(run_dir, out, fps=10, renderer="mujoco", progress=True)
+    assert capsys.readouterr().err.endswith("\rbirotor animate: frame 20/20\n")  # the child's count
     assert info.renderer == "mujoco" and info.path == out and info.format == "mp4"
     assert info.size == (800, 600) and info.n_frames == expected_frames(1.99, 10, 1.0, 1500) == 20
     assert info.duration == pytest.approx(1.9) and info.vehicle_scale == 1.0

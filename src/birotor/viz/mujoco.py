@@ -155,7 +155,12 @@ def render_run(track: RunTrack, file: Path, name: Path, fmt: str, options: dict[
     job = json.dumps({"run_dir": str(track.run_dir), "file": str(file), "name": str(name), "fmt": fmt,
                       **options})
     code = "import sys; from birotor.viz.mujoco import _render_job; sys.exit(_render_job(sys.argv[1]))"
-    status, why = _child(backend, [code, job], on_line=lambda b: on_frame(int(b)))
+
+    def on_line(line: bytes) -> None:  # the child prints each frame's number (and maybe other lines)
+        if line.strip().isdigit():
+            on_frame(int(line))
+
+    status, why = _child(backend, [code, job], on_line=on_line)
     if status == _RENDER_FAILED:
         raise RenderError(why)
     if status == _NO_CONTEXT:

@@ -54,7 +54,7 @@ class Writer:
 
     def __init__(self, file: Path, fmt: str, fps: float, size: tuple[int, int], name: Path,
                  exe: str | None = None) -> None:
-        self.file, self.fmt, self.fps, self.size, self.name = file, fmt, fps, size, file_label(name)
+        self.file, self.fps, self.name = file, fps, file_label(name)
         self.frames: list[Any] = []
         self.proc: subprocess.Popen[bytes] | None = None
         if fmt != "mp4":
