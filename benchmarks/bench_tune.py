@@ -39,12 +39,12 @@ def main() -> None:
     import jax.numpy as jnp
     from scipy.optimize import minimize
 
-    from birotor.cli.tune import parse_horizons
     from birotor.conventions import state_from_array
     from birotor.experiment import resolve
     from birotor.sensors import key_data
     from birotor.sim import float64
     from birotor.tune import GainSpace, Objective, make_loss, tune, tuning_controller
+    from birotor.tuning import parse_horizons
 
     spec = resolve({"controller": {"name": a.controller}, "trajectory": {"kind": a.trajectory},
                     "sim": {"duration": a.duration}})

@@ -1,5 +1,5 @@
 """The package's layers (pyproject.toml, [tool.importlinter]): no module imports from a layer
-above its own, so there is no import cycle between layers."""
+above its own, so there is no import cycle between layers; no import is exempted from it."""
 
 from __future__ import annotations
 
@@ -20,3 +20,4 @@ def test_import_layers_hold():
     p = subprocess.run([exe, "--no-cache"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, (p.stdout + p.stderr)[-3000:]
     assert "1 kept, 0 broken" in p.stdout
+    assert "ignored" not in p.stdout, p.stdout[-3000:]

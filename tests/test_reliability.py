@@ -117,7 +117,7 @@ def test_reproduce_never_removes_through_a_linked_folder_of_an_old_manifest(tmp_
 
 def test_an_interrupted_tune_leaves_no_earlier_result_looking_like_its_own(tmp_path, capsys, monkeypatch):
     import birotor.tune as T
-    from birotor.cli.tune import TUNE_OUTPUTS
+    from birotor.tuning import TUNE_OUTPUTS
 
     out = tmp_path / "t"
     out.mkdir()

@@ -324,11 +324,11 @@ def test_retune_needs_the_tuned_item(tmp_path, capsys):
 
 
 def test_retune_runs_the_recorded_commands_into_the_folder(monkeypatch, tmp_path):
-    import birotor.cli.tune as cli_tune
+    import birotor.tuning
     from birotor.report import tuned as T
 
     calls = []
-    monkeypatch.setattr(cli_tune, "cmd_tune", lambda args, argv: calls.append((args, argv)) or 0)
+    monkeypatch.setattr(birotor.tuning, "run", lambda args, argv: calls.append((args, argv)) or 0)
     T.retune(tmp_path / "g")
     assert len(calls) == len(T.TUNED_SCENARIOS) * 3
     for args, argv in calls:

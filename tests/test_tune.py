@@ -268,3 +268,23 @@ def test_memory_of_a_tuning_is_checked_before_compiling(tmp_path, capsys):
     with pytest.raises(ConfigError, match="GiB"):
         check_tune_memory(stage_config(SimConfig(duration=50.0), 50.0), 20)
     check_tune_memory(stage_config(SimConfig(duration=50.0), 50.0), 8)
+
+
+def test_a_recorded_tune_command_line_is_read_by_the_commands_own_flags():
+    """``reproduce --retune`` reads the command lines recorded with the shipped gains through
+    birotor.tuning.parse_command: the flags and defaults of ``birotor tune``, and a bad line is
+    one line naming where it was recorded."""
+    from birotor.tuning import parse_command
+
+    args = parse_command(["--controller", "bs", "--trajectory", "circle", "--seed", "3", "--out", "x"], "f")
+    assert (args.controller, args.trajectory, args.seed, args.out, args.iterations, args.quiet) \
+        == ("bs", "circle", 3, "x", 200, False)
+    for argv, what in ((["--out", "x", "--bogus"], "unrecognized arguments: --bogus"),
+                       (["--out", "x", "--seed", "-1"], "--seed must be an integer in [0, 2^64), got -1"),
+                       (["--out", "x", "--help"], "unrecognized arguments: --help"),
+                       ([], "the following arguments are required: --out")):
+        with pytest.raises(ConfigError) as exc:
+            parse_command(argv, "recorded in g.toml")
+        msg = str(exc.value)
+        assert "\n" not in msg and msg.startswith("recorded in g.toml is not a valid birotor tune command: ")
+        assert what in msg, msg

@@ -113,9 +113,8 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
     """Entry point of ``birotor montecarlo``."""
     from birotor import outdir
     from birotor.cache import enable_compile_cache
-    from birotor.cli.simulate import flag_sections
     from birotor.config import ConfigError, check_path, parse_set, shorten
-    from birotor.experiment import load_config_file, merge, resolve
+    from birotor.experiment import flag_sections, load_config_file, merge, resolve
     from birotor.montecarlo import NONE, Study, load_uncertainty
     from birotor.montecarlo.runner import CHUNK, check_workers, study_log_every
 

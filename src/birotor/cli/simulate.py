@@ -12,58 +12,18 @@ import argparse
 import sys
 
 
-def _name_flag(out: dict, notes: list[str], section: str, key: str, value: str, what: str) -> None:
-    """``--controller``/``--trajectory``: set the section's name; a table written for another
-    name is replaced (with a note), since its keys would not fit."""
-    table = out.get(section, {})
-    old = table.get(key)
-    if old is not None and old != value and len(table) > 1:
-        notes.append(f"--{section} {value} replaces [{section}] of the config file (its {what} "
-                     f"are for {old!r} and are not used)")
-        table = {}
-    out[section] = {**table, key: value}
-
-
-def flag_sections(args: argparse.Namespace, sections: dict) -> tuple[dict, list[str]]:
-    """Apply the explicit flags over the config file's sections; returns them and any notes."""
-    from birotor.config import check_path
-    from birotor.experiment import merge
-
-    notes: list[str] = []
-    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in sections.items()}
-    if args.vehicle is not None:
-        check_path(args.vehicle, "--vehicle")
-        if out.get("vehicle"):
-            notes.append("--vehicle replaces the config file's [vehicle] table")
-        out["vehicle"] = {"file": args.vehicle}
-    if args.controller is not None:
-        _name_flag(out, notes, "controller", "name", args.controller, "gains")
-    if args.plant is not None:
-        _name_flag(out, notes, "plant", "name", args.plant, "options")
-    if args.waypoints is not None:
-        check_path(args.waypoints, "--waypoints")
-        if args.trajectory not in (None, "waypoints"):
-            from birotor.config import ConfigError
-
-            raise ConfigError(f"--waypoints conflicts with --trajectory {args.trajectory}")
-        if out.get("trajectory"):
-            notes.append("--waypoints replaces the config file's [trajectory] table")
-        out["trajectory"] = {"kind": "waypoints", "file": args.waypoints}
-    elif args.trajectory is not None:
-        _name_flag(out, notes, "trajectory", "kind", args.trajectory, "parameters")
-    cli_sim = {k: v for k, v in (("duration", args.duration), ("dt", args.dt),
-                                 ("substeps", args.substeps), ("log_every", args.log_every))
-               if v is not None}
-    out = merge(out, {"sim": cli_sim} if cli_sim else {})
-    if args.seed is not None:
-        out["seed"] = args.seed
-    return out, notes
-
-
 def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     from birotor.cache import enable_compile_cache
     from birotor.config import check_path, parse_set
-    from birotor.experiment import load_config_file, merge, prepare_out, resolve, run, write_outputs
+    from birotor.experiment import (
+        flag_sections,
+        load_config_file,
+        merge,
+        prepare_out,
+        resolve,
+        run,
+        write_outputs,
+    )
 
     if args.out is None and not args.dry_run:
         from birotor.config import ConfigError

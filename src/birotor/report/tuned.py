@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import math
 import shlex
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -73,23 +74,20 @@ def retune_argv(scenario: str, controller: str, folder: Path) -> list[str]:
     return [*args, "--out", str(folder / f"{scenario}-{controller}"), "--quiet"]
 
 
-def retune(folder: Path, progress: Any = None) -> None:
-    """Run every shipped tuning command again, its gains into ``folder/<sc>-<c>/``.  An error
-    of a command is raised as it is (one line); its exit code 1 (tuned gains that do not
-    complete the flight) is not an error here: the table reports it."""
-    from birotor.cli import build_parser
-    from birotor.cli.tune import cmd_tune
+def retune(folder: Path, progress: Callable[[str], None] | None = None) -> None:
+    """Run every shipped tuning command again (:func:`birotor.tuning.run`), its gains into
+    ``folder/<sc>-<c>/``.  An error of a command is raised as it is (one line); its exit code 1
+    (tuned gains that do not complete the flight) is not an error here: the table reports it."""
     from birotor.config import ConfigError
+    from birotor.tuning import parse_command, run
 
     for sc in TUNED_SCENARIOS:
         for c in CONTROLLERS:
             argv = retune_argv(sc, c, folder)
-            try:
-                args = build_parser().parse_args(argv)
-            except SystemExit:
-                raise ConfigError(f"--retune: the command recorded in {gains_file(sc, c)} is not a "
-                                  "valid birotor tune command") from None
-            cmd_tune(args, argv)
+            source = f"--retune: the command recorded in {gains_file(sc, c)}"
+            if argv[:1] != ["tune"]:
+                raise ConfigError(f"{source} is not a birotor tune command")
+            run(parse_command(argv[1:], source), argv)
             if progress is not None:
                 progress(f"tuned {c} on {sc}")
 
