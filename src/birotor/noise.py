@@ -26,9 +26,13 @@ the loop: XLA fuses what feeds a concatenation into it, and does not vectorise t
 The draws are as reproducible as before (a run's normals depend on its key only, never on the
 batch, the chunk or the worker), but they are not ``jax.random.normal``'s numbers.
 
-Every seed (a run's, a study's, a tuning's; ``--seed`` and ``seed =``) is checked by
-:func:`check_seed`, the one place that says what a seed is.  The command line checks ``--seed``
-before JAX loads, so this module imports JAX where it draws, not when it is imported.
+The streams of a seed, here too: a run's key (:func:`key_data`; run ``index`` of a batch or study
+has its own) and the generator that draws run ``index``'s vehicle in a study
+(:func:`draw_generator`), both children of ``SeedSequence(seed)``'s run ``index``, so they are
+independent of each other and of the number of runs, the chunks and the workers.  Every seed (a
+run's, a study's, a tuning's; ``--seed`` and ``seed =``) is checked by :func:`check_seed`, the
+one place that says what a seed is.  The command line checks ``--seed`` before JAX loads, so this
+module imports JAX where it draws, not when it is imported.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ from __future__ import annotations
 import numbers
 import zlib
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from birotor.config import ConfigError, shorten
 
@@ -46,7 +52,7 @@ _ROT = ((13, 15, 26, 6), (17, 29, 16, 24))  # Threefry-2x32's rotation constants
 _PARITY = 0x1BD11BDA  # its key-schedule constant
 _HALF = 2.0**-53  # u = (j + 1/2) 2^-52
 #: Seeds are the integers in ``[0, SEED_LIMIT)``: what ``numpy.random.SeedSequence`` takes, whose
-#: streams make a run's key (:func:`birotor.sensors.key_data`) and its drawn vehicle.
+#: streams make a run's key (:func:`key_data`) and its drawn vehicle (:func:`draw_generator`).
 SEED_LIMIT = 2**64
 
 
@@ -57,6 +63,26 @@ def check_seed(seed: Any, name: str = "seed") -> int:
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed < SEED_LIMIT:
         raise ConfigError(f"{name} must be an integer in [0, 2^64), got {shorten(seed)}")
     return int(seed)
+
+
+def key_data(seed: int, index: int | None = None) -> np.ndarray:
+    """The raw key (2 uint32, threefry) of a run's streams (sensor noise, turbulence, the
+    components' draws): from ``SeedSequence(seed)`` for a single run, or for run ``index`` of a
+    batch or study from ``SeedSequence(seed, spawn_key=(index, 0))``, the first child of the run's
+    own sequence ``SeedSequence(seed).spawn(n)[index]`` (whose stream draws the run's vehicle:
+    :func:`draw_generator`), so the two streams are independent."""
+    seed = check_seed(seed)
+    ss = (np.random.SeedSequence(seed) if index is None
+          else np.random.SeedSequence(seed, spawn_key=(index, 0)))
+    return ss.generate_state(2, dtype=np.uint32)
+
+
+def draw_generator(seed: int, index: int) -> np.random.Generator:
+    """The generator of run ``index``'s drawn values in a study of ``seed``
+    (:meth:`birotor.montecarlo.Uncertainty.draw`): ``default_rng(SeedSequence(seed,
+    spawn_key=(index,)))``, which is ``SeedSequence(seed).spawn(n)[index]`` without spawning the
+    others."""
+    return np.random.default_rng(np.random.SeedSequence(check_seed(seed), spawn_key=(index,)))
 
 
 #: The numbers of the named streams of a run (``jax.random.fold_in(key, number)``): the per-step
@@ -151,5 +177,5 @@ def normals(words: tuple[Array, Array], k: Array, n: int) -> list[Array]:
     return out[:n]
 
 
-__all__ = ["SEED_LIMIT", "bits_to_uniform", "check_seed", "normals", "stream_keys", "stream_numbers",
-           "stream_words", "threefry2x32", "uniform"]
+__all__ = ["SEED_LIMIT", "bits_to_uniform", "check_seed", "draw_generator", "key_data", "normals",
+           "stream_keys", "stream_numbers", "stream_words", "threefry2x32", "uniform"]

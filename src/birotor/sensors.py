@@ -22,13 +22,13 @@ import dataclasses
 from typing import Any, ClassVar, NamedTuple
 
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
 
 from birotor import noise
 from birotor.components import Component
 from birotor.config import ConfigError, Validated, check_float, param, shorten, suggest
 from birotor.conventions import STATE_NAMES, State
+from birotor.noise import key_data  # a run's key: one of the streams of its seed
 
 #: Longest measurement delay accepted, in control steps.
 MAX_DELAY = 1000
@@ -147,17 +147,6 @@ def measure(m: SensorModel, st: SensorState, s: State, words: tuple[Array, Array
     z = dict(zip(noisy, noise.normals(words, k, len(noisy)), strict=True))
     y = [seen[i] + m.bias[i] + m.noise[i] * z[i] if i in z else seen[i] + m.bias[i] for i in range(12)]
     return State(*y), st
-
-
-def key_data(seed: int, index: int | None = None) -> np.ndarray:
-    """The raw key (2 uint32, threefry) of a run's sensor noise: from ``SeedSequence(seed)`` for
-    a single run, or for run ``index`` of a batch or study from ``SeedSequence(seed,
-    spawn_key=(index, 0))``, the first child of the run's own sequence
-    ``SeedSequence(seed).spawn(n)[index]`` (whose stream draws the run's vehicle:
-    :mod:`birotor.montecarlo.uncertainty`), so the two streams are independent."""
-    ss = (np.random.SeedSequence(seed) if index is None
-          else np.random.SeedSequence(seed, spawn_key=(index, 0)))
-    return ss.generate_state(2, dtype=np.uint32)
 
 
 __all__ = ["IDEAL", "MAX_DELAY", "SensorModel", "SensorState", "key_data", "measure", "sensor_init",

@@ -283,7 +283,7 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], st: dict[st
     from birotor.conventions import state_from_array
     from birotor.experiment import dump_json, versions
     from birotor.files import atomic_write_text
-    from birotor.sensors import key_data
+    from birotor.noise import key_data
     from birotor.sim import float64, stack_vehicles
     from birotor.tune import tune
 

@@ -43,7 +43,7 @@ from birotor.experiment import RunSpec, dump_json, resolve
 from birotor.files import atomic_path
 from birotor.metrics import METRIC_KEYS
 from birotor.montecarlo.uncertainty import Uncertainty, uncertainty_from_mapping
-from birotor.sensors import key_data
+from birotor.noise import key_data
 from birotor.sim import SimConfig, simulate_batch, stack_vehicles
 from birotor.vehicle import Vehicle
 

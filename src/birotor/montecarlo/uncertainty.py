@@ -31,7 +31,7 @@ deviation, reversed bounds, bounds that exclude the whole distribution are one-l
 the file and the key.
 
 **Randomness.** Run ``i`` of a study with seed ``s`` draws from
-``numpy.random.default_rng(SeedSequence(s, spawn_key=(i,)))``, which is
+``numpy.random.default_rng(SeedSequence(s, spawn_key=(i,)))`` (:func:`birotor.noise.draw_generator`), which is
 ``SeedSequence(s).spawn(n)[i]`` without spawning the others: a run's draw does not depend on the
 number of runs, the chunking or the workers.  The parameters are drawn in the order of the
 fields of :class:`~birotor.vehicle.Vehicle`.  A drawn vehicle is checked like a vehicle file (a
@@ -67,7 +67,7 @@ from birotor.config import (
     shorten,
     suggest,
 )
-from birotor.noise import check_seed
+from birotor.noise import draw_generator
 from birotor.vehicle import Vehicle
 
 #: The vehicle's parameters that can be uncertain (every number of a vehicle).
@@ -165,7 +165,7 @@ class Uncertainty:
 
     def draw(self, seed: int, index: int) -> dict[str, float]:
         """The drawn values of run ``index`` (see the module's notes on randomness)."""
-        rng = np.random.default_rng(np.random.SeedSequence(check_seed(seed), spawn_key=(index,)))
+        rng = draw_generator(seed, index)
         return {d.param: d.draw(rng) for d in self.dists}
 
     @property
