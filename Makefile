@@ -73,16 +73,22 @@ render:
 reproduce: setup
 	$(BIN)/birotor reproduce --out $(OUT)
 
+# The tests run in parallel, one process per core (pytest-xdist; TEST_WORKERS=1 runs them in
+# this process), a test file to a process so that its tests share their compiled flights; the
+# processes share one persistent compilation cache (tests/conftest.py).
+TEST_WORKERS ?= auto
+PYTEST := $(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+
 # The whole default suite, the browser test included (it fails, not skips, without Chromium).
 test: setup browser render
-	BIROTOR_REQUIRE_BROWSER=1 $(BIN)/python -m pytest
+	BIROTOR_REQUIRE_BROWSER=1 $(PYTEST)
 
 test-slow: setup
-	$(BIN)/python -m pytest -m slow
+	$(PYTEST) -m slow
 
 # Every tier: the default suite and the slow one (50 s flights, whole commands, 10x the fuzzing).
 test-all: setup browser render
-	BIROTOR_REQUIRE_BROWSER=1 $(BIN)/python -m pytest -m "slow or not slow"
+	BIROTOR_REQUIRE_BROWSER=1 $(PYTEST) -m "slow or not slow"
 
 lint: setup
 	$(BIN)/ruff check .

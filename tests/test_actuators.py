@@ -81,6 +81,7 @@ def test_rate_limited_first_order_servo_ramps_then_follows_the_exponential():
 @given(servo=st.sampled_from(["ideal", "first", "second"]), r=st.sampled_from([0.5, 3.0, 50.0, math.inf]),
        tau=st.sampled_from([0.0, 0.005, 0.05]), zeta=st.sampled_from([0.2, 0.7, 1.5]),
        cmds=st.lists(st.tuples(st.floats(0, 1e3), st.floats(-1.5, 1.5)), min_size=1, max_size=8))
+@pytest.mark.slow  # limited flights (about 15 s)
 def test_limits_are_never_exceeded(servo, r, tau, zeta, cmds):
     """Rate limit and ranges hold whatever the commands: rotor speeds stay between their
     commands (hence inside [omega_min, omega_max]); tilts move at most r h per substep and the

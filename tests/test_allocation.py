@@ -116,6 +116,7 @@ def test_allocate_feasible_demand_is_the_inverse_map(mode):
     assert np.all(np.asarray(du) == 0.0)
 
 
+@pytest.mark.slow  # many allocations (about 8 s)
 @given(st.tuples(st.floats(300, 600), st.floats(300, 600), st.floats(-0.6, 0.6), st.floats(-0.6, 0.6)))
 @settings(max_examples=100, deadline=None)
 def test_priority_keeps_thrust_and_attitude_and_scales_yaw_only(a):

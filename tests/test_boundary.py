@@ -81,12 +81,14 @@ WORST = {
 }
 
 
-#: The sample that goes through the installed command (a new process each, ~2 s); all of
-#: WORST also goes through ``main()`` in-process below.
-INSTALLED_SAMPLE = ("binary config", "nested 5000 deep", "digits past int limit",
-                    "controller name 5", "step count overflow", "csv field over limit",
-                    "unroll in the millions", "triangle inequality", "empty --out",
-                    "waypoints all before 0", "rotors cannot hover", "100 kB value")
+#: The sample that goes through the installed command (a new process each, 3-5 s): two in the
+#: default suite (one refused by the argument parser, one by the physics of the resolved
+#: config), the rest in the slow tier; all of WORST also goes through ``main()`` in-process below.
+INSTALLED_SAMPLE = ("100 kB value", "rotors cannot hover", *(
+    pytest.param(c, marks=pytest.mark.slow) for c in (
+    "binary config", "nested 5000 deep", "digits past int limit", "controller name 5",
+    "step count overflow", "csv field over limit", "unroll in the millions", "triangle inequality",
+    "empty --out", "waypoints all before 0")))
 
 
 def _check_one_line(code: int, stderr: str, expected: str, out: Path) -> None:
@@ -138,6 +140,7 @@ def test_overriding_b_or_the_aerodynamic_data_keeps_the_rotor_coherent(capsys):
     assert v["d"] == pytest.approx(0.228e-3 * 1.0 * 0.283 * 0.3**3, rel=1e-12)  # eq. (19)
 
 
+@pytest.mark.slow  # a long waypoint file (about 10 s)
 def test_20000_waypoints_load(tmp_path):
     """The largest path accepted loads (a banded spline solve; its speed is measured by
     benchmarks, not here) and passes through its points."""
@@ -261,6 +264,7 @@ def test_status_prints_its_name_and_batches_report_each_run(vehicle):
     assert res.statuses() == [birotor.Status.OK] * 2 and res.reason(1) == "completed"
 
 
+@pytest.mark.slow  # a fresh interpreter (about 12 s)
 def test_import_does_not_switch_jax_to_float64(tmp_path):
     code = (
         "import jax, jax.numpy as jnp, birotor\n"

@@ -33,6 +33,7 @@ def test_segments_cover_the_run_in_equal_parts():
     assert m % 7 == 0 and m * -(-7000 // m) >= 7000
 
 
+@pytest.mark.slow  # flights in segments (about 20 s)
 def test_a_run_in_segments_is_the_run_in_one(monkeypatch):
     """Flying in segments (padded at the end) changes no bit: rows, metrics, status."""
     ctrl = birotor.make_controller("cbfl", birotor.paper_vehicle(), dt=CFG.dt)

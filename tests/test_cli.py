@@ -147,6 +147,7 @@ def test_failed_run_exits_1_and_keeps_results(tmp_path, capsys):
     assert data[-1, 0] == pytest.approx(metrics["end_time"])
 
 
+@pytest.mark.slow  # a waypoint flight of its own (about 13 s)
 def test_waypoints_cli(tmp_path, capsys):
     wp = tmp_path / "wp.csv"
     wp.write_text("t,x,y,z\n0,0,0,0\n3,1,1,2\n6,2,0,2\n")

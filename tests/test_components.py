@@ -99,6 +99,7 @@ def test_a_ground_effect_written_outside_src_flies(cbfl, hover):
     np.testing.assert_array_equal(np.asarray(load.force), 0.0)
 
 
+@pytest.mark.slow  # two component flights (about 22 s)
 def test_a_component_load_equals_the_built_in_load(cbfl, hover):
     """A component's load goes where the wind's goes: a constant push equals ``WindModel(force)``
     bit for bit; the loads of several components add (``total_load``)."""
@@ -116,6 +117,7 @@ def test_a_component_load_equals_the_built_in_load(cbfl, hover):
     np.testing.assert_array_equal(np.asarray(both.force), [0.5, -0.2, 1.0])
 
 
+@pytest.mark.slow  # a component flight of its own (about 27 s)
 def test_a_component_with_state_and_stream_is_reproducible(cbfl, hover):
     """A component's own state and random stream: the same seed gives the same run, another
     seed another; in a batch, each run draws from its own key; and the built-in sensor noise

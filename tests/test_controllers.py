@@ -31,8 +31,7 @@ from birotor.sim import SimConfig, Status, rk4_step, simulate
 
 BOUNDED = {"max_tilt_cmd": 0.5, "min_thrust": 0.2}
 POSITION = [StateIndex.X, StateIndex.Y, StateIndex.Z]
-# ``unroll=1`` only makes XLA compile faster (about half the time); results are unchanged
-LONG = SimConfig(duration=50.0, log_every=10, unroll=1)
+LONG = SimConfig(duration=50.0, log_every=10)
 
 
 # --- eq. (61) and the sign of the backstepping gains ------------------------------------------
@@ -359,7 +358,8 @@ def test_inner_loop_is_the_steps(vehicle, rng):
 @pytest.mark.parametrize(
     ("name", "n_steps"),
     [
-        ("cbfl", 3500),  # backstepping inner loop, CBFL's c = (5, 6, 5, 6, 5, 6)
+        # backstepping inner loop, CBFL's c = (5, 6, 5, 6, 5, 6) (10 s, slow)
+        pytest.param("cbfl", 3500, marks=pytest.mark.slow),
         ("fl", 5000),  # FL inner loop, kP = (17, 10, 17), kD = (8, 6, 8): theta is slowest
     ],
     ids=["bs-eq82", "fl-zPz"],
@@ -480,6 +480,7 @@ def test_bounded_options_do_not_change_cbfl_tracking(controllers):
 
 
 
+@pytest.mark.slow  # filtered flights (about 21 s)
 def test_command_filter_int_e_sq(vehicle, controllers):
     """Decision (b): CBFL with the 5 rad/s command filter on eq. (91), its ``int e^2`` checked.
 
@@ -618,7 +619,7 @@ def _settled_step(ctrl, s: State, t):
     return u, info, want
 
 
-@pytest.mark.parametrize("name", ["cbfl", "bs", "fl"])
+@pytest.mark.parametrize("name", ["cbfl", *(pytest.param(n, marks=pytest.mark.slow) for n in ("bs", "fl"))])
 def test_exact_variant_error_dynamics_are_the_designed_ones_on_the_rigid_plant(vehicle, rng, name):
     """``model="exact"``: on the exact rigid body the Euler angles get, to round-off, the
     accelerations the inner laws ask for (eq. 67/84-88 or eq. 57 on attitude), so the designed
@@ -687,6 +688,7 @@ def test_feasibility_limits_that_cannot_hold_together_are_refused(vehicle):
                                                   "feasible_max_tilt": 1.5})
 
 
+@pytest.mark.slow  # the feasibility filter's flights (about 12 s)
 def test_feasibility_filter_flies_bs_where_the_paper_gains_stop(vehicle):
     """BS with Table 2's gains stops within 0.4 s on eq. (91) (its outer loop asks for u_z <= 0);
     with the filter the demand is kept feasible: it flies, the filter is active only while the

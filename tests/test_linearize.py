@@ -17,7 +17,7 @@ from birotor.linearize import controllability_rank, linearize, plant_rhs
 from birotor.plants import make_plant
 
 
-@pytest.mark.parametrize("plant", ["paper", "rigid"])
+@pytest.mark.parametrize("plant", ["paper", pytest.param("rigid", marks=pytest.mark.slow)])  # rigid: 11 s
 def test_jacobians_match_central_differences(vehicle, plant):
     """A, B by jax.jacfwd against central differences of the same f (step 1e-6): 1e-7 absolute."""
     v = dataclasses.replace(vehicle, gamma_x=0.5, gamma_y=0.3, gamma_z=0.2, gamma_phi=0.1)

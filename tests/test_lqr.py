@@ -56,6 +56,7 @@ def test_feed_forward_keeps_the_pitch_torque_zero(vehicle, lqr):
     np.testing.assert_allclose(np.hypot(ff[2, 2], ff[3, 2]), vehicle.m, rtol=1e-12)  # m a_z
 
 
+@pytest.mark.slow  # an LQR flight on the rigid plant (about 11 s)
 def test_lqr_converges_from_a_perturbed_trim_on_the_rigid_plant(vehicle, lqr):
     t = trim(vehicle, "rigid")
     x0 = np.array(t.state)

@@ -101,6 +101,7 @@ def test_bad_uncertainty_file_is_one_line_naming_file_and_key(tmp_path, spec, te
     assert "\n" not in msg and "bad.toml" in msg and why in msg, msg
 
 
+@pytest.mark.slow  # a study of its own (about 15 s)
 def test_invalid_draw_is_recorded_and_the_batch_goes_on(spec):
     """A draw that is no vehicle (an inertia no rigid body has) is status 'invalid' with the
     reason; the others fly."""
@@ -134,6 +135,7 @@ def test_no_uncertainty_equals_todays_batch_of_the_nominal_vehicle_bit_for_bit(s
     assert list(c["status"]) == ["ok"] * 3
 
 
+@pytest.mark.slow  # three chunk sizes compiled (about 40 s)
 def test_results_do_not_depend_on_chunk_size(spec, unc, tmp_path):
     a = run_study(Study(spec, 10, unc, chunk=3, keep_series=4), tmp_path / "a")
     b = run_study(Study(spec, 10, unc, chunk=8, keep_series=4), tmp_path / "b")
@@ -145,6 +147,7 @@ def test_results_do_not_depend_on_chunk_size(spec, unc, tmp_path):
                                a["columns"]["max_position_error"][:4], rtol=1e-14)
 
 
+@pytest.mark.slow  # a study interrupted and resumed (about 16 s)
 def test_interrupted_study_resumes_to_the_same_runs_parquet(spec, unc, tmp_path):
     full = tmp_path / "full"
     run_study(Study(spec, 9, unc, chunk=3), full)
@@ -195,6 +198,7 @@ def test_resume_flies_again_a_chunk_whose_pages_are_damaged(spec, unc, tmp_path)
     assert json.loads((out / "status.json").read_text())["status"] == "complete"
 
 
+@pytest.mark.slow  # two studies (about 12 s)
 def test_resume_refuses_another_studys_chunks(spec, unc, tmp_path):
     out = tmp_path / "mc"
     run_study(Study(spec, 4, unc, chunk=2), out)
@@ -367,9 +371,9 @@ def test_drawn_actuator_number_that_leaves_the_nominal_structure_is_invalid():
 
 
 def test_cli_study_defaults_are_the_users_unless_unset_and_recorded(capsys):
-    """A study flies unroll = 1 and at most 1000 logged rows where the user set nothing, keeps
-    what the user set, and logs only errors (none without kept series); the resolved study
-    says so."""
+    """A study flies SimConfig's unroll (1) and at most 1000 logged rows where the user set
+    nothing, keeps what the user set, and logs only errors (none without kept series); the
+    resolved study says so."""
     def study(*args):
         assert main(["montecarlo", "--n", "4", "--dry-run", "--out", "unused", *args]) == 0
         return json.loads(capsys.readouterr().out)["run"]["sim"]

@@ -18,6 +18,7 @@ from birotor.sensors import key_data
 U32 = st.integers(0, 2**32 - 1)
 
 
+@pytest.mark.slow  # many keys (about 9 s)
 @settings(max_examples=50, deadline=None)
 @given(U32, U32, st.lists(st.tuples(U32, U32), min_size=1, max_size=8))
 def test_threefry_is_jaxs_word_for_word(k0, k1, counters):

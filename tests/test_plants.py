@@ -1,4 +1,4 @@
-"""The plant interface: the paper's plant (bit-identical to the previous simulator), the exact
+"""The plant interface: the paper's plant (the previous simulator to round-off), the exact
 rigid body (quaternion attitude) and the Euler-angle conversions it rests on."""
 
 from __future__ import annotations
@@ -40,29 +40,27 @@ def _golden_module():
     return mod
 
 
-def test_paper_plant_bit_identical_to_previous_simulator():
-    """The paper's plant through AbstractPlant gives the bits of the simulator before the plant
+@pytest.mark.slow  # four golden flights compiled (about 60 s)
+def test_paper_plant_equals_the_previous_simulator_to_round_off():
+    """The paper's plant through AbstractPlant gives the numbers of the simulator before the plant
     interface (commit 1076c02): single runs, substeps with log_every, a batch of different
     vehicles and initial states, and a failed run with its reason.
 
-    Bits depend on the code XLA generates for the CPU: on a machine with the CPU features and
-    jaxlib of the reference (recorded in the file) the check is exact; elsewhere it allows
-    round-off (1e-12 relative) and says so."""
+    To round-off (1e-12 relative), not to the bit: the bits of a run depend on the code XLA
+    generates for the loop (its CPU, its jaxlib, how the loop is unrolled and cut), and the
+    contract across versions is round-off (docs/performance.md, "Gains as data"); the same
+    inputs and seed give the same bits within a version (test_simulate.py).  The reasons, the
+    statuses and the end times are identical."""
     g = _golden_module()
     ref = np.load(GOLDEN / "paper_plant.npz")
-    exact = str(ref["cpu_signature"]) == g.cpu_signature()
     for name, fn in g.cases():
         for k, a in g.arrays(fn()).items():
             b = ref[f"{name}/{k}"]
             assert a.shape == b.shape, (name, k)
-            if a.dtype.kind in "US":
-                if exact:
-                    assert (a == b).all(), (name, k, a, b)
-            elif exact:
-                assert np.array_equal(a, b, equal_nan=True), (name, k, np.nanmax(np.abs(a - b)))
+            if a.dtype.kind in "USbi" or k in ("t", "end_time", "valid"):
+                assert np.array_equal(a, b), (name, k, a, b)
             else:
-                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=f"{name}/{k} "
-                                           f"(not the reference CPU: {g.cpu_signature()})")
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12, err_msg=f"{name}/{k}")
 
 
 # -- attitude conversions -----------------------------------------------------------------------
@@ -221,6 +219,7 @@ def test_rigid_plant_batch_equals_single_runs_to_round_off(vehicle):
         assert batch.status_of(i) == one.status_enum()
 
 
+@pytest.mark.slow  # a rigid flight of its own (about 12 s)
 def test_rigid_plant_gimbal_lock_ends_the_run_with_a_fault(vehicle):
     c = birotor.make_controller("cbfl", vehicle, dt=1e-3)
     ref = make_reference("hover", {"z": 1.0})

@@ -51,6 +51,7 @@ def test_only_unknown_item_exits_2(tmp_path, capsys):
     assert len(err) == 1 and "unknown item 'fig99'" in err[0]
 
 
+@pytest.mark.slow  # the whole reproduction (about 2 min)
 def test_table4_files(table4_out):
     md = (table4_out / "table4.md").read_text()
     csv = (table4_out / "table4.csv").read_text().splitlines()
@@ -212,6 +213,7 @@ def test_rerun_leaves_one_generation(short_flights, tmp_path):
     assert not [f for f in present if f.endswith(".tmp")]
 
 
+@pytest.mark.slow  # a reproduction interrupted (about 20 s)
 def test_interrupted_run_is_marked_incomplete(short_flights, tmp_path, monkeypatch):
     from birotor import figures
 

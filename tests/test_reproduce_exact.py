@@ -72,6 +72,7 @@ def short_exact(monkeypatch):
     return R
 
 
+@pytest.mark.slow  # the exact item (about 26 s)
 def test_exact_item_writes_its_table_report_section_and_manifest(short_exact, tmp_path):
     """The table has a row per plant, path, variant and start with the columns of
     :data:`COLUMNS`; BS with Table 2's gains ends within 0.3 s on the rigid body from both

@@ -172,6 +172,7 @@ def test_plant_step_with_external_force_matches(veh, cbfl, paraboloid, rng):
         np.testing.assert_allclose(got, want, rtol=POINT_RTOL, atol=1e-12)
 
 
+@pytest.mark.slow  # the streams compiled (about 9 s)
 def test_jax_normals_are_birotors_streams(veh, cbfl, paraboloid):
     """``jax_normals`` lays out the normals birotor draws: those ``measure`` adds to the state
     (sensor stream, folded with the step) and those ``wind_advance`` and ``wind_init`` use."""
@@ -203,6 +204,7 @@ def test_jax_normals_are_birotors_streams(veh, cbfl, paraboloid):
 # --- short flights, run by run ----------------------------------------------------------------
 
 
+@pytest.mark.slow  # birotor's flights for the scalar loop (about 18 s)
 def test_off_flights_equal_birotor(veh, cbfl, paraboloid):
     """0.3 s, drawn masses, four runs: two complete, one whose algebraic loop has no solution
     (6 m above the path: loop_unsolved), one leaves

@@ -58,6 +58,7 @@ NOISE = {"noise": {"x": 0.01, "y": 0.01, "z": 0.01, "phi": 0.002, "theta": 0.002
                    "x_dot": 0.02}, "bias": {"z": 0.05}, "delay_steps": 5}
 
 
+@pytest.mark.slow  # noisy flights compiled (about 30 s)
 def test_noisy_run_is_reproducible_from_its_seed_and_changes_with_it():
     spec = resolve({**SHORT, "sensors": NOISE, "seed": 11})
     a, _ = run(spec)

@@ -66,6 +66,7 @@ def test_same_config_is_bit_identical(cbfl):
     assert all(np.array_equal(a.metrics[k], b.metrics[k]) for k in a.metrics)
 
 
+@pytest.mark.slow  # flights at three log rates (about 24 s)
 def test_log_every_does_not_change_results(cbfl):
     ref = birotor.make_reference("paraboloid")
     a = simulate(cbfl, ref, SHORT)
@@ -75,6 +76,7 @@ def test_log_every_does_not_change_results(cbfl):
         assert float(b.metrics[k]) == pytest.approx(float(a.metrics[k]), rel=1e-12)
 
 
+@pytest.mark.slow  # flights at three substep counts (about 18 s)
 def test_substeps_converge(cbfl):
     ref = birotor.make_reference("paraboloid")
     a = simulate(cbfl, ref, SHORT)
@@ -131,6 +133,7 @@ def test_envelope_reason_names_quantity_value_and_limit(cbfl):
     assert str(res.status_enum()) == "diverged" and f"{res.status_enum()}" == "diverged"
 
 
+@pytest.mark.slow  # a failing batch compiled (about 18 s)
 def test_batch_statuses_and_reasons(cbfl):
     cfg = dataclasses.replace(SHORT, max_position=25.0)
     x0 = np.zeros((2, 12))
@@ -222,6 +225,7 @@ def test_command_filter_option(vehicle, bandwidth, completes):
         assert res.status_enum().failed and float(res.end_time) < 2.0
 
 
+@pytest.mark.slow  # two allocations compiled (about 19 s)
 def test_priority_allocation_flies_where_clipping_fails(cbfl, vehicle):
     """Tilts limited to 0.3 rad (the hover tilt is 0.244): clipping each tilt on its own breaks
     the roll/pitch balance and CBFL's algebraic loop has no solution at 1.581 s (the run ends
@@ -247,6 +251,7 @@ def test_priority_allocation_flies_where_clipping_fails(cbfl, vehicle):
     np.testing.assert_allclose(roomy.state, free.state, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow  # a limited batch and its single runs (about 19 s)
 def test_batch_equals_loop_with_limits(cbfl, vehicle, rng):
     """With limits hit and the "priority" allocation, a batch equals a loop of single runs to
     round-off, not bit for bit: the vectorised and the scalar code of a step that clips differ

@@ -262,6 +262,7 @@ def _matvec(A, x):
 # ---------------------------------------------------------------------------------------------
 # Derivation sanity checks (symbolic)
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.slow  # the symbolic derivation (about 9 s)
 def test_derivation_structure(model):
     """The derived quantities have the structure the paper relies on (eq. 13, 22, 24, 25)."""
     Fb, Mt, h = model["F_body"], model["M_thrust"] + model["M_drag"], model["h"]

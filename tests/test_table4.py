@@ -75,6 +75,7 @@ def _log_rate_integrals(res, log_every: int, dt: float = 1e-3) -> dict[str, floa
             "int_ex_sq": float(np.sum(ex * ex) * h)}
 
 
+@pytest.mark.slow  # two more flights (about 12 s)
 def test_metrics_use_full_rate_not_log_rate(vehicle, cbfl_paraboloid):
     """Metrics accumulate at every control step, whatever ``log_every``."""
     sparse = _cbfl_paraboloid(vehicle, 50)

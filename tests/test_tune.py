@@ -99,6 +99,7 @@ def _loss(vehicle, horizon=0.4):
     return space, losses(horizon)
 
 
+@pytest.mark.slow  # the gradient's compilation (about 2 min)
 def test_tune_objective_gradient_matches_central_differences(vehicle):
     """``jax.grad`` of the tuning objective (Table 4 integrals and the penalties) with respect to
     the free coordinates agrees with central differences to 1e-6 relative."""

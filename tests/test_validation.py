@@ -36,6 +36,7 @@ def level_runs(vehicle):
     return {p: r for p, (_, r) in cosim(level_variant(vehicle), duration=10.0).items()}
 
 
+@pytest.mark.slow  # co-simulation on three plants (about 60 s)
 def test_eq89_cosim_cbfl_tracks_on_all_three_plants(level_runs):
     """CBFL with Table 3's gains tracks eq. (89) on the paper's model, the exact rigid body and
     MuJoCo, for the vehicle with a level hover (xc = 0): 10 m off at t = 0, within 5 cm at 10 s."""
@@ -120,6 +121,7 @@ def test_open_loop_rigid_and_mujoco_agree_within_1e6_m_over_1_s(vehicle):
     assert d[..., [0, 2, 4]].max() < 1e-11 and d[..., [6, 8, 10]].max() < 1e-11
 
 
+@pytest.mark.slow  # open-loop flights (about 7 s)
 def test_open_loop_paper_model_error_grows_with_the_rates(vehicle):
     """Near hover the paper's model agrees with the exact plants; its error grows with the
     manoeuvre (eq. 9 takes Euler rates for body rates) and passes 1 cm and 1 degree."""
@@ -138,6 +140,7 @@ def test_threshold_interpolates_the_first_crossing():
     assert threshold(a, np.array([2.0, 3.0, 4.0]), 1.0) == 1e-3
 
 
+@pytest.mark.slow  # a MuJoCo flight of its own (about 13 s)
 def test_mujoco_run_that_goes_unstable_reports_a_status(vehicle):
     """A rate MuJoCo cannot integrate ends the run with status fault and MuJoCo's warning as its
     reason, keeping what was computed; never a crash."""
@@ -183,7 +186,7 @@ def test_mujoco_refuses_a_vehicle_it_cannot_build(tmp_path, capsys, vehicle):
                  SimConfig(duration=0.01), make_plant("mujoco", dataclasses.replace(vehicle, Jr=3e-3)))
 
 
-@pytest.mark.parametrize("plant", ["rigid", "mujoco"])
+@pytest.mark.parametrize("plant", [pytest.param("rigid", marks=pytest.mark.slow), "mujoco"])  # rigid: 14 s
 def test_simulate_plant_flag_records_plant_and_reruns_bit_identical(tmp_path, plant):
     out = tmp_path / "a"
     assert main(["simulate", "--plant", plant, "--trajectory", "circle", "--duration", "0.3",

@@ -43,6 +43,7 @@ def _sample(m: WindModel, h: float, n: int, seed: int = 1) -> np.ndarray:
     return np.asarray(y)
 
 
+@pytest.mark.slow  # long filter statistics (about 10 s)
 def test_dryden_has_the_specified_variance_and_correlation():
     """400,000 samples of 0.05 s (about 900 correlation times of u): the standard deviations within
     6 % of MIL-F-8785C's, and the autocorrelations at lags T/2, T, 2T (T = L/V) within 0.06 of
@@ -99,6 +100,7 @@ def test_wind_acts_through_the_friction_of_eq15_on_the_air_relative_velocity():
     np.testing.assert_allclose(acc, np.asarray(gamma * w) / v.m - [0, 0, v.g], rtol=1e-3)
 
 
+@pytest.mark.slow  # two more compiled flights (about 12 s)
 def test_still_air_changes_nothing():
     a, _ = run(resolve(SHORT))
     b, _ = run(resolve({**SHORT, "wind": {"mean": [0.0, 0.0, 0.0]}}))
@@ -151,6 +153,7 @@ def test_bad_wind_table_is_one_line(table, why):
     assert_table_refused("wind", table, why)
 
 
+@pytest.mark.slow  # windy flights on two plants (about 60 s)
 def test_wind_on_mujoco_equals_the_rigid_plant():
     """Turbulence, a gust, and an external force and body torque switched on mid-run: MuJoCo
     (the load in the free joint's generalized forces at every stage) flies the same closed loop

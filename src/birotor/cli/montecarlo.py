@@ -141,8 +141,6 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
     study_sim = {}  # a study's own defaults, where the user chose nothing (recorded in run.json)
     if args.log_every is None and "log_every" not in sections.get("sim", {}):
         study_sim["log_every"] = study_log_every(spec.sim)
-    if "unroll" not in sections.get("sim", {}):  # a batch is as fast unrolled once, and compiles in half
-        study_sim["unroll"] = 1
     if study_sim:
         sections = merge(sections, {"sim": study_sim})
         spec = resolve(sections, source=source)

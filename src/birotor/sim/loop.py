@@ -165,9 +165,9 @@ def make_flight(reference: Any, cfg: SimConfig, sensors: Component | None = None
     :func:`~birotor.sim.simulate` and :func:`~birotor.sim.simulate_batch` fly the segments one
     after another, so that Ctrl-C stops a run between two of them.
 
-    For gradients, jit the gradient and fly ``cfg.unroll = 1``: XLA compiles the reverse pass
-    of a loop body unrolled four times slowly and in many GB (a 0.5 s CBFL flight: 30 s and
-    1.2 GB with ``unroll = 1``; more than 12 GB with the default 4, not jitted).
+    For gradients, jit the gradient and fly ``cfg.unroll = 1`` (the default): XLA compiles the
+    reverse pass of a loop body unrolled four times slowly and in many GB (a 0.5 s CBFL flight:
+    30 s and 1.2 GB with ``unroll = 1``; more than 12 GB with ``unroll = 4``, not jitted).
     ``checkpoint``: each control step is a ``jax.checkpoint``, so the reverse pass keeps only
     the carry of every step and computes the rest again (less memory for long flights, about
     one more forward pass of time; the values are the same).

@@ -38,7 +38,8 @@ class SimConfig(Validated):
     substeps : RK4 steps per control period.  log_every : keep every n-th control step.
     max_position, max_speed : envelope on ``|x|, |y|, |z|`` (m) and on each velocity (m/s).
     max_tilt : envelope on ``|phi|`` and ``|theta|`` (rad).  max_rate : on each Euler rate (rad/s).
-    unroll : control steps unrolled per scan iteration (a speed knob, results unchanged).
+    unroll : control steps unrolled per scan iteration (a speed knob, results unchanged; the
+        default 1 compiles in about half the time of 4 and runs as fast, docs/performance.md).
     max_work : resource guard: at most this many RK4 steps (``steps x substeps``) per run
         (default 1e8, about 10 minutes of one core); raise it to go past deliberately.
     max_unrolled : resource guard: at most this many RK4 steps in the compiled loop body
@@ -66,7 +67,7 @@ class SimConfig(Validated):
                             why="beyond pi/2 rad of roll or pitch the vehicle is upside down, where "
                             "the paper's small-angle rate model (eq. 9) means nothing")
     max_rate: float = param(1e3, gt=0, le=1e9, why="an envelope is a positive bound")
-    unroll: int = param(4, ge=1, le=64, why="more than 64 gives no speed and compiles for minutes")
+    unroll: int = param(1, ge=1, le=64, why="more than 64 gives no speed and compiles for minutes")
     max_work: int = param(MAX_WORK, ge=1, le=10**13, why="resource guard")
     max_unrolled: int = param(MAX_UNROLLED, ge=1, le=10**5, why="resource guard")
     allocation: str = param("clip", choices=ALLOCATIONS)
