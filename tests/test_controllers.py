@@ -654,7 +654,8 @@ from hypothesis import strategies as st  # noqa: E402
 
 from birotor.controllers.cascade import feasible_force  # noqa: E402
 
-_force = st.floats(-1e4, 1e4, allow_nan=False)
+# no subnormal forces: XLA flushes them to zero on the CPU (a force of 1e-309 N means nothing)
+_force = st.floats(-1e4, 1e4, allow_nan=False, allow_subnormal=False)
 
 
 @settings(max_examples=300, deadline=None)

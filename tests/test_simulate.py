@@ -169,7 +169,7 @@ def test_sim_config_validation():
                       ({"duration": 1e-4}, "at least one step"),
                       ({"duration": 1e7, "dt": 1e-7}, r"1e\+14 RK4 steps exceeds sim.max_work"),
                       ({"duration": 2e5}, r"exceeds sim.max_work = 1e\+08 .* set sim.max_work"),
-                      ({"substeps": 100}, r"exceeds sim.max_unrolled = 256 .* set sim.max_unrolled"),
+                      ({"substeps": 300}, r"exceeds sim.max_unrolled = 256 .* set sim.max_unrolled"),
                       ({"unroll": 10**6}, r"'unroll' must be in \[1, 64\]")):
         with pytest.raises(birotor.ConfigError, match=match):
             birotor.config.build(SimConfig, kw, "sim")
