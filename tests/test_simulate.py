@@ -188,11 +188,15 @@ def test_batch_argument_checks(cbfl, vehicle):
 
 @pytest.mark.slow
 def test_monte_carlo_mass_and_inertia_uncertainty(cbfl, vehicle):
-    """64 runs of eq. (91) with 5 % mass and inertia errors: CBFL keeps tracking in all."""
+    """64 runs of eq. (91) with 5 % mass and inertia errors: CBFL keeps tracking in all.
+
+    Ix and Iz share their error: the vehicle is nearly flat (Ix = 1.161 against Iy + Iz =
+    1.167 kg m^2), so independent errors of the two would draw bodies that violate the triangle
+    inequality, which the vehicle check refuses."""
     rng = np.random.default_rng(7)
     scale = rng.normal(1.0, 0.05, size=(64, 3))
-    plants = [dataclasses.replace(vehicle, m=vehicle.m * a, Ix=vehicle.Ix * b, Iy=vehicle.Iy * c)
-              for a, b, c in scale]
+    plants = [dataclasses.replace(vehicle, m=vehicle.m * a, Ix=vehicle.Ix * b, Iy=vehicle.Iy * c,
+                                  Iz=vehicle.Iz * b) for a, b, c in scale]
     res = simulate_batch(cbfl, birotor.make_reference("paraboloid"),
                          SimConfig(duration=50.0, log_every=100), plants=stack_vehicles(plants), n=64)
     assert np.all(res.status == Status.OK)
