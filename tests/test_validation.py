@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import tempfile
 
 import numpy as np
 import pytest
@@ -225,6 +226,11 @@ def test_validate_command_writes_figures_and_tables(tmp_path):
     assert math.isfinite(summary["open_loop"]["paper_model_limit"]["position"])
 
 
+#: The fuzzed validate's --out: a folder of this process (parallel test processes and sessions
+#: never share it; a fixed /tmp path did).
+_FUZZ_OUT = tempfile.mkdtemp(prefix="birotor-fuzz-validate-")
+
+
 @settings(max_examples=60, derandomize=True, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.one_of(
@@ -243,7 +249,7 @@ def test_fuzz_validate_argv_is_checked_before_anything_runs(capsys, monkeypatch,
         "vehicle": "v", "elapsed_s": 0.0, "cases": {}, "open_loop": {}})
     try:
         code = main(["validate", *argv, "--quiet"] if "--out" in argv else
-                    ["validate", *argv, "--out", "/tmp/birotor-fuzz-validate", "--quiet"])
+                    ["validate", *argv, "--out", _FUZZ_OUT, "--quiet"])
     except SystemExit as exc:  # argparse
         code = exc.code
     err = capsys.readouterr().err.strip()
