@@ -10,7 +10,9 @@ that drift of a noisy machine hits both alike.  Printed per tree: the best of 5 
 CBFL flights on eq. (91) at 1 kHz (logging every step), the best of 3 batches of 256 flights of
 10 s (``log_every=100``), and the ∫e² of the single flight, which must agree to the last bit
 when the change is meant to keep results; the time of a 50 s flight with a new gain set (a
-compilation where gains are constants); and the MuJoCo plant's time per step of a 10 s flight.
+compilation where gains are constants); the MuJoCo plant's time per step of a 10 s flight; and
+the marginal cost of 45 s of flight through ``birotor simulate`` (50 s less 5 s, warm cache,
+best of 3; ``benchmarks/bench_e2e.py`` sets it against numba).
 The last lines give the ratios B/A from the same run.
 """
 
@@ -60,10 +62,29 @@ def measure(src: str) -> dict[str, float]:
     t = time.perf_counter()
     birotor.simulate(ctrl, ref, cfg_m, plant=plant)
     mujoco_us = (time.perf_counter() - t) / cfg_m.n_steps * 1e6
-    return {"single_s": min(single), "batch_s": min(batch),
+    # the command line: what 45 s more of flight cost (50 s less 5 s; its log and file included)
+    cli = {d: min(_cli(src, d) for _ in range(3)) for d in (5, 50)}
+    return {"single_s": min(single), "batch_s": min(batch), "cli_marginal_s": cli[50] - cli[5],
             "traj_steps_per_s": 256 * cfg_b.n_steps / min(batch),
             "new_gains_s": new_gains, "mujoco_us_per_step": mujoco_us,
             "int_e_sq": float(res.metrics["int_e_sq"])}
+
+
+def _cli(src: str, duration: int) -> float:
+    """Wall time of ``birotor simulate --duration D`` of the tree ``src`` (a subprocess, the
+    compilation cache of this process's runs; the first of three calls fills it)."""
+    import os
+    import tempfile
+
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from birotor.cli import entry; "
+            "sys.argv = ['birotor', *sys.argv[2:]]; entry()")
+    cache = os.path.join(tempfile.gettempdir(), f"bench-ab-cache-{os.getpid()}")
+    with tempfile.TemporaryDirectory() as out:
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code, src, "simulate", "--duration", str(duration),
+                        "--quiet", "--out", out], check=True, capture_output=True,
+                       env={**os.environ, "BIROTOR_CACHE_DIR": cache})
+        return time.perf_counter() - t
 
 
 def main() -> int:
@@ -84,6 +105,7 @@ def main() -> int:
             print(f"{src}: single 50 s {r['single_s']:.4f} s; batch 256 x 10 s {r['batch_s']:.4f} s "
                   f"({r['traj_steps_per_s'] / 1e6:.3f} M traj-steps/s); new gain set "
                   f"{r['new_gains_s']:.3f} s; MuJoCo {r['mujoco_us_per_step']:.1f} us/step; "
+                  f"CLI 45 s of flight {r['cli_marginal_s']:.2f} s; "
                   f"int_e_sq={r['int_e_sq']!r}")
     best = {s: {k: min(x[k] for x in v) if k != "traj_steps_per_s" else max(x[k] for x in v)
                 for k in v[0]} for s, v in runs.items()}
@@ -92,6 +114,8 @@ def main() -> int:
     print(f"ratio B/A a new gain set's 50 s flight: {best[b]['new_gains_s'] / best[a]['new_gains_s']:.3f}")
     mj = best[b]["mujoco_us_per_step"] / best[a]["mujoco_us_per_step"]
     print(f"ratio B/A MuJoCo time per step: {mj:.3f}")
+    print(f"ratio B/A CLI marginal cost of 45 s of flight: "
+          f"{best[b]['cli_marginal_s'] / best[a]['cli_marginal_s']:.3f}")
     print("int_e_sq bit-identical:", best[a]["int_e_sq"] == best[b]["int_e_sq"])
     return 0
 

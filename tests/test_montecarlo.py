@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from unittest.mock import patch
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import birotor
 from birotor.cli import main
@@ -382,3 +385,56 @@ def test_cli_study_defaults_are_the_users_unless_unset_and_recorded(capsys):
     assert (sim["unroll"], sim["series"], sim["log_every"]) == (1, "error", 50)
     sim = study("--keep-series", "0", "--set", "sim.unroll=3", "--log-every", "10")
     assert (sim["unroll"], sim["series"], sim["log_every"]) == (3, "none", 10)
+
+
+def test_cli_study_chooses_chunk_workers_and_trig_where_the_user_did_not(capsys):
+    """`montecarlo --n 2000` with no other option flies one process, one chunk of 2000 and the
+    vectorised trig path (recorded under "defaults"); what the user sets is kept."""
+    def study(*args):
+        assert main(["montecarlo", "--n", "2000", "--duration", "20", "--dry-run", "--out", "unused",
+                     *args]) == 0
+        return json.loads(capsys.readouterr().out)
+
+    with patch("birotor.montecarlo.runner.cores", return_value=2):
+        d = study()
+        assert (d["chunk"], d["run"]["sim"]["trig"], d["defaults"]["workers"]) == (2000, "fast", None)
+        assert any(r.startswith("trig: fast") for r in d["defaults"]["reasons"])
+        d = study("--chunk", "4", "--set", "sim.trig=xla")
+        assert (d["chunk"], d["run"]["sim"]["trig"], d["defaults"]["trig"]) == (4, "xla", None)
+        d = study("--chunk", "4")  # chunks too small for the vectorised path: the library's default
+        assert d["run"]["sim"]["trig"] == "xla"
+
+
+def test_plan_study_rules():
+    """plan_study: equal chunks of at most AUTO_CHUNK and at least one per worker; workers only
+    on 4+ cores for a large study; the user's choices kept."""
+    from birotor.montecarlo.runner import plan_study
+
+    p = plan_study(2000, 20_000, n_cores=2)
+    assert (p.chunk, p.workers, p.trig) == (2000, None, "fast")
+    p = plan_study(4001, 20_000, n_cores=2)  # three chunks of 1334 (the last one 1333)
+    assert (p.chunk, p.workers) == (1334, None)
+    p = plan_study(10_000, 50_000, n_cores=16)
+    assert (p.chunk, p.workers) == (625, 16)
+    assert plan_study(100, 1000, n_cores=16).workers is None  # too small to pay for the workers
+    assert plan_study(10_000, 50_000, n_cores=16, cluster=True).workers is None
+    p = plan_study(10_000, 50_000, chunk=300, workers=3, trig_set=True, n_cores=16)
+    assert (p.chunk, p.workers, p.trig) == (300, 3, None)
+    assert plan_study(5, 50_000, n_cores=2).trig is None and plan_study(5, 50_000, n_cores=2).chunk == 5
+
+
+@settings(deadline=None)
+@given(n=st.integers(1, 10_000_000), steps=st.integers(1, 10**6), n_cores=st.integers(1, 256))
+def test_plan_study_chunks_are_equal_and_bounded(n, steps, n_cores):
+    """No chunk is larger than AUTO_CHUNK; the chunks are as equal as their count allows (less
+    than one padded run per chunk); the chunk is the smallest that needs no more chunks than
+    workers (or than AUTO_CHUNK-sized pieces), so no worker waits while another flies two."""
+    from birotor.montecarlo.runner import AUTO_CHUNK, plan_study
+
+    p = plan_study(n, steps, n_cores=n_cores)
+    chunks = -(-n // p.chunk)
+    parts = max(p.workers or 1, -(-n // AUTO_CHUNK))
+    assert 1 <= p.chunk <= min(n, AUTO_CHUNK)
+    assert chunks * p.chunk - n < chunks  # less than one padded run per chunk
+    assert chunks <= parts and (p.chunk == 1 or -(-n // (p.chunk - 1)) > parts)
+    assert p.workers is None or p.workers <= min(n_cores, n)

@@ -15,6 +15,8 @@ CONTROLLER_NAMES: tuple[str, ...] = ("bs", "cbfl", "fl", "lqr")
 PLANT_NAMES: tuple[str, ...] = ("paper", "rigid", "mujoco")
 #: The reference paths (``birotor.references``: the analytic ones, then waypoints).
 TRAJECTORY_NAMES: tuple[str, ...] = ("circle", "paraboloid", "hover", "figure8", "waypoints")
-#: A Monte-Carlo study: runs per chunk by default, and at most this many runs.
+#: A Monte-Carlo study: runs per chunk of a Study built in Python (birotor.montecarlo.Study), most
+#: runs per chunk that ``birotor montecarlo`` chooses by itself, and at most this many runs.
 MC_CHUNK = 256
+MC_AUTO_CHUNK = 2000
 MC_MAX_RUNS = 10_000_000

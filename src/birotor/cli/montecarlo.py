@@ -29,7 +29,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     """Add the ``montecarlo`` sub-command."""
     from birotor.argtypes import number, seed
     from birotor.catalog import CONTROLLER_NAMES as CONTROLLERS
-    from birotor.catalog import MC_CHUNK as CHUNK
+    from birotor.catalog import MC_AUTO_CHUNK as AUTO_CHUNK
     from birotor.catalog import MC_MAX_RUNS as MAX_RUNS
     from birotor.catalog import PLANT_NAMES, TRAJECTORY_NAMES
 
@@ -57,12 +57,14 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                    help="log every n-th step (default: at most 1000 rows per run)")
     s.add_argument("--seed", type=seed(), help="seed of the draws (0)")
     s.add_argument("--chunk", type=number("--chunk", True, 1, 100_001),
-                   help=f"runs per chunk: one batch, one file, one task (default {CHUNK})")
+                   help="runs per chunk: one batch, one file, one task (default: equal chunks of at most "
+                   f"{AUTO_CHUNK}, at least one per worker)")
     s.add_argument("--keep-series", type=number("--keep-series", True, 0, MAX_RUNS + 1), default=20,
                    metavar="K", help="keep the time series of runs 0..K-1 for the error envelope (20)")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--workers", type=number("--workers", True, 1, 257),
-                   help="start a local Dask cluster of N worker processes")
+                   help="start a local Dask cluster of N worker processes (default: one per core "
+                   "on 4 or more cores for a large study, else this process)")
     g.add_argument("--scheduler", metavar="ADDRESS", help="use the Dask cluster at ADDRESS "
                    "(e.g. tcp://10.0.0.5:8786)")
     s.add_argument("--resume", action="store_true",
@@ -116,7 +118,7 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
     from birotor.config import ConfigError, check_path, parse_set, shorten
     from birotor.experiment import flag_sections, load_config_file, merge, resolve
     from birotor.montecarlo import NONE, Study, load_uncertainty
-    from birotor.montecarlo.runner import CHUNK, check_workers, study_log_every
+    from birotor.montecarlo.runner import check_workers, plan_study, study_log_every
 
     if args.scheduler is not None and (len(args.scheduler) > 300 or not _ADDRESS.match(args.scheduler)):
         raise ConfigError(f"--scheduler must be a Dask address such as tcp://host:8786, got "
@@ -141,6 +143,11 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
     study_sim = {}  # a study's own defaults, where the user chose nothing (recorded in run.json)
     if args.log_every is None and "log_every" not in sections.get("sim", {}):
         study_sim["log_every"] = study_log_every(spec.sim)
+    plan = plan_study(args.n, spec.sim.n_steps * spec.sim.substeps, args.chunk, args.workers,
+                      cluster=args.scheduler is not None, trig_set="trig" in sections.get("sim", {}))
+    if plan.trig is not None:
+        study_sim["trig"] = plan.trig
+    args.workers = plan.workers
     if study_sim:
         sections = merge(sections, {"sim": study_sim})
         spec = resolve(sections, source=source)
@@ -150,8 +157,7 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
 
         uncertainty = load_uncertainty(check_path(args.uncertainty, "--uncertainty"), spec.vehicle,
                                        actuator_model(spec.the_plant))
-    chunk = min(args.chunk if args.chunk is not None else CHUNK, args.n)
-    study = Study(spec, args.n, uncertainty, chunk, min(args.keep_series, args.n))
+    study = Study(spec, args.n, uncertainty, plan.chunk, min(args.keep_series, args.n))
     warning = check_workers(args.workers) if args.workers is not None else None
     for n in notes:
         print(f"birotor: note: {n}", file=sys.stderr)
@@ -165,7 +171,7 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
     if args.dry_run:
         from birotor.experiment import dump_json
 
-        print(dump_json(study.to_dict()), end="")
+        print(dump_json({**study.to_dict(), "defaults": plan.to_dict()}), end="")
         return 0
     out = outdir.prepare(args.out)
     with outdir.locked(out, "montecarlo"):  # a second study into --out is refused from here on
@@ -182,7 +188,7 @@ def cmd_montecarlo(args: argparse.Namespace, argv: list[str]) -> int:
             where = ("this process" if client is None else f"{args.workers} local Dask workers"
                      if cluster is not None else f"Dask at {args.scheduler}")
             summary = write_report(out, study, result, argv, time.perf_counter() - t0, where,
-                                   SUMMARY_METRICS)
+                                   SUMMARY_METRICS, defaults=plan.to_dict())
             outdir.finish(out, "montecarlo", fingerprint=study.fingerprint)
         finally:
             if client is not None:

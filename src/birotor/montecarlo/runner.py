@@ -36,7 +36,7 @@ import numpy as np
 
 from birotor import outdir
 from birotor.actuators import ActuatorModel, actuator_model
-from birotor.catalog import MC_CHUNK, MC_MAX_RUNS
+from birotor.catalog import MC_AUTO_CHUNK, MC_CHUNK, MC_MAX_RUNS
 from birotor.config import ConfigError, file_label
 from birotor.conventions import ACTUATOR_NAMES, INPUT_NAMES
 from birotor.experiment import RunSpec, dump_json, resolve
@@ -380,6 +380,82 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
+#: Most runs in a chunk a study chooses by itself.  A batch's throughput still grows up to about
+#: this size (CBFL on eq. 91, ``trig = "fast"``, one process on 2 cores: 0.58, 0.80 and 0.88 M
+#: trajectory-steps/s for batches of 500, 1000 and 2000 runs), and its logged error vectors stay
+#: small (48 MB for 2000 runs of 1000 rows).
+AUTO_CHUNK = MC_AUTO_CHUNK
+#: Smallest study, in trajectory-steps (runs x control steps x RK4 substeps), for which a study
+#: starts local workers by itself (on a machine of more than :data:`AUTO_WORKERS_MIN_CORES`
+#: cores): about 40 s of flight in one process, against about 10 s to start the workers, each
+#: importing JAX and compiling its own flight.
+AUTO_WORKERS_STEPS = 50_000_000
+#: Fewest cores on which a study starts local workers by itself.  On 2 cores one process, whose
+#: XLA threads use both, is faster: ``montecarlo --n 2000 --duration 20`` took 97.7 s in one
+#: process and 109.8 s with ``--workers 2`` (``--chunk 2000`` and ``1000``, ``trig = "fast"``,
+#: compilation included).
+AUTO_WORKERS_MIN_CORES = 4
+#: Smallest chunk for which a study flies ``trig = "fast"`` by itself (:mod:`birotor.fastmath`:
+#: vectorised ``sin``, ``cos``, ``atan2``; 1.2-1.3 times XLA's at 8 runs, 3 at 256, 4.4 at 2000,
+#: slower for a single run; it agrees with ``"xla"`` to about 1e-9).
+AUTO_FAST_TRIG_CHUNK = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """How a study flies where its user chose nothing: the chunk size, the local workers
+    (``None``: this process) and the trig path (``None``: the configuration's), with the reason
+    of each choice (recorded in ``run.json``)."""
+
+    chunk: int
+    workers: int | None
+    trig: str | None
+    reasons: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"chunk": self.chunk, "workers": self.workers, "trig": self.trig,
+                "reasons": list(self.reasons)}
+
+
+def plan_study(n: int, steps: int, chunk: int | None = None, workers: int | None = None,
+               cluster: bool = False, trig_set: bool = False, n_cores: int | None = None) -> Plan:
+    """The defaults of a study of ``n`` runs of ``steps`` trajectory-steps each (control steps
+    times RK4 substeps), for what its user left unset.
+
+    - ``workers`` (unset and no ``cluster`` given): local workers, one per core (at most one per
+      run), on at least
+      :data:`AUTO_WORKERS_MIN_CORES` cores and for a study of at least :data:`AUTO_WORKERS_STEPS`
+      trajectory-steps; else this process.
+    - ``chunk`` (unset): chunks of equal size (a short last chunk would fly padding), at most
+      :data:`AUTO_CHUNK` runs, at least one per worker: ``ceil(n / max(W, ceil(n / AUTO_CHUNK)))``.
+    - the trig path (unless ``trig_set``): ``"fast"`` for chunks of at least
+      :data:`AUTO_FAST_TRIG_CHUNK` runs.
+
+    The choice depends on ``n`` and the settings, and on the cores only through the workers, so
+    ``--resume`` of a study on the same machine chooses the same chunks.
+    """
+    n_cores = cores() if n_cores is None else n_cores
+    reasons = []
+    if workers is None and not cluster and n_cores >= AUTO_WORKERS_MIN_CORES \
+            and n * steps >= AUTO_WORKERS_STEPS:
+        workers = min(n_cores, n)
+        reasons.append(f"workers: {workers} local workers, at most one per core ({n} x {steps} "
+                       f"trajectory-steps)")
+    elif workers is None and not cluster:
+        why = (f"{n_cores} cores" if n_cores < AUTO_WORKERS_MIN_CORES
+               else f"{n * steps} trajectory-steps < {AUTO_WORKERS_STEPS}")
+        reasons.append(f"workers: this process ({why})")
+    if chunk is None:
+        parts = max(workers or 1, -(-n // AUTO_CHUNK))
+        chunk = -(-n // parts)
+        reasons.append(f"chunk: {chunk} ({-(-n // chunk)} chunk(s) of equal size, at most {AUTO_CHUNK})")
+    trig = None
+    if not trig_set and chunk >= AUTO_FAST_TRIG_CHUNK:
+        trig = "fast"
+        reasons.append(f"trig: fast (chunks of {chunk} >= {AUTO_FAST_TRIG_CHUNK} runs)")
+    return Plan(min(chunk, n), workers, trig, tuple(reasons))
+
+
 def check_workers(workers: int, what: str = "--workers") -> str | None:
     """Refuse ``workers`` far above the cores (more than :data:`MAX_WORKERS_PER_CORE` each: the
     processes would only compete, each compiling its own flights); a warning (returned) above
@@ -519,6 +595,8 @@ def run_study(study: Study, out: Path, resume: bool = False, client: Any = None,
                                                           "chunks_resumed": len(done)}}
 
 
-__all__ = ["BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "MAX_WORKERS_PER_CORE", "Study", "assemble",
-           "check_workers", "chunk_task", "close_cluster", "cores", "done_chunks", "local_cluster",
-           "run_chunk", "run_study", "start_timeout", "study_from_dict", "study_log_every", "write_chunk"]
+__all__ = ["AUTO_CHUNK", "AUTO_FAST_TRIG_CHUNK", "AUTO_WORKERS_MIN_CORES", "AUTO_WORKERS_STEPS",
+           "BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "MAX_WORKERS_PER_CORE", "Plan", "Study",
+           "assemble", "check_workers", "chunk_task", "close_cluster", "cores", "done_chunks",
+           "local_cluster", "plan_study", "run_chunk", "run_study", "start_timeout", "study_from_dict",
+           "study_log_every", "write_chunk"]

@@ -17,8 +17,11 @@ from birotor.report.montecarlo_figures import save_envelope, save_histograms
 
 
 def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str] | None,
-                 elapsed_s: float, where: str, metrics: tuple[str, ...]) -> dict[str, Any]:
-    """Write the summary, figures and ``run.json`` of a finished study; returns the summary."""
+                 elapsed_s: float, where: str, metrics: tuple[str, ...],
+                 defaults: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Write the summary, figures and ``run.json`` of a finished study; returns the summary.
+    ``defaults``: what the study chose where its user chose nothing
+    (:meth:`birotor.montecarlo.runner.Plan.to_dict`), recorded in ``run.json``."""
     cols, series = result["columns"], result["series"]
     spec = study.spec
     summary = summarize(cols, list(metrics), seed=study.seed)
@@ -42,6 +45,8 @@ def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str
         "timing": {**result["timing"], "total_s": elapsed_s, "where": where},
         "argv": argv if argv is not None else sys.argv,
     }
+    if defaults is not None:
+        run_info["defaults"] = defaults
     atomic_write_text(out / "run.json", dump_json(run_info))
     with atomic_path(out / "series.npz") as tmp, open(tmp, "wb") as f:
         np.savez(f, **series)
