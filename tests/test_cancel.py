@@ -65,8 +65,13 @@ def test_ctrl_c_stops_a_flight_between_two_segments():
             return fn.segment(*a)
 
         x0 = state_from_array(np.zeros(12))
-        with pytest.raises(KeyboardInterrupt):
-            fly(fn._replace(segment=segment), CFG, ctrl, PaperPlant(ctrl.vehicle), x0, key_data(0))
+        # Python's own SIGINT handler, whatever an earlier test in this process left installed
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            with pytest.raises(KeyboardInterrupt):
+                fly(fn._replace(segment=segment), CFG, ctrl, PaperPlant(ctrl.vehicle), x0, key_data(0))
+        finally:
+            signal.signal(signal.SIGINT, previous)
     assert len(calls) == 2  # CFG has 7 segments of 96 steps
     res = simulate(ctrl, ref, CFG)
     assert res.status_enum().name == "OK"
