@@ -452,7 +452,8 @@ def test_mujoco_plant_step_is_the_engine_through_jit_and_vmap(paper, rng):
     with jax.enable_x64(True):
         step_ext = lambda pl, p_, a_, e_: pl.step(p_, a_, 0.0, 2e-3, 2, e_)
         loaded = jax.jit(jax.vmap(step_ext))(plants, ps, acts, ext)
-    ref, code = advance_batch(params, xs, act, 2, 1e-3, np.concatenate([ext.force, ext.torque], -1))
+    ref, code = advance_batch(params, xs, act, 2, 1e-3,
+                              np.concatenate([ext.force, ext.torque, np.zeros((3, 3))], -1))
     assert np.asarray(loaded.x).tobytes() == ref.tobytes() and not code.any()
     assert np.abs(np.asarray(loaded.x) - np.asarray(out.x)).max() > 1e-9  # the load acts
 
@@ -492,15 +493,17 @@ def handler_advance(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int, 
 
 def test_handler_gives_the_python_engines_bits_and_faults(paper, rng, tmp_path, monkeypatch):
     """The C handler and :class:`Engine` load and step the same model the same way: the same bits
-    and fault codes, for several vehicles (friction, no rotor inertia), with and without an
-    external load, and on every fault of :func:`test_divergence_gives_fault_codes`."""
+    and fault codes, for several vehicles (friction and drag, no rotor inertia), with and
+    without an external load and the air's velocity, and on every fault of :func:`test_divergence_gives_fault_codes`."""
     monkeypatch.chdir(tmp_path)
     vehicles = [paper, dataclasses.replace(paper, m=6.0, gamma_x=0.3, gamma_z=0.4, gamma_phi=0.2,
-                                           gamma_psi=0.05), dataclasses.replace(paper, Jr=0.0)]
+                                           gamma_psi=0.05, rotor_drag=0.02, body_drag_x=0.1,
+                                           body_drag_y=0.05, body_drag_z=0.2),
+                dataclasses.replace(paper, Jr=0.0)]
     params = np.stack([mujoco_engine.vehicle_params(v) for v in vehicles] * 3)
     x = np.stack([random_state(rng) for _ in range(9)])
     act = np.stack([random_act(rng) for _ in range(9)])
-    ext = rng.normal(size=(9, 6))
+    ext = rng.normal(size=(9, 9))  # force, torque, the air's velocity
     for n in (1, 7):
         for e in (None, ext):
             got, code = handler_advance(params, x, act, n, 1e-3, e)
@@ -518,7 +521,7 @@ def test_handler_gives_the_python_engines_bits_and_faults(paper, rng, tmp_path, 
     ref, ref_code = advance_batch(p, xs, acts, 2000, 1e-3)
     assert code.tolist() == ref_code.tolist() and np.all(code != 0)
     assert np.array_equal(got, ref, equal_nan=True)
-    got, code = handler_advance(p, x0[None], hover[None], 3, 1e-3, np.r_[0, 0, np.inf, 0, 0, 0][None])
+    got, code = handler_advance(p, x0[None], hover[None], 3, 1e-3, np.r_[0, 0, np.inf, 0, 0, 0, 0, 0, 0][None])
     assert code.tolist() == [mujoco_engine.FAULT_NONFINITE_INPUT] and got[0].tobytes() == x0.tobytes()
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 

@@ -288,13 +288,16 @@ def test_wind_file_is_the_wind_table_and_set_applies_over_it(tmp_path, capsys):
     w = tmp_path / "gusty.toml"
     w.write_text('mean = [3.0, 0.0, 0.0]\nturbulence = "light"\n')
     code = main(["montecarlo", "--n", "2", "--wind", str(w), "--set", "wind.altitude=30.0",
-                 "--dry-run", "--out", str(tmp_path / "mc")])
+                 "--set", "vehicle.gamma_x=0.5", "--dry-run", "--out", str(tmp_path / "mc")])
     assert code == 0
     wind = json.loads(capsys.readouterr().out)["run"]["wind"]
     assert wind["mean"] == [3.0, 0.0, 0.0] and wind["altitude"] == 30.0 and wind["w20"] > 0
     w.write_text("mean = [3.0, 0.0]\n")
     assert main(["montecarlo", "--n", "2", "--wind", str(w), "--dry-run", "--out", str(tmp_path)]) == 2
     assert "gusty.toml" in capsys.readouterr().err
+    w.write_text("mean = [3.0, 0.0, 0.0]\n")  # Table 1 has no friction and no drag
+    assert main(["montecarlo", "--n", "2", "--wind", str(w), "--dry-run", "--out", str(tmp_path)]) == 2
+    assert "cannot act on this vehicle" in capsys.readouterr().err
 
 
 def test_a_study_started_again_removes_the_earlier_outputs(spec, tmp_path):

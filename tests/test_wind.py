@@ -155,10 +155,12 @@ def test_bad_wind_table_is_one_line(table, why):
 
 @pytest.mark.slow  # windy flights on two plants (about 60 s)
 def test_wind_on_mujoco_equals_the_rigid_plant():
-    """Turbulence, a gust, and an external force and body torque switched on mid-run: MuJoCo
-    (the load in the free joint's generalized forces at every stage) flies the same closed loop
-    as the exact rigid plant, to round-off."""
-    spec = {**SHORT, "vehicle": DRAGGY, "wind": GUSTY, "seed": 4}
+    """Turbulence, a gust, and an external force and body torque switched on mid-run, on a
+    vehicle with friction, rotor drag and body drag: MuJoCo (the load in the free joint's
+    generalized forces at every stage, flown in the air's frame) flies the same closed loop as
+    the exact rigid plant, to round-off."""
+    spec = {**SHORT, "vehicle": {**DRAGGY, "rotor_drag": 0.016, "body_drag_x": 0.1, "body_drag_y": 0.05,
+                                 "body_drag_z": 0.2}, "wind": GUSTY, "seed": 4}
     rigid, _ = run(resolve({**spec, "plant": {"name": "rigid"}}))
     mj, _ = run(resolve({**spec, "plant": {"name": "mujoco"}}))
     assert str(mj.status_enum()) == str(rigid.status_enum()) == "ok"

@@ -242,6 +242,7 @@ def resolve(
     sensors = sensors_from_mapping(sections.get("sensors", {}), f"{source} [sensors]")
     wind = wind_from_mapping(sections.get("wind", {}), f"{source} [wind]")
     the_plant.check(sim.dt, sim.substeps, f"{source} [vehicle] {vfile or base_name}")
+    wind.check_acts(vehicle, f"{source} [wind]")
     tsec = dict(sections.get("trajectory", {}))
     kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",
                                                          f"{source} [trajectory]")

@@ -71,7 +71,8 @@ def plant_rhs(plant: str, v: Vehicle) -> Any:
     def f(x: Any, u: Any) -> Any:
         s = state_from_array(x)
         body, psi = body_from_paper_state(s)
-        body_dot = rigid.derivative(body, wrench(u), jnp.zeros(3))
+        act = actuators_from_inputs(Inputs(*(u[i] for i in range(4))), v)
+        body_dot = rigid.derivative(body, actuator_wrench(act, v), jnp.zeros(3), None, act)  # drag too
         # the yaw state's rate is psi_dot itself (body rates were built from the Euler rates)
         _, x_dot = jax.jvp(lambda b, p: state_to_array(paper_state_from_body(b, p)), (body, psi),
                            (body_dot, s.psi_dot))

@@ -166,7 +166,7 @@ def accelerations(plant: str, v: Vehicle, z: Any, velocity: Any, psi: float = 0.
     from birotor.plants.rigid import RigidPlant, body_from_paper_state
 
     b, _ = body_from_paper_state(s)
-    d = RigidPlant(v).derivative(b, w, jnp.zeros(3))
+    d = RigidPlant(v).derivative(b, w, jnp.zeros(3), None, act)  # with its drag, in still air
     return jnp.concatenate([d.vel, d.omega])
 
 

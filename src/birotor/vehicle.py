@@ -51,6 +51,13 @@ DRAG_MIN_FRACTION = 1e-4
 #: The smallest ``cD`` of eq. (19), as a fraction of the ideal rotor's ``cT^1.5 / sqrt(2)``
 #: (momentum theory, figure of merit 1; Table 1's cD is that of the ideal rotor).
 CD_MIN_FRACTION = 0.01
+#: Density of the air (kg/m^3) that sets the rotational part of the body drag (ISA sea level;
+#: :attr:`Vehicle.drag_box`).
+AIR_DENSITY = 1.225
+_ROTOR_DRAG = ("rotor drag per thrust per speed is non-negative; 1 s/m (drag equal to the thrust "
+               "at 1 m/s) is beyond any rotor (measured multirotors: about 0.01-0.05 s/m)")
+_BODY_DRAG = ("a body's quadratic drag 0.5 rho C_D A is non-negative; 1e4 N s^2/m^2 is beyond any "
+              "airframe (a 1.6 m bi-rotor: about 0.05)")
 _ARM = ("the rotors sit at the ends of the arms, which span a good part of the body, and a flying "
         "vehicle, less dense than water, spans more than 'size', the side of a cube of water of its "
         "mass")
@@ -75,6 +82,15 @@ class Vehicle(Validated):
         values; default 0.
     gamma_phi, gamma_theta, gamma_psi : rotational friction of eq. (26) (N m s^2/rad^2), applied
         as ``gamma * w * |w|`` (see errata).  Default 0.
+    rotor_drag : rotor drag ``k`` (s/m), not in the paper: each rotor ``i`` feels
+        ``F_i = -k T_i (v_h - (v_h . a_i) a_i)`` at its hub, with ``T_i = b omega_i^2`` its thrust,
+        ``a_i`` its axis and ``v_h`` the hub's air-relative velocity: a force in the rotor's plane,
+        linear in the airspeed and proportional to the thrust (blade flapping and induced drag).
+        Default 0; the exact plants (``rigid``, ``mujoco``) model it, the paper's refuses it.
+    body_drag_x, body_drag_y, body_drag_z : quadratic body drag ``c`` (N s^2/m^2) along the body
+        axes, ``f_i = -c_i |v_i| v_i`` of the air-relative velocity in B at the centre of mass
+        (``c = 0.5 rho C_D A``), with the rotational drag of the box of those faces
+        (:attr:`drag_box`).  All zero (the default) or all positive.
     omega_min, omega_max : rotor-speed limits (rad/s).  Default 0 and unlimited.
     tilt_max : tilt-angle limit, ``|tilt_i| <= tilt_max`` (rad).  Default unlimited.
     name : a label.
@@ -107,6 +123,10 @@ class Vehicle(Validated):
     gamma_phi: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
     gamma_theta: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
     gamma_psi: float = param(0.0, ge=0, le=1e6, why=_FRICTION)
+    rotor_drag: float = param(0.0, ge=0, le=1.0, why=_ROTOR_DRAG)
+    body_drag_x: float = param(0.0, ge=0, le=1e4, why=_BODY_DRAG)
+    body_drag_y: float = param(0.0, ge=0, le=1e4, why=_BODY_DRAG)
+    body_drag_z: float = param(0.0, ge=0, le=1e4, why=_BODY_DRAG)
     omega_min: float = param(0.0, ge=0, le=MAX_ROTOR_SPEED, why=_SPEED)
     omega_max: float = param(math.inf, gt=0, le=MAX_ROTOR_SPEED, allow_inf=True, why=_SPEED)
     tilt_max: float = param(math.inf, gt=0, le=math.pi, allow_inf=True,
@@ -133,6 +153,28 @@ class Vehicle(Validated):
         """``b l``: the moment of one rotor's thrust about the centre per squared rotor speed
         (N m s^2/rad^2), the scale of the relative bound of ``d``."""
         return self.b * self.l
+
+    def drag_box(self, xp: Any = np) -> tuple[Any, Any, Any]:
+        """Half-sides ``(r_x, r_y, r_z)`` (m) of the box whose faces have the body drag, in the
+        array module ``xp`` (``numpy`` or ``jax.numpy``; a stacked vehicle gives arrays).
+
+        MuJoCo's inertia-box fluid model gives a face ``f_i = -2 rho r_j r_k |v_i| v_i``, so
+        ``r_j r_k = c_i / (2 rho)`` and ``r_i = sqrt(c_j c_k / (2 rho c_i))`` (``rho`` =
+        :data:`AIR_DENSITY`).  The box also turns against rotation,
+        ``g_i = -rho r_i (r_j^4 + r_k^4) |w_i| w_i / 2``.  Zeros without body drag.
+        """
+        c = (self.body_drag_x, self.body_drag_y, self.body_drag_z)
+        on = (xp.asarray(c[0]) > 0) & (xp.asarray(c[1]) > 0) & (xp.asarray(c[2]) > 0)
+        safe = [xp.where(on, ci, 1.0) for ci in c]
+        return tuple(xp.where(on, xp.sqrt(safe[(i + 1) % 3] * safe[(i + 2) % 3]
+                                          / (2.0 * AIR_DENSITY * safe[i])), 0.0)
+                     for i in range(3))  # type: ignore[return-value]
+
+    @property
+    def has_drag(self) -> bool:
+        """Whether any run of the vehicle (one, or a stacked batch) has rotor or body drag
+        (a static fact for the exact plants; concrete values only)."""
+        return bool(np.any(np.asarray(self.rotor_drag) > 0) or np.any(np.asarray(self.body_drag_x) > 0))
 
     @property
     def inertia(self) -> np.ndarray:
@@ -174,6 +216,12 @@ class Vehicle(Validated):
 
     def validate(self, source: str) -> None:
         """Rules that tie fields together (each field's own range is declared with it)."""
+        drags = (self.body_drag_x, self.body_drag_y, self.body_drag_z)
+        if any(c > 0 for c in drags) and not all(c > 0 for c in drags):
+            raise ConfigError(
+                f"{source}: body drag is all zero or all positive (the faces of a box), got "
+                f"body_drag_x={self.body_drag_x!r}, body_drag_y={self.body_drag_y!r}, "
+                f"body_drag_z={self.body_drag_z!r}")
         if not self.omega_max > self.omega_min:
             raise ConfigError(
                 f"{source}: 'omega_max' ({self.omega_max!r}) must exceed 'omega_min' "

@@ -137,6 +137,39 @@ class WindModel(Validated, Component):
         return self.w20 > 0
 
     @property
+    def moves_air(self) -> bool:
+        """A mean wind, turbulence or a gust (not only an external load)."""
+        return bool(any(self.mean) or self.w20 > 0 or any(self.gust))
+
+    def describe(self) -> str:
+        """The air in a few words, for titles and summaries (``"still air"`` when still)."""
+        parts = []
+        if any(self.mean):
+            parts.append("mean wind (" + ", ".join(f"{c:g}" for c in self.mean) + ") m/s")
+        if self.w20 > 0:
+            parts.append(f"Dryden turbulence, w20 = {self.w20:g} m/s")
+        if any(self.gust):
+            parts.append("gust (" + ", ".join(f"{c:g}" for c in self.gust)
+                         + f") m/s at {self.gust_start:g} s")
+        if any(self.force) or any(self.torque) or self.load_profile:
+            parts.append("external load")
+        return "; ".join(parts) or "still air"
+
+    def check_acts(self, vehicle: Any, source: str = "wind") -> None:
+        """Refuse, in one line, a wind that moves the air around a vehicle with no drag at all
+        (``gamma_x = gamma_y = gamma_z = 0``, no rotor or body drag, in every run): it would fly
+        exactly the still-air run."""
+        if not self.moves_air:
+            return
+        names = ("gamma_x", "gamma_y", "gamma_z", "rotor_drag", "body_drag_x")
+        if any(np.any(np.asarray(getattr(vehicle, n), dtype=float) > 0) for n in names):
+            return
+        raise ConfigError(f"{source}: the wind ({self.describe()}) cannot act on this vehicle: it has "
+                          "no drag (gamma_x = gamma_y = gamma_z = 0, rotor_drag = 0, body_drag_* = 0, "
+                          "as in Table 1), so the run would be the still-air one; give the vehicle "
+                          "drag coefficients (docs/wind.md) or fly without wind")
+
+    @property
     def speed(self) -> float:
         """``V``: the speed of the air past the vehicle for the frozen-turbulence form."""
         return max(math.sqrt(sum(c * c for c in self.mean)), self.airspeed_min)
@@ -171,7 +204,8 @@ class WindModel(Validated, Component):
 
     def load(self, state: Any, plant: Any, s: Any, act: Any, t: Array, dt: float) -> External:
         """The external load over the step at ``t``: the wind's force ``gamma * w`` through
-        eq. (15) on the air-relative velocity, plus the load of the ``[wind]`` table."""
+        eq. (15) on the air-relative velocity, plus the load of the ``[wind]`` table, and the
+        air's velocity ``w`` (for the plants' rotor and body drag)."""
         v = plant.vehicle
         w = air_velocity(self, dryden_of(self, dt), state, t)
         gamma = jnp.stack([jnp.asarray(v.gamma_x), jnp.asarray(v.gamma_y), jnp.asarray(v.gamma_z)], -1)
@@ -180,7 +214,7 @@ class WindModel(Validated, Component):
         if self.load_profile:  # the time profile of the external load (load_file / load_profile)
             f, m = profile_load(self, t)
             force, torque = force + f, torque + m
-        return External(force, torque)
+        return External(force, torque, w)
 
     def advance(self, state: Any, k: Array, dt: float, words: Any) -> Any:
         """The Dryden filters, one control period on."""

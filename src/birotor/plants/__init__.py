@@ -35,7 +35,8 @@ def make_plant(name: str, vehicle: Vehicle, options: dict[str, Any] | None = Non
                           "vehicle)")
     cls = PLANTS[name]
     hints = typing.get_type_hints(cls)
-    valid = [f.name for f in dataclasses.fields(cls) if f.name != "vehicle"]  # type: ignore[arg-type]
+    valid = [f.name for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+             if f.name != "vehicle" and not f.name.startswith("_")]
     for key, value in opts.items():
         if key not in valid:
             raise ConfigError(f"{source}: unknown key {shorten(key)}{suggest(key, valid)} for the "

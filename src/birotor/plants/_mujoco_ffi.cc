@@ -2,8 +2,8 @@
 //
 // Built by birotor.plants.mujoco_build against the headers jaxlib ships (jax.ffi.include_dir())
 // and MuJoCo's (the mujoco wheel's include/), linked to the wheel's libmujoco.  One call steps
-// every run of a batch: operand (..., P + 18 [+ 6]) float64, one row per run,
-//   [params (P), x (13), act (4), (ext (6),) active]
+// every run of a batch: operand (..., P + 18 [+ 9]) float64, one row per run,
+//   [params (P), x (13), act (4), (ext (9): force, torque, air velocity,) active]
 // result (..., 14): [x_new (13), fault]; attributes substeps (n), h, nparams (P), has_ext.
 // Each run is loaded and stepped exactly as mujoco_engine.Engine does it through the Python
 // bindings (same model, same writes, same mj_step calls), so both give the same bits.
@@ -35,7 +35,7 @@ namespace ffi = xla::ffi;
 
 namespace {
 
-constexpr int kAbi = 1;  // mujoco_engine.ABI
+constexpr int kAbi = 2;  // mujoco_engine.ABI
 constexpr int kFaultNonfiniteState = 1 << 8;
 constexpr int kFaultNonfiniteInput = 1 << 9;
 constexpr int kFaultCallback = 1 << 10;
@@ -160,7 +160,7 @@ int AdvanceRun(Slot& s, const double* x, const double* act, const double* ext, i
   for (int i = 0; i < 4; ++i)
     if (!std::isfinite(act[i])) return kFaultNonfiniteInput;
   if (ext != nullptr)
-    for (int i = 0; i < 6; ++i)
+    for (int i = 0; i < 9; ++i)
       if (!std::isfinite(ext[i])) return kFaultNonfiniteInput;
   const double* q = x + 3;
   if (!(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] > 1e-20)) return kFaultBadQuaternion;
@@ -173,23 +173,33 @@ int AdvanceRun(Slot& s, const double* x, const double* act, const double* ext, i
   double* q2 = m->body_quat + 4 * s.tilt2;  // eq. (3)
   q1[0] = std::cos(h1), q1[1] = 0.0, q1[2] = std::sin(h1), q1[3] = 0.0;
   q2[0] = std::cos(h2), q2[1] = 0.0, q2[2] = std::sin(h2), q2[3] = 0.0;
+  const double zero[3] = {0.0, 0.0, 0.0};
+  const double* air = ext != nullptr ? ext + 6 : zero;  // the air's frame (Engine._load)
   std::memcpy(d->qpos, x, 7 * sizeof(double));
   std::memcpy(d->qvel, x + 7, 6 * sizeof(double));
+  for (int i = 0; i < 3; ++i) d->qvel[i] = x[7 + i] - air[i];
   if (s.spin) {
     d->qpos[7] = 0.0, d->qpos[8] = 0.0;  // spin angles 0: nothing left from earlier calls
     d->qvel[6] = w1, d->qvel[7] = w2;
   }
   d->ctrl[0] = w1 * w1, d->ctrl[1] = w2 * w2;  // thrust eq. (11), drag torque eq. (18)
+  if (m->nu == 6)  // the rotor drag actuators (mjcf.spec_from_vehicle)
+    d->ctrl[2] = w1 * w1, d->ctrl[3] = w1 * w1, d->ctrl[4] = w2 * w2, d->ctrl[5] = w2 * w2;
   std::fill(d->qfrc_applied, d->qfrc_applied + m->nv, 0.0);
-  if (ext != nullptr) std::memcpy(d->qfrc_applied, ext, 6 * sizeof(double));
+  if (ext != nullptr) {  // the damping's -gamma (v - air) holds the force's gamma * air
+    for (int i = 0; i < 3; ++i) d->qfrc_applied[i] = ext[i] - m->dof_damping[i] * air[i];
+    for (int i = 3; i < 6; ++i) d->qfrc_applied[i] = ext[i];
+  }
   d->time = 0.0;
   for (int w = 0; w < mjNWARNING; ++w) d->warning[w].number = 1;  // a rise is a warning
   if (n == 0) return 0;
   int code = 0;
+  int64_t steps = 0;
   try {
     for (int64_t i = 0; i < n; ++i) {
       if (i && s.spin) d->qvel[6] = w1, d->qvel[7] = w2;
       mj_step(m, d);
+      ++steps;
       bool warned = false;
       for (int w = 0; w < mjNWARNING; ++w) warned |= d->warning[w].number > 1;
       if (warned) break;
@@ -199,6 +209,11 @@ int AdvanceRun(Slot& s, const double* x, const double* act, const double* ext, i
   }
   std::memcpy(out, d->qpos, 7 * sizeof(double));
   std::memcpy(out + 7, d->qvel, 6 * sizeof(double));
+  if (ext != nullptr)  // back from the air's frame
+    for (int i = 0; i < 3; ++i) {
+      out[i] = out[i] + air[i] * (static_cast<double>(steps) * m->opt.timestep);
+      out[7 + i] = out[7 + i] + air[i];
+    }
   for (int w = 0; w < mjNWARNING; ++w)
     if (d->warning[w].number > 1) code |= 1 << w;
   for (int i = 0; i < 13; ++i)
@@ -222,7 +237,7 @@ struct Work {
 
 // Rows t, t + T, t + 2T, ... of the call, on slot t.
 void Worker(Work* w, int t, int T) {
-  const int64_t a = w->nparams, ext_at = a + 17, active_at = a + 17 + (w->has_ext ? 6 : 0);
+  const int64_t a = w->nparams, ext_at = a + 17, active_at = a + 17 + (w->has_ext ? 9 : 0);
   for (int64_t r = t; r < w->rows; r += T) {
     if (w->cancelled.load(std::memory_order_relaxed)) return;
     if (t == 0 && Cancelled()) {
@@ -253,7 +268,7 @@ ffi::Error Advance(ffi::Buffer<ffi::F64> in, ffi::ResultBuffer<ffi::F64> out, in
   auto dims = in.dimensions();
   if (dims.size() == 0) return ffi::Error::InvalidArgument("birotor_mujoco_advance: a scalar operand");
   const int64_t width = dims[dims.size() - 1];
-  const int64_t need = nparams + 18 + (has_ext ? 6 : 0);
+  const int64_t need = nparams + 18 + (has_ext ? 9 : 0);
   if (width != need || substeps < 0 || nparams < 1)
     return ffi::Error::InvalidArgument("birotor_mujoco_advance: operand width " +
                                        std::to_string(width) + ", expected " + std::to_string(need));

@@ -42,11 +42,18 @@ NO_FAULT = 0
 
 class External(NamedTuple):
     """An external load held over a control period: ``force`` in the world frame (N, ``(..., 3)``)
-    and ``torque`` in the body frame (N m); wind enters as the force ``gamma * w``
-    (:mod:`birotor.wind`)."""
+    and ``torque`` in the body frame (N m), and ``air``, the velocity of the air (world, m/s;
+    ``None``: still air).
+
+    Wind enters eq. (15) as the force ``gamma * w`` (:mod:`birotor.wind`), which ``force``
+    holds, so a plant with no other drag needs nothing else; a plant with rotor and body drag
+    (:attr:`~birotor.vehicle.Vehicle.rotor_drag`) takes them on the air-relative velocity
+    ``v - air``.
+    """
 
     force: Array
     torque: Array
+    air: Array | None = None
 
 
 class AbstractPlant(abc.ABC):
@@ -96,13 +103,17 @@ class AbstractPlant(abc.ABC):
         return f"the {self.name} plant reported fault {code}"
 
     def options(self) -> dict[str, Any]:
-        """The plant's static options (recorded in ``run.json``)."""
+        """The plant's static options (recorded in ``run.json``; fields named ``_...`` are facts
+        the plant derives from its vehicle, not options)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)  # type: ignore[arg-type]
-                if f.name != "vehicle"}
+                if f.name != "vehicle" and not f.name.startswith("_")}
 
     def replace_vehicle(self, vehicle: Vehicle) -> AbstractPlant:
-        """The same plant with another (e.g. stacked) vehicle."""
-        return dataclasses.replace(self, vehicle=vehicle)  # type: ignore[type-var]
+        """The same plant with another (e.g. stacked) vehicle (its derived facts, the fields
+        named ``_...``, derived again)."""
+        derived = {f.name: None for f in dataclasses.fields(self)  # type: ignore[arg-type]
+                   if f.name.startswith("_")}
+        return dataclasses.replace(self, vehicle=vehicle, **derived)  # type: ignore[type-var]
 
 
 PLANTS: dict[str, type[AbstractPlant]] = {}

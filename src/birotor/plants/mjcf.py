@@ -46,6 +46,19 @@ Model (:func:`spec_from_vehicle`)
   damping per joint, not per dof: the six coefficients travel in the model's
   ``<custom><numeric name="birotor_friction">`` and :func:`build_model` sets them per dof.
 
+* Drag (not in the paper; the vehicle's ``rotor_drag`` and ``body_drag_*``, the rigid plant's
+  :meth:`~birotor.plants.rigid.RigidPlant.drag`), when the vehicle has it.  Rotor drag is two
+  more site actuators per hub, along the rotor plane's axes ``x_T``, ``y_T``, with MuJoCo's
+  affine gain in the actuator velocity (the hub's velocity along the axis): ``force = -k b
+  v_axis ctrl`` with ``ctrl = omega^2``, i.e. ``-k T_i v_axis``.  Body drag is MuJoCo's
+  inertia-box fluid model (``option density`` = :data:`~birotor.vehicle.AIR_DENSITY`, no
+  viscosity) on a ``dragbox`` body welded at the centre of mass, whose tiny mass ``m_d`` and
+  inertia make its equivalent box the vehicle's :meth:`~birotor.vehicle.Vehicle.drag_box`; the
+  airframe and the propellers carry a tiny ellipsoid fluid geom (``fluidshape`` with all
+  coefficients 0, radius :data:`NO_FLUID_RADIUS`) that takes them out of the inertia-box model
+  (their added mass, about ``rho r^3``, is far below rounding).  The engine flies in the air's
+  frame (:mod:`birotor.plants.mujoco_engine`), so every drag sees the air-relative velocity.
+
 Rotor spin (the gyroscopic torque)
 ----------------------------------
 The rotor speeds are prescribed relative to the airframe, as the paper's motors hold them: the
@@ -74,11 +87,16 @@ import mujoco
 import numpy as np
 
 from birotor.config import ConfigError, shorten
-from birotor.vehicle import Vehicle
+from birotor.vehicle import AIR_DENSITY, Vehicle
 
 #: Mass of each propeller as a fraction of the vehicle's (MuJoCo needs a moving body to have
 #: a mass of at least ``mjMINVAL`` = 1e-15); the airframe carries the rest.
 PROP_MASS_FRACTION = 1e-6
+#: Mass of the drag box (:func:`spec_from_vehicle`) as a fraction of the vehicle's.
+DRAGBOX_MASS_FRACTION = 1e-6
+#: Radius (m) of the fluid geoms that take the airframe and the propellers out of MuJoCo's
+#: inertia-box fluid model.
+NO_FLUID_RADIUS = 1e-6
 #: Smallest non-zero rotor inertia MuJoCo accepts for a spinning body (``mjMINVAL``).
 MIN_ROTOR_INERTIA = mujoco.mjMINVAL
 #: Armature of the spin joints (kg m^2): it holds the rotor speeds through MuJoCo's Runge-Kutta
@@ -147,12 +165,16 @@ class Airframe:
     com : ``c_a = -m_p (r_1 + r_2) / m_a`` in B (m), the airframe's inertial position.
     inertia : ``I_a = I - 2 J_r I_3 - m_p (S(r_1) + S(r_2)) - m_a S(c_a)`` about ``c_a`` (kg m^2).
     prop_mass : ``m_p`` of each propeller (kg); 0 when ``J_r = 0`` (no spinning bodies then).
+    dragbox_mass, dragbox_inertia : ``m_d`` and the diagonal inertia ``m_d (r_j^2 + r_k^2) / 3``
+        of the drag box at the centre of mass (zeros without body drag).
     """
 
     mass: float
     com: np.ndarray
     inertia: np.ndarray
     prop_mass: float
+    dragbox_mass: float = 0.0
+    dragbox_inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def principal_moments(self) -> np.ndarray:
@@ -163,13 +185,17 @@ class Airframe:
 def airframe_of(v: Vehicle) -> Airframe:
     """The airframe's mass, centre of mass and inertia that make the totals exactly the vehicle's."""
     mp = PROP_MASS_FRACTION * float(v.m) if float(v.Jr) > 0 else 0.0
+    box = [float(x) for x in v.drag_box()]
+    md = DRAGBOX_MASS_FRACTION * float(v.m) if box[0] > 0 else 0.0
+    Id = tuple(md * (box[(i + 1) % 3] ** 2 + box[(i + 2) % 3] ** 2) / 3.0 for i in range(3))
     r = hub_positions(v)
-    ma = float(v.m) - 2.0 * mp
+    ma = float(v.m) - 2.0 * mp - md
     ca = -mp * (r[0] + r[1]) / ma
     I = np.array(v.inertia, dtype=np.float64)  # eq. (8)
-    Ia = I - 2.0 * float(v.Jr) * np.eye(3) - mp * (_shift(r[0]) + _shift(r[1])) - ma * _shift(ca)
+    Ia = (I - 2.0 * float(v.Jr) * np.eye(3) - mp * (_shift(r[0]) + _shift(r[1])) - ma * _shift(ca)
+          - np.diag(Id))
     Ia = 0.5 * (Ia + Ia.T)
-    return Airframe(ma, ca, Ia, mp)
+    return Airframe(ma, ca, Ia, mp, md, Id)
 
 
 def check_buildable(v: Vehicle, source: str) -> Airframe:
@@ -255,8 +281,8 @@ def spec_from_vehicle(v: Vehicle, timestep: float, source: str = "vehicle",
     o.timestep = h
     o.integrator = mujoco.mjtIntegrator.mjINT_RK4
     o.gravity = [0.0, 0.0, -float(v.g)]
-    o.wind = [0.0, 0.0, 0.0]
-    o.density = 0.0
+    o.wind = [0.0, 0.0, 0.0]  # the engine flies in the air's frame
+    o.density = AIR_DENSITY if af.dragbox_mass > 0 else 0.0  # the drag box's fluid forces only
     o.viscosity = 0.0
     o.disableflags = functools.reduce(lambda a, b: a | b,
                                       (int(getattr(mujoco.mjtDisableBit, f)) for f in _DISABLED))
@@ -271,6 +297,21 @@ def spec_from_vehicle(v: Vehicle, timestep: float, source: str = "vehicle",
     frame.fullinertia = [Ia[0, 0], Ia[1, 1], Ia[2, 2], Ia[0, 1], Ia[0, 2], Ia[1, 2]]
     box, capsule, cylinder = (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CAPSULE,
                               mujoco.mjtGeom.mjGEOM_CYLINDER)
+    fluid = af.dragbox_mass > 0
+
+    def no_fluid(body: Any, name: str) -> None:
+        """A tiny ellipsoid fluid geom, all coefficients 0: the body leaves the inertia-box model."""
+        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[NO_FLUID_RADIUS, 0.0, 0.0],
+                      contype=0, conaffinity=0, group=3, fluid_ellipsoid=1, fluid_coefs=[0.0] * 5)
+
+    if fluid:
+        no_fluid(frame, "no_fluid_airframe")
+        dbox = frame.add_body(name="dragbox", pos=[0.0, 0.0, 0.0], quat=[1.0, 0.0, 0.0, 0.0])
+        dbox.explicitinertial = True
+        dbox.mass = af.dragbox_mass
+        dbox.ipos = [0.0, 0.0, 0.0]
+        dbox.iquat = [1.0, 0.0, 0.0, 0.0]
+        dbox.inertia = list(af.dragbox_inertia)
 
     def draw(body: Any, name: str, kind: Any, rgba: list[float], **kw: Any) -> None:
         if visual:
@@ -294,6 +335,8 @@ def spec_from_vehicle(v: Vehicle, timestep: float, source: str = "vehicle",
             prop.mass = af.prop_mass
             prop.ipos = [0.0, 0.0, 0.0]
             prop.inertia = [float(v.Jr)] * 3
+            if fluid:
+                no_fluid(prop, f"no_fluid_prop{k}")
         color = [0.8, 0.2, 0.2, 0.6] if i == 0 else [0.2, 0.3, 0.8, 0.6]
         draw(prop, f"disc{k}", cylinder, color, size=[disc_r, disc_h, 0.0])
         draw(prop, f"blade{k}", box, [0.1, 0.1, 0.1, 1.0], size=[disc_r, 0.08 * disc_r, disc_h],
@@ -307,6 +350,17 @@ def spec_from_vehicle(v: Vehicle, timestep: float, source: str = "vehicle",
                           gainprm=[1.0] + [0.0] * 9, biastype=mujoco.mjtBias.mjBIAS_NONE,
                           ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
                           forcelimited=mujoco.mjtLimited.mjLIMITED_FALSE)
+    if float(v.rotor_drag) > 0:  # ctrl = omega^2 (the engine writes it): -k T v along x_T, y_T
+        for i in (0, 1):
+            for j, axis in enumerate(("x", "y")):
+                spec.add_actuator(name=f"rotor{i + 1}_drag_{axis}", target=f"hub{i + 1}",
+                                  trntype=mujoco.mjtTrn.mjTRN_SITE,
+                                  gear=[1.0 if j == 0 else 0.0, 1.0 if j == 1 else 0.0, 0.0, 0.0, 0.0, 0.0],
+                                  dyntype=mujoco.mjtDyn.mjDYN_NONE, gaintype=mujoco.mjtGain.mjGAIN_AFFINE,
+                                  gainprm=[0.0, 0.0, -float(v.rotor_drag) * float(v.b)] + [0.0] * 7,
+                                  biastype=mujoco.mjtBias.mjBIAS_NONE,
+                                  ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+                                  forcelimited=mujoco.mjtLimited.mjLIMITED_FALSE)
     return spec
 
 
@@ -393,7 +447,8 @@ def set_tilts(model: mujoco.MjModel, tilt1: float, tilt2: float) -> None:
         model.body_quat[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)] = tilt_quat(tilt)
 
 
-__all__ = ["MEMORY", "MIN_ROTOR_INERTIA", "PROP_MASS_FRACTION", "SPIN_ARMATURE", "Airframe", "airframe_of",
+__all__ = ["DRAGBOX_MASS_FRACTION", "MEMORY", "MIN_ROTOR_INERTIA", "NO_FLUID_RADIUS", "PROP_MASS_FRACTION",
+           "SPIN_ARMATURE", "Airframe", "airframe_of",
            "build_model", "check_buildable", "check_timestep", "friction_coefficients", "hub_positions",
            "mjcf_from_vehicle", "mujoco_version", "set_friction", "set_tilts", "spec_from_vehicle",
            "tilt_quat"]

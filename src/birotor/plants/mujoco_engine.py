@@ -188,16 +188,21 @@ class Engine:
         self._tilt_quat[0][:] = mjcf.tilt_quat(t1)  # eq. (2): the tilt, held
         self._tilt_quat[1][:] = mjcf.tilt_quat(t2)  # eq. (3)
         d = self.data
+        air = np.zeros(3) if ext is None else ext[6:9]
+        v_air = x[7:10] - air  # the air's frame: every drag sees the air-relative velocity
         if self._spin:
             d.qpos[:] = (*x[:7], 0.0, 0.0)  # spin angles 0: nothing left from earlier calls
-            d.qvel[:] = (*x[7:], w1, w2)
+            d.qvel[:] = (*v_air, *x[10:], w1, w2)
         else:
             d.qpos[:] = x[:7]
-            d.qvel[:] = x[7:]
-        d.ctrl[:] = (w1 * w1, w2 * w2)  # ctrl = omega^2: thrust eq. (11), drag torque eq. (18)
+            d.qvel[:] = (*v_air, *x[10:])
+        # ctrl = omega^2: thrust eq. (11), drag torque eq. (18), and the rotor drag actuators
+        d.ctrl[:] = (w1 * w1, w2 * w2, w1 * w1, w1 * w1, w2 * w2, w2 * w2)[:self.model.nu]
         d.qfrc_applied[:] = 0.0
-        if ext is not None:  # world force on the linear dofs, body torque on the angular ones
-            d.qfrc_applied[:6] = ext
+        if ext is not None:  # world force on the linear dofs, body torque on the angular ones;
+            # the damping's -gamma (v - air) already holds the wind's gamma * air of the force
+            d.qfrc_applied[:3] = ext[:3] - self.model.dof_damping[:3] * air
+            d.qfrc_applied[3:6] = ext[3:6]
         d.time = 0.0
         # MuJoCo prints (and appends to MUJOCO_LOG.TXT) a warning the first time its counter
         # leaves 0: the counters start at 1, and a rise is the warning.
@@ -224,8 +229,13 @@ class Engine:
         n
             Number of steps (``n h`` seconds).
         ext
-            ``(6,)`` or ``None``: a world-frame force (N) and a body-frame torque (N m) on the
-            airframe at the centre of mass, held over the steps (wind).
+            ``(9,)`` or ``None``: a world-frame force (N) and a body-frame torque (N m) on the
+            airframe at the centre of mass, and the air's velocity (world, m/s), held over the
+            steps (wind, :class:`~birotor.plants.base.External`).  MuJoCo flies in the air's
+            frame (the linear velocity less the air's, the position then moved with the air), so
+            the friction (damping), the rotor drag and the body drag act on the air-relative
+            velocity; the force's ``gamma * air`` (eq. 15 on the air-relative velocity, as the
+            other plants take it) is left to the damping.
 
         Returns
         -------
@@ -247,24 +257,30 @@ class Engine:
             raise ValueError(f"Engine.advance: n must be >= 0, got {n}")
         if ext is not None:
             ext = np.asarray(ext, dtype=np.float64)
-            if ext.shape != (6,):
-                raise ValueError(f"Engine.advance: ext must have shape (6,), got {ext.shape}")
+            if ext.shape != (9,):
+                raise ValueError(f"Engine.advance: ext must have shape (9,), got {ext.shape}")
         code = self._load(x, act, ext)
         if code or n == 0:
             return x.copy(), code
         m, d = self.model, self.data
         w1, w2 = float(act[0]), float(act[1])
+        steps = 0
         try:
             for i in range(n):
                 if i and self._spin:
                     d.qvel[6] = w1
                     d.qvel[7] = w2
                 mujoco.mj_step(m, d)
+                steps += 1
                 if self._warn.max() > 1:
                     break
         except mujoco.FatalError:  # reported, not raised
             code |= FAULT_ENGINE
         out = np.concatenate([d.qpos[:7], d.qvel[:6]])
+        if ext is not None:  # back from the air's frame
+            air = ext[6:9]
+            out[:3] = out[:3] + air * (steps * m.opt.timestep)
+            out[7:10] = out[7:10] + air
         code |= self._fault()
         if not np.isfinite(out).all():
             code |= FAULT_NONFINITE_STATE
@@ -333,8 +349,8 @@ def advance_batch(params: Any, x: Any, act: Any, n: int, h: float,
     params
         ``(..., P)``: vehicle values in the order of :data:`PARAM_FIELDS` (:func:`vehicle_params`).
     x, act, ext
-        ``(..., 13)`` states, ``(..., 4)`` actuators and ``(..., 6)`` external loads (or
-        ``None``); the leading dimensions broadcast.
+        ``(..., 13)`` states, ``(..., 4)`` actuators and ``(..., 9)`` external loads and air
+        velocities (or ``None``, :meth:`Engine.advance`); the leading dimensions broadcast.
     n, h
         Number of steps and timestep, one value for the whole batch.
 
@@ -362,7 +378,7 @@ def advance_batch(params: Any, x: Any, act: Any, n: int, h: float,
     P = np.broadcast_to(params, (*batch, n_p)).reshape(-1, n_p)
     X = np.broadcast_to(x, (*batch, 13)).reshape(-1, 13)
     A = np.broadcast_to(act, (*batch, 4)).reshape(-1, 4)
-    E = None if ext is None else np.broadcast_to(ext, (*batch, 6)).reshape(-1, 6)
+    E = None if ext is None else np.broadcast_to(ext, (*batch, 9)).reshape(-1, 9)
     out = np.empty((X.shape[0], 13))
     fault = np.zeros(X.shape[0], dtype=np.int32)
     for i in range(X.shape[0]):
@@ -379,7 +395,7 @@ def advance_batch(params: Any, x: Any, act: Any, n: int, h: float,
 TARGET = "birotor_mujoco_advance"
 #: Version of the handler's interface (operand layout, attributes, C functions); the library
 #: reports the one it was built with, and a stale build is refused.
-ABI = 1
+ABI = 2
 
 
 def _threads() -> int:

@@ -91,12 +91,16 @@ class MujocoPlant(AbstractPlant):
         for every run, in one call of the compiled handler; a run that is not ``active`` keeps
         its state.  An external load ``ext`` (wind) is MuJoCo's ``qfrc_applied`` of the free
         joint, held over the steps: the world-frame force on its linear dofs (at the centre of
-        mass), the body-frame torque on its angular dofs, as the rigid plant holds them."""
+        mass), the body-frame torque on its angular dofs, as the rigid plant holds them; with
+        the air's velocity MuJoCo flies in the air's frame (:meth:`mujoco_engine.Engine.advance`),
+        so friction and drag act on the air-relative velocity."""
         n = int(substeps)
-        load = [] if ext is None else [*jnp.moveaxis(ext.force, -1, 0), *jnp.moveaxis(ext.torque, -1, 0)]
+        air = None if ext is None else (jnp.zeros_like(ext.force) if ext.air is None else ext.air)
+        load = [] if ext is None else [*jnp.moveaxis(ext.force, -1, 0), *jnp.moveaxis(ext.torque, -1, 0),
+                                       *jnp.moveaxis(air, -1, 0)]
         parts = [*(getattr(self.vehicle, f) for f in mujoco_engine.PARAM_FIELDS), *ps.x.T, *act, *load,
                  active]
-        # one operand and one result, a row per run: [params (P), x (13), act (4), (ext (6),) active]
+        # one operand and one result, a row per run: [params (P), x (13), act (4), (ext (9),) active]
         batch = jnp.shape(ps.psi)
         inp = jnp.stack([jnp.broadcast_to(jnp.asarray(v, dtype=jnp.float64), batch) for v in parts], -1)
         mujoco_engine.require_handler("mujoco plant")

@@ -27,6 +27,17 @@ class PaperPlant(AbstractPlant):
     def init(self, x0: State) -> State:
         return x0
 
+    def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
+        """Refuse a vehicle with rotor or body drag: the paper's model has neither (eq. 15 and
+        26 are its only aerodynamic friction), and leaving them out would be silent."""
+        if self.vehicle.has_drag:
+            from birotor.config import ConfigError
+
+            raise ConfigError(f"{source}: the paper's model has no rotor or body drag, and the vehicle "
+                              f"has some (rotor_drag = {self.vehicle.rotor_drag!r}, body_drag_x = "
+                              f"{self.vehicle.body_drag_x!r}, ...): fly the rigid or mujoco plant "
+                              "(plant.name = \"rigid\"), or set them to 0")
+
     def step(self, ps: State, act: Actuators, t: Array, dt: float, substeps: int,
              ext: External | None = None) -> State:
         v = self.vehicle

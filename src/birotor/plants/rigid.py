@@ -19,6 +19,19 @@ the paper) is the reaction to turning a spinning rotor: rotor ``i``'s momentum
 
 .. math:: M_{tilt} = -\\sum_i s_i J_r \\omega_i \\dot{tilt}_i (\\cos tilt_i, 0, -\\sin tilt_i)^T .
 
+**Drag** (not in the paper; :attr:`~birotor.vehicle.Vehicle.rotor_drag`, ``body_drag_*``),
+on the air-relative velocity ``v_a = v - w`` (``w`` the air's velocity, :class:`External`):
+rotor ``i`` at its hub ``r_i`` with axis ``a_i`` (B) and thrust ``T_i = b omega_i^2`` feels
+
+.. math:: F_i = -k T_i \\left(v_h - (v_h \\cdot a_i) a_i\\right), \\qquad
+          v_h = R^T v_a + \\omega \\times r_i ,
+
+in B, with the moment ``r_i x F_i``; the body feels ``f_j = -c_j |u_j| u_j`` with ``u = R^T
+v_a``, and the box of those faces (:meth:`~birotor.vehicle.Vehicle.drag_box`, half-sides ``r``)
+turns against rotation, ``g_j = -rho r_j (r_k^4 + r_l^4) |omega_j| omega_j / 2``: MuJoCo's
+inertia-box fluid model, which the MuJoCo plant uses for it.  Computed only when the vehicle has
+drag (:attr:`~birotor.vehicle.Vehicle.has_drag`, a static fact of the plant).
+
 The tilts are held over a control period (zero-order hold), so ``tilt_i'`` is taken as the
 change of the commanded tilt over the period divided by ``dt`` (the angular impulse of the jump,
 spread over the period).  The rotor-acceleration reaction ``J_r omega_i'`` is left out, as in the
@@ -32,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -51,7 +65,7 @@ from birotor.conventions import Actuators, State
 from birotor.dynamics import Wrench, actuator_wrench, euler_equation
 from birotor.integrate import rk4
 from birotor.plants.base import AbstractPlant, External, register_plant
-from birotor.vehicle import Vehicle
+from birotor.vehicle import AIR_DENSITY, Vehicle
 
 #: Fault code: the pitch reached +-pi/2, where the paper's Euler angles are singular.
 GIMBAL_LOCK = 1
@@ -108,6 +122,15 @@ class RigidPlant(AbstractPlant):
 
     vehicle: Vehicle
     tilt_rate_torque: bool = False
+    _drag: bool | None = dataclasses.field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self._drag is None:  # a fact of the (concrete) vehicle; True if it cannot be known
+            try:
+                drag = self.vehicle.has_drag
+            except (TypeError, jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+                drag = True
+            object.__setattr__(self, "_drag", drag)
 
     def init(self, x0: State) -> RigidState:
         b, psi = body_from_paper_state(x0)
@@ -128,8 +151,32 @@ class RigidPlant(AbstractPlant):
         s2, c2 = trig.sincos(act.tilt2)
         return -(h1 * jnp.stack([c1, 0.0, -s1]) + h2 * jnp.stack([c2, 0.0, -s2]))
 
+    def drag(self, b: Body, act: Actuators, air: Array | None) -> tuple[Array, Array]:
+        """Rotor and body drag at the body ``b`` (module docstring): the force in the world frame
+        and the moment in B, on the air-relative velocity (``air`` the air's velocity, world;
+        ``None``: still air)."""
+        v = self.vehicle
+        R = quat_to_matrix(b.quat)
+        u = R.T @ (b.vel if air is None else b.vel - air)  # air-relative velocity in B
+        w = b.omega
+        force, moment = jnp.zeros(3), jnp.zeros(3)
+        for sign, omega, tilt in ((1.0, act.omega1, act.tilt1), (-1.0, act.omega2, act.tilt2)):
+            hub = jnp.stack([v.xc, sign * v.l, v.zc])
+            st, ct = trig.sincos(tilt)
+            a = jnp.stack([st, jnp.zeros_like(st), ct])  # the rotor axis in B (eq. 2, 3)
+            vh = u + jnp.cross(w, hub)
+            f = -v.rotor_drag * (v.b * omega * omega) * (vh - jnp.dot(vh, a) * a)
+            force, moment = force + f, moment + jnp.cross(hub, f)
+        c = jnp.stack([v.body_drag_x, v.body_drag_y, v.body_drag_z])
+        force = force - c * jnp.abs(u) * u
+        r = jnp.stack(v.drag_box(jnp))
+        r4 = r**4
+        k = 0.5 * AIR_DENSITY * r * (jnp.roll(r4, -1) + jnp.roll(r4, -2))
+        moment = moment - k * jnp.abs(w) * w
+        return R @ force, moment
+
     def derivative(self, b: Body, w: Wrench, m_extra: Array,
-                   ext: External | None = None) -> Body:
+                   ext: External | None = None, act: Actuators | None = None) -> Body:
         """The right-hand side of the module docstring's equations at the body ``b``, for the
         wrench ``w`` (:func:`birotor.dynamics.actuator_wrench`, held), a body torque ``m_extra``
         added to it (``M_tilt`` and an external torque; ``(3,)``) and the world force of ``ext``
@@ -138,7 +185,8 @@ class RigidPlant(AbstractPlant):
         Returns ``(p', v', q', omega')``: velocity, acceleration (eq. 17 with the exact
         rotation), the quaternion rate and Euler's equation (eq. 27) with body rates.  This is
         what :meth:`step` integrates and what :mod:`birotor.trim` and :mod:`birotor.linearize`
-        differentiate.
+        differentiate.  With the actuators ``act`` (held) and a vehicle with drag, the rotor
+        and body drag of :meth:`drag` are added, on the air velocity of ``ext``.
         """
         v = self.vehicle
         force_b = jnp.stack([w.u1, jnp.zeros_like(w.u1), w.u2])  # eq. (13): (u1, 0, u2) in B
@@ -147,6 +195,9 @@ class RigidPlant(AbstractPlant):
         f = quat_to_matrix(b.quat) @ force_b - gamma * b.vel  # eq. (15)-(16)
         if ext is not None:
             f = f + ext.force  # wind (gamma w) and external loads
+        if self._drag and act is not None:
+            f_drag, m_drag = self.drag(b, act, None if ext is None else ext.air)
+            f, m_extra = f + f_drag, m_extra + m_drag
         acc = f / v.m - v.g * e_z  # eq. (17)
         p, q, r = b.omega[0], b.omega[1], b.omega[2]
         wd = euler_equation(p, q, r, w.Mx + m_extra[0], w.My + m_extra[1], w.Mz + m_extra[2],
@@ -160,7 +211,7 @@ class RigidPlant(AbstractPlant):
         m_tilt = self.tilt_torque(ps, act, dt)
         if ext is not None:
             m_tilt = m_tilt + ext.torque
-        body = rk4(lambda b: self.derivative(b, w, m_tilt, ext), ps.body, dt / substeps, substeps,
+        body = rk4(lambda b: self.derivative(b, w, m_tilt, ext, act), ps.body, dt / substeps, substeps,
                    project=lambda b: b._replace(quat=normalize(b.quat)))
         _, _, psi_raw = euler_from_quat(body.quat)
         return RigidState(body, unwrap_yaw(psi_raw, ps.psi), tilt)

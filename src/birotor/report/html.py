@@ -306,9 +306,11 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
              f"{_esc(', '.join(summary['items']))}. The reproduction of the paper (Table 4, the figures, the "
              "tuned gains) flies the paper's model (eq. 29, plant <code>paper</code>): every such run "
              "starts at rest, level, at the origin and flies 50 s at 1 kHz on the Table 1 vehicle, with "
-             "the paper's gains (Table 2, 3) unless it says otherwise. The verdict on the exact physics "
-             "(the rigid body and MuJoCo, from the level start and the hover trim) is in its own "
-             "section, each number on the plant it names.</p>"]
+             "the paper's gains (Table 2, 3) unless it says otherwise, in still air and "
+             "without friction, rotor drag or body drag, as the paper does (it gives none of them; "
+             "<code>docs/wind.md</code> §1a adds the drags on the exact plants). The verdict on the "
+             "exact physics (the rigid body and MuJoCo, from the level start and the hover trim) is in "
+             "its own section, each number on the plant it names.</p>"]
     parts.append("<h2>Discussion</h2>" + "".join(f"<p>{p}</p>" for p in discussion(summary, rows)))
     if rows is not None:
         parts.append("<h2>Table 4</h2><p>Integrals over the paraboloid-hyperbolic flight of eq. (91). "

@@ -26,15 +26,21 @@ def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str
     spec = study.spec
     summary = summarize(cols, list(metrics), seed=study.seed)
     title = (f"Monte-Carlo: {spec.controller_name} on {spec.trajectory.kind}, {study.n} runs, "
-             f"{spec.the_plant.name} plant, seed {study.seed}")
+             f"{spec.the_plant.name} plant, seed {study.seed}; {spec.wind.describe()}")
     unc = ", ".join(study.uncertainty.names) or "none (every run nominal)"
     md = summary_markdown(summary, title)
-    md += (f"\nUncertain parameters: {unc}. Metrics over the runs that completed; quantiles with "
-           "95 % percentile-bootstrap intervals; the success rate with its 95 % Wilson interval.\n")
+    v = spec.vehicle
+    drag = (f"rotor drag {v.rotor_drag:g} s/m, body drag ({v.body_drag_x:g}, {v.body_drag_y:g}, "
+            f"{v.body_drag_z:g}) N s^2/m^2" if v.has_drag else "no rotor or body drag")
+    md += (f"\nUncertain parameters: {unc}. The air: {spec.wind.describe()} (the nominal vehicle: "
+           f"friction gamma = ({v.gamma_x:g}, {v.gamma_y:g}, {v.gamma_z:g}) N s/m, {drag}). "
+           "Metrics over the runs that completed; quantiles with 95 % percentile-bootstrap "
+           "intervals; the success rate with its 95 % Wilson interval.\n")
     figs = save_histograms(cols, list(metrics), out, title)
     kept = series["run"]
     which = f"{len(kept)} kept runs" + (f" ({kept[0]}-{kept[-1]})" if len(kept) else "")
-    figs += save_envelope(series["t"], series["error"], out, f"Position error of {which}: median and 5-95 %")
+    figs += save_envelope(series["t"], series["error"], out, f"Position error of {which}: median and 5-95 %; "
+                          f"{spec.wind.describe()}")
     summary = {**summary, "figures": [p.name for p in figs]}
     atomic_write_text(out / "summary.json", dump_json(summary))
     atomic_write_text(out / "summary.md", md)

@@ -243,6 +243,8 @@ def simulate(
         raise ConfigError(f"plant must be one Vehicle of numbers (a stacked batch of vehicles goes "
                           f"to simulate_batch), got {shorten(plant.vehicle)}")
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
+    if wind is not None:
+        wind.check_acts(plant.vehicle)
     with float64():
         fn = compiled_flight(reference, cfg, comps, has_limits(plant.vehicle), False,
                              length=segment_steps(cfg, 1, plant.step_cost))
@@ -313,6 +315,8 @@ def simulate_batch(
                           f"got leading sizes {sorted(map(str, n_plants))}")
     plant.check(cfg.dt, cfg.substeps, f"plant {plant.name}")
     comps = _components(sensors, wind, components)
+    if wind is not None:
+        wind.check_acts(plant.vehicle)
     if keys is None:
         keys = np.stack([key_data(0, i) for i in range(nb)])
     keys = np.asarray(keys)

@@ -121,7 +121,9 @@ def total_load(components: tuple[Component, ...], states: tuple[Any, ...], plant
     for comp, st in zip(components, states, strict=True):
         e = comp.load(st, plant, s, act, t, dt)
         if e is not None:
-            ext = e if ext is None else External(ext.force + e.force, ext.torque + e.torque)
+            air = e.air if ext is None or ext.air is None else (
+                ext.air if e.air is None else ext.air + e.air)  # air velocities superpose
+            ext = e if ext is None else External(ext.force + e.force, ext.torque + e.torque, air)
     return ext
 
 
