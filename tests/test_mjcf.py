@@ -494,7 +494,8 @@ def handler_advance(params: np.ndarray, x: np.ndarray, act: np.ndarray, n: int, 
 def test_handler_gives_the_python_engines_bits_and_faults(paper, rng, tmp_path, monkeypatch):
     """The C handler and :class:`Engine` load and step the same model the same way: the same bits
     and fault codes, for several vehicles (friction and drag, no rotor inertia), with and
-    without an external load and the air's velocity, and on every fault of :func:`test_divergence_gives_fault_codes`."""
+    without an external load and the air's velocity, and on every fault of
+    :func:`test_divergence_gives_fault_codes`."""
     monkeypatch.chdir(tmp_path)
     vehicles = [paper, dataclasses.replace(paper, m=6.0, gamma_x=0.3, gamma_z=0.4, gamma_phi=0.2,
                                            gamma_psi=0.05, rotor_drag=0.02, body_drag_x=0.1,
@@ -521,7 +522,8 @@ def test_handler_gives_the_python_engines_bits_and_faults(paper, rng, tmp_path, 
     ref, ref_code = advance_batch(p, xs, acts, 2000, 1e-3)
     assert code.tolist() == ref_code.tolist() and np.all(code != 0)
     assert np.array_equal(got, ref, equal_nan=True)
-    got, code = handler_advance(p, x0[None], hover[None], 3, 1e-3, np.r_[0, 0, np.inf, 0, 0, 0, 0, 0, 0][None])
+    bad_load = np.r_[0, 0, np.inf, 0, 0, 0, 0, 0, 0][None]
+    got, code = handler_advance(p, x0[None], hover[None], 3, 1e-3, bad_load)
     assert code.tolist() == [mujoco_engine.FAULT_NONFINITE_INPUT] and got[0].tobytes() == x0.tobytes()
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 

@@ -28,7 +28,7 @@ import dataclasses
 import hashlib
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -145,8 +145,8 @@ def study_from_dict(d: dict[str, Any]) -> Study:
     return Study(spec, int(d["n"]), uncertainty, int(d["chunk"]), int(d["keep_series"]))
 
 
-def _vehicles(study: Study, runs: range) -> tuple[list[Vehicle], list[dict[str, float]], list[str],
-                                                  list[ActuatorModel]]:
+def draw_runs(study: Study, runs: Sequence[int]) -> tuple[list[Vehicle], list[dict[str, float]], list[str],
+                                                         list[ActuatorModel]]:
     """The vehicle of each run (the nominal one where a draw is invalid), the drawn values, the
     reason a draw is invalid (``""`` if valid) and the actuator model of each run."""
     nominal = study.spec.vehicle
@@ -177,7 +177,7 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
     runs = study.chunk_runs(c)
     if not len(runs):
         raise ValueError(f"chunk {c} of a study of {study.n} runs in chunks of {study.chunk} is empty")
-    vehicles, values, why, acts = _vehicles(study, runs)
+    vehicles, values, why, acts = draw_runs(study, runs)
     k = study.chunk
     vehicles = vehicles + [study.spec.vehicle] * (k - len(vehicles))  # one compiled batch shape
     spec = study.spec
@@ -597,6 +597,6 @@ def run_study(study: Study, out: Path, resume: bool = False, client: Any = None,
 
 __all__ = ["AUTO_CHUNK", "AUTO_FAST_TRIG_CHUNK", "AUTO_WORKERS_MIN_CORES", "AUTO_WORKERS_STEPS",
            "BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "MAX_WORKERS_PER_CORE", "Plan", "Study",
-           "assemble", "check_workers", "chunk_task", "close_cluster", "cores", "done_chunks",
+           "assemble", "check_workers", "chunk_task", "close_cluster", "cores", "done_chunks", "draw_runs",
            "local_cluster", "plan_study", "run_chunk", "run_study", "start_timeout", "study_from_dict",
            "study_log_every", "write_chunk"]
