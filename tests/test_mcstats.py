@@ -1,4 +1,4 @@
-"""Statistics and figures of a Monte-Carlo batch (birotor.report.mcstats, montecarlo_figures)."""
+"""Statistics and figures of a Monte-Carlo batch (birotor.stats, montecarlo_figures)."""
 
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from birotor.report.mcstats import (
+from birotor.report.montecarlo_figures import save_envelope, save_histograms
+from birotor.stats import (
     bootstrap_quantile,
     quantile_key,
     summarize,
     summary_markdown,
     wilson_interval,
 )
-from birotor.report.montecarlo_figures import save_envelope, save_histograms
 
 # ---------------------------------------------------------------- Wilson
 

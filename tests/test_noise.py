@@ -118,7 +118,7 @@ def test_every_seed_is_checked_by_check_seed(vehicle):
     from birotor.config import ConfigError
     from birotor.experiment import resolve
     from birotor.montecarlo import NONE
-    from birotor.report.mcstats import bootstrap_quantile, summarize
+    from birotor.stats import bootstrap_quantile, summarize
 
     for call in (lambda: birotor.simulate(birotor.make_controller("cbfl", vehicle), birotor.Hover(),
                                           seed=-1),

@@ -12,8 +12,8 @@ import numpy as np
 from birotor.experiment import dump_json, versions
 from birotor.files import atomic_path, atomic_write_text
 from birotor.montecarlo.runner import Study
-from birotor.report.mcstats import summarize, summary_markdown
 from birotor.report.montecarlo_figures import save_envelope, save_histograms
+from birotor.stats import summarize, summary_markdown
 
 
 def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str] | None,

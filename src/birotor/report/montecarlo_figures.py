@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from birotor.figures import plt, save
-from birotor.report.mcstats import success_mask
+from birotor.stats import success_mask
 
 #: Most individual runs drawn (thin grey lines) in the envelope figure.
 MAX_RUNS_DRAWN = 20

@@ -1,5 +1,5 @@
-"""Statistics of a Monte-Carlo batch: success rate with a Wilson interval, bootstrap confidence
-intervals of quantiles, a JSON-friendly summary and its markdown rendering (numpy only, and
+"""Statistics of a batch of runs (a Monte-Carlo study, a robust tuning's held-out draws): the
+success rate with a Wilson interval, bootstrap confidence intervals of quantiles, a JSON-friendly summary and its markdown rendering (numpy only, and
 the seed check of :mod:`birotor.noise`).
 
 A run *succeeds* when it completed: its status is ``"ok"`` or ``"saturated"``
