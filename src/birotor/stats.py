@@ -1,6 +1,7 @@
 """Statistics of a batch of runs (a Monte-Carlo study, a robust tuning's held-out draws): the
-success rate with a Wilson interval, bootstrap confidence intervals of quantiles, a JSON-friendly summary and its markdown rendering (numpy only, and
-the seed check of :mod:`birotor.noise`).
+success rate with a Wilson interval, bootstrap confidence intervals of quantiles, a
+JSON-friendly summary and its markdown rendering (numpy only, and the seed check of
+:mod:`birotor.noise`).
 
 A run *succeeds* when it completed: its status is ``"ok"`` or ``"saturated"``
 (:data:`SUCCESS`); the statuses ``"nan"``, ``"diverged"``, ``"singular"``, ``"fault"`` and
