@@ -598,13 +598,20 @@ _TUNE_FLAGS = {
     "--clip": st.sampled_from(["1", "0", "-1", "nan", "1e-300"]),
     "--horizons": st.sampled_from(["10,25,50", "50", "1,2", "50,10", "0,50", "a", "", ",", "1," * 20 + "50",
                                    "nan,50", "-1,50", "25,50.0000001", "9" * 300]),
+    "--method": st.sampled_from(["gradient", "cmaes", "adam", ""]),
+    "--population": st.sampled_from(["16", "2", "1", "1025", "0", "-3", "x", "1e2"]),
+    "--draws": st.sampled_from(["16", "1", "0", "4097", "nan"]),
+    "--generations": st.sampled_from(["40", "1", "0", "100001", ""]),
+    "--sigma": st.sampled_from(["0.3", "0", "-1", "5", "6", "nan", "inf", "x"]),
+    "--heldout": st.sampled_from(["256", "1", "0", "100001"]),
     **{f: _FLAG_VALUES[f] for f in ("--controller", "--trajectory", "--duration", "--dt", "--seed",
                                      "--vehicle", "--config", "--set", "--waypoints")},
 }
 tune_argvs = st.lists(
     st.one_of(
         st.sampled_from(sorted(_TUNE_FLAGS)).flatmap(lambda f: _TUNE_FLAGS[f].map(lambda v, f=f: [f, v])),
-        st.sampled_from([["--quiet"], ["--unknown"], ["--iterations"], ["--plant", "paper"]]),
+        st.sampled_from([["--quiet"], ["--unknown"], ["--iterations"], ["--plant", "paper"], ["--resume"],
+                         ["--method", "cmaes"]]),
     ),
     max_size=6,
 ).map(lambda parts: [x for p in parts for x in p])

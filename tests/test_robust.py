@@ -190,3 +190,49 @@ def test_fuzz_search_settings_are_checked_in_one_line(population, draws, generat
         assert any(name in msg for name in ("population", "draws", "generations", "sigma0"))
     else:
         assert 2 <= population <= 1024 and 1 <= draws <= 4096 and 0 < sigma0 <= 5
+
+
+def test_tune_method_cmaes_dry_run_and_refusals(tmp_path, capsys):
+    """The command line: --dry-run prints the resolved search (defaults 16 x 16, 40 generations,
+    held-out = one batch); flags of one method are refused with the other, in one line."""
+    import json
+
+    from birotor.cli import main
+
+    assert main(["tune", "--method", "cmaes", "--dry-run", "--out", str(tmp_path / "t")]) == 0
+    rec = json.loads(capsys.readouterr().out)["tuning"]
+    assert (rec["method"], rec["population"], rec["draws"], rec["generations"], rec["heldout"]) == \
+        ("cmaes", 16, 16, 40, 256)
+    for argv, why in ((["--population", "8"], "--population: only with --method cmaes"),
+                      (["--method", "cmaes", "--batch", "4"], "--batch is the gradient's batch"),
+                      (["--method", "cmaes", "--sigma", "9"], "'sigma0' must be a number in (0, 5]")):
+        assert main(["tune", *argv, "--dry-run", "--out", str(tmp_path / "t")]) == 2
+        err = capsys.readouterr().err
+        assert why in err and err.count("\n") == 1
+    assert main(["tune", "--method", "cmaes", "--resume", "--generations", "1",
+                 "--out", str(tmp_path / "t")]) == 2
+    assert "holds no tuning state" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # 3 generations of 4 x 2 flights of 1 s and 8 held-out flights (about 30 s)
+def test_tune_method_cmaes_writes_gains_history_heldout_and_resumes(tmp_path, capsys):
+    import json
+    import tomllib
+
+    from birotor.cli import main
+
+    out = tmp_path / "t"
+    argv = ["tune", "--method", "cmaes", "--trajectory", "hover", "--duration", "1", "--set", "initial.x=0.3",
+            "--uncertainty", str(EXAMPLE_U), "--population", "4", "--draws", "2", "--generations", "3",
+            "--horizons", "1", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    for f in ("gains.toml", "history.csv", "heldout.json", "comparison.md", "convergence.png", "run.json",
+              "state.pickle"):
+        assert (out / f).is_file(), f
+    gains = tomllib.loads((out / "gains.toml").read_text())["controller"]
+    held = json.loads((out / "heldout.json").read_text())
+    t = held["tuned"]
+    assert t["n"] == 8 and 0 <= t["low"] <= t["rate"] <= t["high"]
+    assert len((out / "history.csv").read_text().splitlines()) == 4
+    assert main([*argv, "--resume"]) == 0  # nothing left to fly: the same gains
+    assert tomllib.loads((out / "gains.toml").read_text())["controller"] == gains

@@ -222,12 +222,13 @@ KINDS: dict[str, Callable[..., Any]] = {
 }
 
 
-def save(fig: Any, out: Path, stem: str) -> list[Path]:
-    """Save as PNG and SVG, each atomically (a temporary name, then ``os.replace``)."""
+def save(fig: Any, out: Path, stem: str, formats: tuple[str, ...] = ("png", "svg")) -> list[Path]:
+    """Save as PNG and SVG (or ``formats``), each atomically (a temporary name, then
+    ``os.replace``)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     try:
-        for ext in ("png", "svg"):
+        for ext in formats:
             p = out / f"{stem}.{ext}"
             with atomic_path(p) as tmp:
                 fig.savefig(tmp, format=ext, dpi=DPI,

@@ -72,6 +72,21 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
                    "the last the full duration (default: a fifth, half, all of it)")
     s.add_argument("--seed", type=seed(),
                    help="seed of the vehicle draws and of the sensor noise and turbulence (0)")
+    s.add_argument("--method", choices=("gradient", "cmaes"), default="gradient",
+                   help="gradient: Adam through the flight (default); cmaes: CMA-ES over fresh draws "
+                   "of --uncertainty each generation, population x draws flights a batch (robust "
+                   "tuning, any plant; docs/tuning.md)")
+    s.add_argument("--population", type=number("--population", True, 2, 1025),
+                   help="cmaes: candidates a generation (16)")
+    s.add_argument("--draws", type=number("--draws", True, 1, 4097),
+                   help="cmaes: draws a generation's candidates share (16)")
+    s.add_argument("--generations", type=number("--generations", True, 1, 100_001),
+                   help="cmaes: generations (40)")
+    s.add_argument("--sigma", type=number("--sigma"), help="cmaes: first step on the log-gains (0.3)")
+    s.add_argument("--heldout", type=number("--heldout", True, 1, 100_001),
+                   help="cmaes: held-out draws that judge the result (default population x draws)")
+    s.add_argument("--resume", action="store_true",
+                   help="cmaes: go on from the last generation written to --out (an interrupted tuning)")
     s.add_argument("--out", metavar="DIR", required=True, help="output folder")
     s.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     s.add_argument("--dry-run", action="store_true",
@@ -141,6 +156,16 @@ def _setup(args: argparse.Namespace) -> dict[str, Any]:
     source = " + ".join(([str(args.config)] if args.config is not None else []) + ["flags"]
                         + (["--set"] if args.set else []))
     spec = resolve(sections, source=source)
+    cma_flags = ("population", "draws", "generations", "sigma", "heldout")
+    cma_only = [f"--{n}" for n in cma_flags if getattr(args, n, None) is not None]
+    cma_only += ["--resume"] if getattr(args, "resume", False) else []
+    if getattr(args, "method", "gradient") == "cmaes":
+        if args.batch is not None:
+            raise ConfigError("--batch is the gradient's batch; with --method cmaes give --draws (the "
+                              "vehicles a generation shares)")
+        return {"spec": spec, "notes": notes, "source": source}
+    if cma_only:
+        raise ConfigError(f"{', '.join(cma_only)}: only with --method cmaes")
     if spec.the_plant.name not in DIFFERENTIABLE_PLANTS:
         raise ConfigError(f"tune: plant {spec.the_plant.name!r} is not written in JAX, so a flight "
                           f"on it has no gradient; tune on {' or '.join(DIFFERENTIABLE_PLANTS)}")
@@ -244,6 +269,8 @@ def run(args: argparse.Namespace, argv: list[str]) -> int:
     from birotor.experiment import dump_json
     from birotor.tune import TUNE_MIN_THRUST
 
+    if getattr(args, "method", "gradient") == "cmaes":
+        raise ConfigError("tune --method cmaes runs through birotor.tuning_cma.run_cmaes")
     t_start = time.perf_counter()
     st = _setup(args)
     spec, objective, schedule = st["spec"], st["objective"], st["schedule"]

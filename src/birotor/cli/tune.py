@@ -12,7 +12,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     from birotor.tuning import add_arguments
 
     s = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the "
-                       "simulator; gains.toml, history.csv, a convergence figure, a before/after table")
+                       "simulator, or by CMA-ES over drawn vehicles (--method cmaes); gains.toml, "
+                       "history.csv, a convergence figure, a before/after table")
     s._sub = "tune"  # type: ignore[attr-defined]
     add_arguments(s)
     return s
@@ -20,6 +21,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def cmd_tune(args: argparse.Namespace, argv: list[str]) -> int:
     """Entry point of ``birotor tune`` (``argv``: ``tune`` and its flags, recorded with the gains)."""
+    if args.method == "cmaes":
+        from birotor.tuning_cma import run_cmaes
+
+        return run_cmaes(args, argv)
     from birotor.tuning import run
 
     return run(args, argv)

@@ -1,0 +1,254 @@
+"""``birotor tune --method cmaes``: a robust tuning by CMA-ES (:mod:`birotor.robust`) into a
+folder: ``gains.toml`` (usable as ``--config``), ``history.csv`` (one row a generation), a
+convergence figure, ``heldout.json`` (the start and the tuned gains on held-out draws, with the
+success rate's Wilson interval), ``comparison.md`` and ``run.json``; ``state.pickle`` after every
+generation, from which ``--resume`` goes on.
+
+The flight is configured as for ``birotor simulate`` (``--config``, the flags, ``--set``: plant,
+actuators, sensors, wind); ``--uncertainty FILE.toml`` gives the draws (none: every draw is the
+nominal vehicle, with its own noise and turbulence streams).  Everything is checked before
+anything is compiled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from birotor.config import ConfigError
+from birotor.progress import Progress
+from birotor.tuning import TUNE_OUTPUTS, _evaluate, _setup, command_line, gains_toml, parse_horizons
+
+#: What a CMA-ES tuning writes besides the gradient tuning's outputs.
+CMA_OUTPUTS = ("heldout.json", "state.pickle")
+#: Defaults of the search (``--population``, ``--draws``, ``--generations``).
+POPULATION, DRAWS, GENERATIONS = 16, 16, 40
+
+
+def _settings(args: argparse.Namespace) -> dict[str, Any]:
+    from birotor.robust import SIGMA0, check_search
+
+    p = POPULATION if args.population is None else args.population
+    d = DRAWS if args.draws is None else args.draws
+    g = GENERATIONS if args.generations is None else args.generations
+    sigma = SIGMA0 if args.sigma is None else args.sigma
+    check_search(p, d, g, sigma)
+    heldout = p * d if args.heldout is None else args.heldout
+    return {"population": p, "draws": d, "generations": g, "sigma0": sigma, "heldout": heldout}
+
+
+def run_cmaes(args: argparse.Namespace, argv: list[str]) -> int:
+    """Run the CMA-ES tuning of ``args`` into ``args.out``; the exit code is 0, or 1 when the
+    tuned gains do not complete the nominal flight."""
+    from birotor import outdir
+    from birotor.actuators import actuator_model
+    from birotor.config import check_path
+    from birotor.experiment import dump_json
+    from birotor.montecarlo import NONE, load_uncertainty
+    from birotor.robust import generation_horizons
+    from birotor.tune import GainSpace, Objective, load_objective, stage_config
+
+    t_start = time.perf_counter()
+    st = _setup(args)
+    spec = st["spec"]
+    objective = load_objective(args.objective) if args.objective is not None else Objective()
+    space = GainSpace(spec.controller)  # refuses a controller it cannot keep stable
+    schedule = parse_horizons(args.horizons, spec.sim.duration, spec.sim.dt)
+    for h, _ in schedule:  # each stage is a flight: a whole number of control periods
+        stage_config(spec.sim, h)
+    unc = NONE
+    if args.uncertainty is not None:
+        unc = load_uncertainty(check_path(args.uncertainty, "--uncertainty"), spec.vehicle,
+                               actuator_model(spec.the_plant))
+    cma = _settings(args)
+    horizons = generation_horizons(schedule, cma["generations"])
+    record = {"command": ["birotor", *argv], "config": spec.to_dict(), "seed": spec.seed,
+              "objective": {k: getattr(objective, k) for k in objective.__dataclass_fields__},
+              "tuning": {"method": "cmaes", **cma, "schedule": [{"horizon": h, "fraction": f}
+                                                               for h, f in schedule],
+                         "uncertainty": args.uncertainty},
+              "gains_tuned": space.columns()}
+    for n in st["notes"]:
+        print(f"birotor: note: {n}", file=sys.stderr)
+    check_path(args.out, "--out")
+    if args.dry_run:
+        print(dump_json(record), end="")
+        return 0
+    out = outdir.prepare(args.out)
+    with outdir.locked(out, "tune"):
+        state = out / "state.pickle"
+        if args.resume and not state.is_file():
+            raise ConfigError(f"--resume: {outdir.label(out)} holds no tuning state (state.pickle) to "
+                              "go on from; run without --resume")
+        # an interrupted tuning leaves no earlier result that looks like its own; its state stays
+        outdir.begin(out, "tune", TUNE_OUTPUTS + (CMA_OUTPUTS[:1] if args.resume else CMA_OUTPUTS))
+        code = _tune_into(out, args, argv, spec, objective, unc, cma, schedule, horizons, record, t_start)
+        outdir.finish(out, "tune")
+    return code
+
+
+def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], spec: Any, objective: Any, unc: Any,
+               cma: dict[str, Any], schedule: Any, horizons: tuple[float, ...], record: dict[str, Any],
+               t_start: float) -> int:
+    import dataclasses
+
+    from birotor import outdir
+    from birotor.cache import enable_compile_cache
+    from birotor.controllers import gains_to_dict
+    from birotor.experiment import dump_json, versions
+    from birotor.files import atomic_write_text
+    from birotor.robust import tune_cmaes
+    from birotor.sim import float64
+
+    enable_compile_cache()
+    g_total = cma["generations"]
+    with float64(), Progress(g_total, not args.quiet, unit=" generations") as bar:
+        def show(gen: Any, state: Any) -> None:
+            done = gen.index + 1
+            rate = bar.elapsed / max(done - first[0], 1)
+            bar.update(done, f"horizon {gen.horizon:g} s, best {gen.best_cost:.5g} (ever "
+                       f"{state.best_cost:.5g}), success {100 * gen.success:.0f} %, "
+                       f"{rate * (g_total - done):.0f} s left")
+        first = [0]
+        if args.resume:
+            from birotor.robust import load_state
+
+            try:
+                first[0] = len(load_state(out / "state.pickle", "").history)
+            except ConfigError:
+                first[0] = 0  # its fingerprint is checked by the search itself
+        res = tune_cmaes(spec, unc, objective, cma["population"], cma["draws"], g_total, cma["sigma0"],
+                         schedule, out / "state.pickle", args.resume, show,
+                         settings={"method": "cmaes", "heldout": cma["heldout"]})
+    tune_s = time.perf_counter() - t_start
+    with float64():
+        held = heldout(spec, unc, objective, {"start": spec.controller, "tuned": res.controller},
+                       cma["heldout"])
+        before, after = _evaluate(spec, spec.controller), _evaluate(spec, res.controller)
+    tuned = gains_to_dict(res.controller.gains)
+    h_t, h_s = held["tuned"], held["start"]
+    header = [f"birotor tune --method cmaes: {spec.controller_name} on {spec.trajectory.kind}, "
+              f"{g_total} generations of {cma['population']} x {cma['draws']}, seed {spec.seed}",
+              f"command: {command_line(argv)}",
+              f"held-out draws ({cma['heldout']}): completed {h_s['k']}/{h_s['n']} (start) -> "
+              f"{h_t['k']}/{h_t['n']}, mean cost {h_s['mean_cost']:.6g} -> {h_t['mean_cost']:.6g}",
+              "fly it: birotor simulate --config gains.toml (with the same trajectory and vehicle)"]
+    atomic_write_text(out / "gains.toml", gains_toml(spec.controller_name, tuned, header))
+    _write_history(out / "history.csv", res)
+    atomic_write_text(out / "heldout.json", dump_json(held))
+    _write_comparison(out, spec, before, after, held)
+    _figure(out / "convergence.png", res, spec)
+    status = "ok" if after["status"] in ("ok", "saturated") else "failed"
+    record["config_start"] = record["config"]
+    record["config"] = dataclasses.replace(spec, controller=res.controller).to_dict()
+    record.update({"status": status, "versions": versions(),
+                   "result": {"gains": tuned, "best_cost": res.state.best_cost, "heldout": held,
+                              "before": before, "after": after},
+                   "timing": {"tune_s": tune_s, "total_s": time.perf_counter() - t_start}})
+    atomic_write_text(out / "run.json", dump_json(record))
+    if not args.quiet:
+        print(f"{spec.controller_name} on {spec.trajectory.kind}: held-out completed "
+              f"{h_s['k']}/{h_s['n']} -> {h_t['k']}/{h_t['n']} (95 % interval "
+              f"{100 * h_t['low']:.1f}-{100 * h_t['high']:.1f} %); "
+              f"nominal int e^2 {before['int_e_sq']:.4g} -> {after['int_e_sq']:.4g}, {after['status']}; "
+              f"{tune_s:.0f} s; {outdir.label(out / 'gains.toml')}")
+    return 0 if status == "ok" else 1
+
+
+def heldout(spec: Any, unc: Any, objective: Any, controllers: dict[str, Any], n: int) -> dict[str, Any]:
+    """Each controller on ``n`` held-out draws (full flights, one batch): completed ``k`` of
+    ``n`` valid draws with the 95 % Wilson interval, the mean cost and the median of ``int e^2``
+    over the completed flights."""
+    import numpy as np
+
+    from birotor.robust import fly_candidates, heldout_draws
+    from birotor.stats import wilson_interval
+
+    ds = heldout_draws(spec, unc, n)
+    names = list(controllers)
+    costs, done, res = fly_candidates(spec, [controllers[k] for k in names], ds, spec.sim.duration, objective)
+    e2 = np.asarray(res.metrics["int_e_sq"], dtype=float).reshape(len(names), -1)
+    out: dict[str, Any] = {"draws": int(ds.valid.sum()), "seed": ds.seed}
+    for i, name in enumerate(names):
+        ok = done[i][ds.valid]
+        k, m = int(ok.sum()), int(ok.size)
+        low, high = wilson_interval(k, m)
+        med = float(np.median(e2[i][ds.valid][ok])) if k else float("nan")
+        out[name] = {"k": k, "n": m, "rate": k / m if m else float("nan"), "low": low, "high": high,
+                     "mean_cost": float(np.mean(costs[i][ds.valid])) if m else float("nan"),
+                     "median_int_e_sq": med}
+    return out
+
+
+def _write_history(path: Path, res: Any) -> None:
+    import numpy as np
+
+    from birotor.files import atomic_path
+
+    theta0 = res.space.initial()
+    keys = ["generation", "horizon", "best_cost", "median_cost", "success", "sigma", "seconds"]
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(keys + [f"mean_{c}" for c in res.space.columns()])
+        for g in res.state.history:
+            finite = g.costs[np.isfinite(g.costs)]
+            theta, i = {}, 0
+            for k, v in theta0.items():
+                theta[k] = g.mean[i:i + np.atleast_1d(v).size]
+                i += np.atleast_1d(v).size
+            w.writerow([g.index, repr(g.horizon), repr(g.best_cost),
+                        repr(float(np.median(finite))) if finite.size else "inf", repr(g.success),
+                        repr(g.sigma), repr(g.seconds)] + [repr(float(x)) for x in res.space.flat(theta)])
+
+
+def _write_comparison(out: Path, spec: Any, before: dict, after: dict, held: dict) -> None:
+    from birotor.files import atomic_write_text
+
+    hs, ht = held["start"], held["tuned"]
+    rows = [("held-out draws completed", f"{hs['k']}/{hs['n']}", f"{ht['k']}/{ht['n']}"),
+            ("held-out 95 % interval", f"{100 * hs['low']:.1f}-{100 * hs['high']:.1f} %",
+             f"{100 * ht['low']:.1f}-{100 * ht['high']:.1f} %"),
+            ("held-out mean cost", f"{hs['mean_cost']:.5g}", f"{ht['mean_cost']:.5g}"),
+            ("held-out median int e^2 (m^2 s)", f"{hs['median_int_e_sq']:.5g}",
+             f"{ht['median_int_e_sq']:.5g}"),
+            ("nominal int e^2 (m^2 s)", f"{before['int_e_sq']:.5g}", f"{after['int_e_sq']:.5g}"),
+            ("nominal status", before["status"], after["status"])]
+    md = [f"# {spec.controller_name} on {spec.trajectory.kind}, {spec.sim.duration:g} s: start and "
+          "robust-tuned gains", "", "| quantity | start | tuned |", "|---|---|---|"]
+    md += [f"| {q} | {a} | {b} |" for q, a, b in rows]
+    atomic_write_text(out / "comparison.md", "\n".join(md) + "\n")
+    atomic_write_text(out / "comparison.csv", "quantity,start,tuned\n"
+                      + "".join(f'"{q}","{a}","{b}"\n' for q, a, b in rows))
+
+
+def _figure(path: Path, res: Any, spec: Any) -> None:
+    import numpy as np
+
+    from birotor.figures import plt, save
+
+    h = res.state.history
+    g = np.array([x.index for x in h])
+    best = np.array([x.best_cost for x in h])
+    med = np.array([float(np.median(x.costs[np.isfinite(x.costs)])) if np.isfinite(x.costs).any()
+                    else np.nan for x in h])
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, layout="constrained")
+    for hz in sorted(set(x.horizon for x in h)):
+        m = np.array([x.horizon == hz for x in h])
+        a.semilogy(g[m], best[m], ".-", ms=4, label=f"best, horizon {hz:g} s")
+        a.semilogy(g[m], med[m], ":", lw=1, color=a.lines[-1].get_color())
+    a.set_ylabel("mean cost over the draws")
+    a.legend(fontsize=8)
+    a.set_title(f"birotor tune --method cmaes: {spec.controller_name} on {spec.trajectory.kind} "
+                "(dotted: the generation's median)", fontsize=9)
+    b.plot(g, [100 * x.success for x in h], ".-", ms=4)
+    b.set_ylabel("flights completed [%]")
+    b.set_xlabel("generation")
+    b.set_ylim(-2, 102)
+    save(fig, path.parent, path.stem, formats=("png",))
+
+
+__all__ = ["CMA_OUTPUTS", "DRAWS", "GENERATIONS", "POPULATION", "heldout", "run_cmaes"]
