@@ -265,8 +265,6 @@ def run(args: argparse.Namespace, argv: list[str]) -> int:
     command line (``tune`` and the flags), recorded in ``run.json`` and ``gains.toml``.  Returns
     the exit code: 0, or 1 when the tuned gains do not complete the flight."""
     from birotor import outdir
-    from birotor.config import check_path
-    from birotor.experiment import dump_json
     from birotor.tune import TUNE_MIN_THRUST
 
     if getattr(args, "method", "gradient") == "cmaes":
@@ -278,14 +276,8 @@ def run(args: argparse.Namespace, argv: list[str]) -> int:
                 "schedule": [{"horizon": h, "fraction": f} for h, f in schedule],
                 "thrust_floor_while_tuning": TUNE_MIN_THRUST, "batch": len(st["vehicles"]),
                 "uncertainty": st["uncertainty"], "drawn": st["drawn"]}
-    record = {"command": ["birotor", *argv], "config": spec.to_dict(), "seed": spec.seed,
-              "objective": {k: getattr(objective, k) for k in objective.__dataclass_fields__},
-              "tuning": settings, "gains_tuned": st["space"].columns()}
-    for n in st["notes"]:
-        print(f"birotor: note: {n}", file=sys.stderr)
-    check_path(args.out, "--out")
-    if args.dry_run:
-        print(dump_json(record), end="")
+    record = tuning_record(argv, spec, objective, settings, st["space"].columns())
+    if dry_run(args, st["notes"], record):
         return 0
     out = outdir.prepare(args.out)
     with outdir.locked(out, "tune"):  # a second writer into --out is refused from here on
@@ -294,6 +286,29 @@ def run(args: argparse.Namespace, argv: list[str]) -> int:
         code = _tune_into(out, args, argv, st, spec, objective, record, t_start)
         outdir.finish(out, "tune")
     return code
+
+
+def tuning_record(argv: list[str], spec: Any, objective: Any, settings: dict[str, Any],
+                  columns: list[str]) -> dict[str, Any]:
+    """What a tuning records (its ``--dry-run`` and ``run.json``): the command line, the resolved
+    run, the seed, the objective's weights, the tuning's settings and the gains it tunes."""
+    return {"command": ["birotor", *argv], "config": spec.to_dict(), "seed": spec.seed,
+            "objective": {k: getattr(objective, k) for k in objective.__dataclass_fields__},
+            "tuning": settings, "gains_tuned": columns}
+
+
+def dry_run(args: argparse.Namespace, notes: list[str], record: dict[str, Any]) -> bool:
+    """Print the notes, check ``--out``; with ``--dry-run`` print ``record`` and say so (True)."""
+    from birotor.config import check_path
+    from birotor.experiment import dump_json
+
+    for n in notes:
+        print(f"birotor: note: {n}", file=sys.stderr)
+    check_path(args.out, "--out")
+    if args.dry_run:
+        print(dump_json(record), end="")
+        return True
+    return False
 
 
 def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], st: dict[str, Any], spec: Any,

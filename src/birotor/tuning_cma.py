@@ -14,14 +14,22 @@ from __future__ import annotations
 
 import argparse
 import csv
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from birotor.config import ConfigError
 from birotor.progress import Progress
-from birotor.tuning import TUNE_OUTPUTS, _evaluate, _setup, command_line, gains_toml, parse_horizons
+from birotor.tuning import (
+    TUNE_OUTPUTS,
+    _evaluate,
+    _setup,
+    command_line,
+    dry_run,
+    gains_toml,
+    parse_horizons,
+    tuning_record,
+)
 
 #: What a CMA-ES tuning writes besides the gradient tuning's outputs.
 CMA_OUTPUTS = ("heldout.json", "state.pickle")
@@ -47,7 +55,6 @@ def run_cmaes(args: argparse.Namespace, argv: list[str]) -> int:
     from birotor import outdir
     from birotor.actuators import actuator_model
     from birotor.config import check_path
-    from birotor.experiment import dump_json
     from birotor.montecarlo import NONE, load_uncertainty
     from birotor.robust import generation_horizons
     from birotor.tune import GainSpace, Objective, load_objective, stage_config
@@ -66,17 +73,10 @@ def run_cmaes(args: argparse.Namespace, argv: list[str]) -> int:
                                actuator_model(spec.the_plant))
     cma = _settings(args)
     horizons = generation_horizons(schedule, cma["generations"])
-    record = {"command": ["birotor", *argv], "config": spec.to_dict(), "seed": spec.seed,
-              "objective": {k: getattr(objective, k) for k in objective.__dataclass_fields__},
-              "tuning": {"method": "cmaes", **cma, "schedule": [{"horizon": h, "fraction": f}
-                                                               for h, f in schedule],
-                         "uncertainty": args.uncertainty},
-              "gains_tuned": space.columns()}
-    for n in st["notes"]:
-        print(f"birotor: note: {n}", file=sys.stderr)
-    check_path(args.out, "--out")
-    if args.dry_run:
-        print(dump_json(record), end="")
+    settings = {"method": "cmaes", **cma, "uncertainty": args.uncertainty,
+                "schedule": [{"horizon": h, "fraction": f} for h, f in schedule]}
+    record = tuning_record(argv, spec, objective, settings, space.columns())
+    if dry_run(args, st["notes"], record):
         return 0
     out = outdir.prepare(args.out)
     with outdir.locked(out, "tune"):
