@@ -107,20 +107,16 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], spec: Any, 
     enable_compile_cache()
     g_total = cma["generations"]
     with float64(), Progress(g_total, not args.quiet, unit=" generations") as bar:
+        first: list[int] = []  # the first generation this process flies (a resumed tuning skips some)
+
         def show(gen: Any, state: Any) -> None:
+            if not first:
+                first.append(gen.index)
             done = gen.index + 1
-            rate = bar.elapsed / max(done - first[0], 1)
+            rate = bar.elapsed / (done - first[0])
             bar.update(done, f"horizon {gen.horizon:g} s, best {gen.best_cost:.5g} (ever "
                        f"{state.best_cost:.5g}), success {100 * gen.success:.0f} %, "
                        f"{rate * (g_total - done):.0f} s left")
-        first = [0]
-        if args.resume:
-            from birotor.robust import load_state
-
-            try:
-                first[0] = len(load_state(out / "state.pickle", "").history)
-            except ConfigError:
-                first[0] = 0  # its fingerprint is checked by the search itself
         res = tune_cmaes(spec, unc, objective, cma["population"], cma["draws"], g_total, cma["sigma0"],
                          schedule, out / "state.pickle", args.resume, show,
                          settings={"method": "cmaes", "heldout": cma["heldout"]})
@@ -160,27 +156,26 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], spec: Any, 
 
 
 def heldout(spec: Any, unc: Any, objective: Any, controllers: dict[str, Any], n: int) -> dict[str, Any]:
-    """Each controller on ``n`` held-out draws (full flights, one batch): completed ``k`` of
-    ``n`` valid draws with the 95 % Wilson interval, the mean cost and the median of ``int e^2``
-    over the completed flights."""
+    """Each controller on ``n`` held-out draws (full flights; a batch of ``n`` each, which with
+    the default ``n = population x draws`` is the generations' compiled batch): completed ``k``
+    of the valid draws with the 95 % Wilson interval, the mean cost and the median of
+    ``int e^2`` over the completed flights."""
     import numpy as np
 
     from birotor.robust import fly_candidates, heldout_draws
     from birotor.stats import wilson_interval
 
     ds = heldout_draws(spec, unc, n)
-    names = list(controllers)
-    costs, done, res = fly_candidates(spec, [controllers[k] for k in names], ds, spec.sim.duration, objective)
-    e2 = np.asarray(res.metrics["int_e_sq"], dtype=float).reshape(len(names), -1)
     out: dict[str, Any] = {"draws": int(ds.valid.sum()), "seed": ds.seed}
-    for i, name in enumerate(names):
-        ok = done[i][ds.valid]
+    for name, ctrl in controllers.items():
+        costs, done, res = fly_candidates(spec, [ctrl], ds, spec.sim.duration, objective)
+        ok = done[0][ds.valid]
+        e2 = np.asarray(res.metrics["int_e_sq"], dtype=float)[ds.valid][ok]
         k, m = int(ok.sum()), int(ok.size)
         low, high = wilson_interval(k, m)
-        med = float(np.median(e2[i][ds.valid][ok])) if k else float("nan")
         out[name] = {"k": k, "n": m, "rate": k / m if m else float("nan"), "low": low, "high": high,
-                     "mean_cost": float(np.mean(costs[i][ds.valid])) if m else float("nan"),
-                     "median_int_e_sq": med}
+                     "mean_cost": float(np.mean(costs[0][ds.valid])) if m else float("nan"),
+                     "median_int_e_sq": float(np.median(e2)) if k else float("nan")}
     return out
 
 
