@@ -200,9 +200,14 @@ def test_tune_method_cmaes_dry_run_and_refusals(tmp_path, capsys):
     from birotor.cli import main
 
     assert main(["tune", "--method", "cmaes", "--dry-run", "--out", str(tmp_path / "t")]) == 0
-    rec = json.loads(capsys.readouterr().out)["tuning"]
+    full = json.loads(capsys.readouterr().out)
+    rec = full["tuning"]
     assert (rec["method"], rec["population"], rec["draws"], rec["generations"], rec["heldout"]) == \
         ("cmaes", 16, 16, 40, 256)
+    assert full["config"]["sim"]["trig"] == "fast"  # a generation is a batch, as a study's chunk
+    assert main(["tune", "--method", "cmaes", "--set", "sim.trig=xla", "--dry-run", "--out",
+                 str(tmp_path / "t")]) == 0
+    assert json.loads(capsys.readouterr().out)["config"]["sim"]["trig"] == "xla"
     for argv, why in ((["--population", "8"], "--population: only with --method cmaes"),
                       (["--method", "cmaes", "--batch", "4"], "--batch is the gradient's batch"),
                       (["--method", "cmaes", "--sigma", "9"], "'sigma0' must be a number in (0, 5]")):

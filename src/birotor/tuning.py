@@ -163,7 +163,8 @@ def _setup(args: argparse.Namespace) -> dict[str, Any]:
         if args.batch is not None:
             raise ConfigError("--batch is the gradient's batch; with --method cmaes give --draws (the "
                               "vehicles a generation shares)")
-        return {"spec": spec, "notes": notes, "source": source}
+        return {"spec": spec, "notes": notes, "source": source,
+                "trig_set": "trig" in sections.get("sim", {})}
     if cma_only:
         raise ConfigError(f"{', '.join(cma_only)}: only with --method cmaes")
     if spec.the_plant.name not in DIFFERENTIABLE_PLANTS:

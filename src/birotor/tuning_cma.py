@@ -56,6 +56,7 @@ def run_cmaes(args: argparse.Namespace, argv: list[str]) -> int:
     from birotor.actuators import actuator_model
     from birotor.config import check_path
     from birotor.montecarlo import NONE, load_uncertainty
+    from birotor.montecarlo.runner import AUTO_FAST_TRIG_CHUNK
     from birotor.robust import generation_horizons
     from birotor.tune import GainSpace, Objective, load_objective, stage_config
 
@@ -73,6 +74,11 @@ def run_cmaes(args: argparse.Namespace, argv: list[str]) -> int:
                                actuator_model(spec.the_plant))
     cma = _settings(args)
     horizons = generation_horizons(schedule, cma["generations"])
+    if not st["trig_set"] and cma["population"] * cma["draws"] >= AUTO_FAST_TRIG_CHUNK:
+        import dataclasses
+
+        # a generation is a batch: the vectorised trig path, as a study chooses it (recorded)
+        spec = dataclasses.replace(spec, sim=dataclasses.replace(spec.sim, trig="fast"))
     settings = {"method": "cmaes", **cma, "uncertainty": args.uncertainty,
                 "schedule": [{"horizon": h, "fraction": f} for h, f in schedule]}
     record = tuning_record(argv, spec, objective, settings, space.columns())
