@@ -249,6 +249,9 @@ def _figure(path: Path, res: Any, spec: Any) -> None:
     b.set_ylabel("flights completed [%]")
     b.set_xlabel("generation")
     b.set_ylim(-2, 102)
+    from matplotlib.ticker import MaxNLocator
+
+    b.xaxis.set_major_locator(MaxNLocator(integer=True))  # generations are whole
     save(fig, path.parent, path.stem, formats=("png",))
 
 
