@@ -241,3 +241,17 @@ def test_tune_method_cmaes_writes_gains_history_heldout_and_resumes(tmp_path, ca
     assert len((out / "history.csv").read_text().splitlines()) == 4
     assert main([*argv, "--resume"]) == 0  # nothing left to fly: the same gains
     assert tomllib.loads((out / "gains.toml").read_text())["controller"] == gains
+
+
+def test_shipped_robust_gains_record_their_command_and_verdict_and_load():
+    """data/robust/*.toml: a [controller] table usable as --config, whose header records the
+    command that made it and its held-out verdict."""
+    import tomllib
+
+    files = sorted((Path(birotor.__file__).parent / "data" / "robust").glob("*.toml"))
+    assert [f.name for f in files] == ["paraboloid-cbfl.toml"]
+    for f in files:
+        text = f.read_text()
+        assert "# command: birotor tune --method cmaes" in text and "held-out draws (256)" in text
+        spec = resolve({"controller": tomllib.loads(text)["controller"]})
+        assert spec.controller_name == f.stem.split("-")[1]
