@@ -622,6 +622,34 @@ def prop_tune_cli(argv: list[str]) -> None:
     _cli_property(["tune", *argv, "--dry-run", "--out", str(_TMP / "tune-never-written")])
 
 
+_COMPARE_FLAGS = {
+    "--paths": st.sampled_from(["eq91", "eq89,eq90", "eq92", "", ",", "eq91,eq91", "circle", "9" * 300]),
+    "--entrants": st.sampled_from(["cbfl", "cbfl robust,lqr", "cbfl tuned", "fl robust", "lqr,lqr", "",
+                                   "cbfl,", "nope", "bs exact"]),
+    "--n": st.sampled_from(["2", "1000", "1", "0", "-1", "100001", "1e3", "x"]),
+    "--mujoco": st.sampled_from(["0", "2", "50", "-1", "10001", "x"]),
+    "--uncertainty": st.sampled_from(["none", "", "/nonexistent.toml", "/", "/dev/null", "/etc/passwd"]),
+    "--config": _FLAG_VALUES["--config"],
+    "--chunk": st.sampled_from(["1", "0", "100001", "abc"]),
+    "--workers": st.sampled_from(["1", "0", "257", "two"]),
+    **{f: _FLAG_VALUES[f] for f in ("--duration", "--seed")},
+}
+compare_argvs = st.lists(
+    st.one_of(
+        st.sampled_from(sorted(_COMPARE_FLAGS)).flatmap(
+            lambda f: _COMPARE_FLAGS[f].map(lambda v, f=f: [f, v])),
+        st.sampled_from([["--quiet"], ["--unknown"], ["--n"], ["--resume"]]),
+    ),
+    max_size=5,
+).map(lambda parts: ["--paths", "eq91", "--entrants", "lqr", "--mujoco", "0", *[x for p in parts for x in p]])
+
+
+def prop_compare_cli(argv: list[str]) -> None:
+    """``birotor compare``: every cell is resolved and checked before anything is flown
+    (``--dry-run``)."""
+    _cli_property(["compare", *argv, "--dry-run", "--out", str(_TMP / "compare-never-written")])
+
+
 # ---- trim and linearize: --velocity and the command lines ---------------------------------------
 
 _VELOCITY_PARTS = st.one_of(st.floats(-2e3, 2e3).map(repr), st.sampled_from(
@@ -725,6 +753,8 @@ test_fuzz_load_profiles, test_fuzz_load_profiles_slow = _pair(prop_load_profile,
 test_fuzz_objective_files, test_fuzz_objective_files_slow = _pair(prop_objective_file, 150,
                                                                   objective_tables(), st.data())
 test_fuzz_tune_argv, test_fuzz_tune_argv_slow = _pair(prop_tune_cli, 150, tune_argvs)
+test_fuzz_compare_argv, test_fuzz_compare_argv_slow = _pair(prop_compare_cli, 40, compare_argvs,
+                                                            deadline=None)
 test_fuzz_velocity, test_fuzz_velocity_slow = _pair(prop_velocity, 300, velocity_texts)
 test_fuzz_trim_argv, test_fuzz_trim_argv_slow = _pair(prop_trim_cli, 100, trim_argvs)
 # no deadline: a valid command line compiles the plant's Jacobian once per process (4-5 s on

@@ -211,3 +211,59 @@ def test_envelope_no_runs(tmp_path):
     assert not (tmp_path / "none").exists()
     with pytest.raises(ValueError):
         save_envelope(t, np.zeros((2, 5)), tmp_path, "test")
+
+
+# ---------------------------------------------------------------- paired differences
+
+
+def test_paired_bootstrap_agrees_with_scipys_paired_percentile_bootstrap():
+    """The paired bootstrap of the median difference against scipy.stats.bootstrap (paired,
+    percentile) on the same pairs: the estimates are equal, the intervals agree to the
+    Monte-Carlo error of 20000 resamples."""
+    from scipy import stats as sps
+
+    from birotor.stats import paired_bootstrap
+
+    rng = np.random.default_rng(3)
+    a = rng.lognormal(0.0, 0.5, 400)
+    b = a * rng.lognormal(-0.1, 0.2, 400)  # b is about 10 % lower, paired with a
+    ours = paired_bootstrap(a, b, "median", n_boot=20000, seed=1)
+    ref = sps.bootstrap((a, b), lambda x, y, axis=-1: np.median(x - y, axis=axis), paired=True,
+                        n_resamples=20000, method="percentile", random_state=2)
+    assert ours["estimate"] == pytest.approx(float(np.median(a - b)), rel=1e-12)
+    ci = ref.confidence_interval
+    width = ci.high - ci.low
+    assert ours["low"] == pytest.approx(ci.low, abs=0.05 * width)
+    assert ours["high"] == pytest.approx(ci.high, abs=0.05 * width)
+    assert ours["excludes_zero"] and ours["n"] == 400
+
+
+def test_paired_bootstrap_of_success_is_the_rate_difference_and_drops_unpaired():
+    from birotor.stats import paired_bootstrap
+
+    a = np.array([1, 1, 1, 0, 1, 1, 1, 1, np.nan, 1], float)
+    b = np.array([1, 0, 1, 0, 1, 1, 0, 1, 1, np.nan], float)
+    r = paired_bootstrap(a, b, "mean", n_boot=500, seed=0)
+    assert r["n"] == 8 and r["estimate"] == pytest.approx(2 / 8)
+    assert r["low"] <= r["estimate"] <= r["high"]
+    assert paired_bootstrap(a, b, "mean", n_boot=500, seed=0) == r  # deterministic
+    same = paired_bootstrap(np.ones(50), np.ones(50), "mean", n_boot=200)
+    assert same["estimate"] == 0 and same["low"] == same["high"] == 0 and not same["excludes_zero"]
+    one = paired_bootstrap([1.0], [2.0])
+    assert one["estimate"] == -1.0 and math.isnan(one["low"])
+    with pytest.raises(ValueError, match="same length"):
+        paired_bootstrap([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="statistic"):
+        paired_bootstrap([1.0], [1.0], "mode")
+
+
+def test_mcnemar_exact_agrees_with_scipys_binomial_test():
+    from scipy import stats as sps
+
+    from birotor.stats import mcnemar_exact
+
+    for b, c in ((0, 0), (3, 0), (10, 4), (4, 10), (25, 40), (1, 1), (0, 12)):
+        ref = 1.0 if b + c == 0 else sps.binomtest(b, b + c, 0.5).pvalue
+        assert mcnemar_exact(b, c) == pytest.approx(ref, rel=1e-12), (b, c)
+    with pytest.raises(ValueError):
+        mcnemar_exact(-1, 2)

@@ -369,3 +369,57 @@ def test_unsolved_loop_ends_the_run_at_its_step(cbfl, vehicle):
     assert not v[1558] and v[1557]
     uz = res.inputs[v, 1] * np.cos(res.info["phi_cmd"][v]) * np.cos(res.info["theta_cmd"][v])
     np.testing.assert_allclose(uz, res.info["u_z"][v], rtol=1e-9, atol=1e-9)
+
+
+def test_ended_runs_take_no_extra_newton_steps(vehicle, rng):
+    """``step_active``: a run that has ended (``active`` false) takes only the controller's
+    ``loop_iterations`` Newton steps, as a solve capped there does (under ``vmap`` the
+    ``while_loop`` would otherwise run until a frozen run converged, which it may never do);
+    a live run takes the whole checked solve, as ``step`` does."""
+    import jax.numpy as jnp
+
+    from birotor.conventions import State
+
+    ctrl = birotor.make_controller("cbfl", vehicle, {"loop_iterations": 1})
+    ref = birotor.make_reference("paraboloid")
+    x = rng.normal(size=12) * np.array([1, 1, 1, 1, 1, 1, 0.2, 0.6, 0.2, 0.6, 0.3, 0.6])
+    s = State(*(jnp.asarray(c) for c in x))
+    t = jnp.asarray(3.0)
+    r = ref.sample(t)
+    cs = ctrl.init(s, r)._replace(u1=jnp.asarray(-40.0))  # a poor start: one Newton step is not enough
+    full, capped = ctrl.step(t, s, r, cs), ctrl._step(t, s, r, cs, 1, n_max=1)
+    assert float(full[2]["loop_residual"]) <= 1e-9 < float(capped[2]["loop_residual"])
+    live = ctrl.step_active(t, s, r, cs, jnp.asarray(True))
+    ended = ctrl.step_active(t, s, r, cs, jnp.asarray(False))
+    for a, b in ((live, full), (ended, capped)):
+        np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
+        assert float(a[2]["loop_residual"]) == float(b[2]["loop_residual"])
+
+
+def test_a_batch_whose_runs_all_ended_stops_flying_with_the_same_results(cbfl, vehicle, monkeypatch):
+    """Without logged rows a batch stops after the segment in which its last run ended: CBFL on
+    eq. (91) from the level start leaves an envelope of 0.02 rad of tilt within the first second
+    in every run, so of the 4 segments of 1000 steps only the first is flown, and the results equal
+    those of the same batch logging its errors (which flies every segment)."""
+    from birotor.sim import api
+
+    calls = []
+    real = api.cancel.check
+    monkeypatch.setattr(api.cancel, "check", lambda: calls.append(1) or real())
+    ref = birotor.make_reference("paraboloid")
+    x0 = np.zeros((64, 12))
+    x0[:, 0] = np.linspace(0.0, 0.5, 64)  # 64 different runs
+    out = {}
+    for series in ("none", "error"):
+        calls.clear()
+        cfg = SimConfig(duration=4.0, unroll=1, series=series, max_tilt=0.02)
+        assert api.segment_steps(cfg, 64) == 1000
+        out[series] = (simulate_batch(cbfl, ref, cfg, stack_vehicles([vehicle] * 64), x0), len(calls) - 1)
+    (a, flown_a), (b, flown_b) = out["none"], out["error"]
+    assert (flown_a, flown_b) == (1, 4)
+    assert all(s is Status.DIVERGED for s in a.statuses()) and float(np.max(a.end_time)) < 1.0
+    np.testing.assert_array_equal(a.end_time, b.end_time)
+    np.testing.assert_array_equal(a.status, b.status)
+    for k in a.metrics:
+        np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
+    assert [a.reason(i) for i in range(64)] == [b.reason(i) for i in range(64)]

@@ -158,6 +158,68 @@ def bootstrap_quantile(x: Any, q: float, n_boot: int = 1000, level: float = 0.95
     return {"estimate": estimate, "low": float(low), "high": float(high), "n": n}
 
 
+def paired_bootstrap(a: Any, b: Any, statistic: str = "median", n_boot: int = 2000,
+                     level: float = 0.95, seed: int = 0) -> dict:
+    """A statistic of the paired differences ``d_i = a_i - b_i`` with a percentile-bootstrap
+    interval that resamples the *pairs* (the draws flown by both).
+
+    ``statistic`` is ``"median"`` (of ``d``) or ``"mean"`` (of ``d``; for 0/1 outcomes, the
+    difference of two success rates on the same draws).  Pairs with a non-finite member are
+    left out.  The resamples are ``np.random.default_rng(seed)``'s, in blocks of rows as in
+    :func:`bootstrap_quantile`; the result depends only on the inputs.
+
+    Returns
+    -------
+    dict
+        ``estimate``, ``low``, ``high``, ``n`` (the pairs used), ``level``, ``statistic``, and
+        ``excludes_zero``: whether the interval lies wholly on one side of 0 (the difference is
+        real at that level).  Below 2 pairs the interval is NaN.
+    """
+    if statistic not in ("median", "mean"):
+        raise ValueError(f"statistic must be 'median' or 'mean', got {statistic!r}")
+    n_boot = _as_count(n_boot, "n_boot")
+    if n_boot < 1:
+        raise ValueError(f"n_boot must be at least 1, got {n_boot}")
+    level = _check_level(level)
+    seed = check_seed(seed)
+    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    if a.shape != b.shape:
+        raise ValueError(f"paired samples must have the same length, got {a.size} and {b.size}")
+    d = (a - b)[np.isfinite(a) & np.isfinite(b)]
+    n = int(d.size)
+    f = np.median if statistic == "median" else np.mean
+    out = {"estimate": float(f(d)) if n else math.nan, "low": math.nan, "high": math.nan, "n": n,
+           "level": level, "statistic": statistic, "excludes_zero": False}
+    if n < 2:
+        return out
+    rng = np.random.default_rng(seed)
+    rows = max(1, _BLOCK_BYTES // (8 * n))
+    reps = np.empty(n_boot)
+    for start in range(0, n_boot, rows):
+        stop = min(start + rows, n_boot)
+        idx = rng.integers(0, n, size=(stop - start, n))
+        reps[start:stop] = f(d[idx], axis=1)
+    low, high = np.quantile(reps, [(1.0 - level) / 2.0, (1.0 + level) / 2.0], method="linear")
+    out.update(low=float(low), high=float(high), excludes_zero=bool(low > 0 or high < 0))
+    return out
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar test of paired successes: ``b`` draws completed by the first
+    controller only, ``c`` by the second only.  Under the null (either is as likely to win a
+    discordant draw) ``b ~ Binomial(b + c, 1/2)``; the p-value is ``min(1, 2 P(X <= min(b,
+    c)))`` (1 with no discordant draw)."""
+    b, c = _as_count(b, "b"), _as_count(c, "c")
+    if b < 0 or c < 0:
+        raise ValueError(f"counts must be >= 0, got {b}, {c}")
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return float(min(1.0, 2.0 * tail))
+
+
 def quantile_key(q: float) -> str:
     """Key of a quantile in :func:`summarize`: 0.05 -> ``"q05"``, 0.5 -> ``"q50"``,
     0.025 -> ``"q2.5"``."""

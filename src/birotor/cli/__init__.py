@@ -67,7 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     r.add_argument("--retune", action="store_true", help="tune the gains of the 'tuned' item again "
                    "(birotor tune, about 50 minutes) instead of flying the shipped ones")
+    r.add_argument("--recompute", action="store_true", help="fly the 'compare' item's comparison again "
+                   "(birotor compare with the shipped verdict's settings; about an hour and more on 2 "
+                   "cores) instead of rendering the shipped verdict")
     from birotor.cli.animate import add_parser as add_animate
+    from birotor.cli.compare import add_parser as add_compare
     from birotor.cli.linearize import add_parser as add_linearize
     from birotor.cli.montecarlo import add_parser as add_montecarlo
     from birotor.cli.trim import add_parser as add_trim
@@ -78,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_animate(sub)
     add_montecarlo(sub)
     add_tune(sub)
+    add_compare(sub)
     add_trim(sub)
     add_linearize(sub)
     return p
@@ -123,6 +128,10 @@ def _main(argv: list[str] | None = None) -> int:
             from birotor.cli.tune import cmd_tune
 
             return cmd_tune(args, argv)
+        if args.command == "compare":
+            from birotor.cli.compare import cmd_compare
+
+            return cmd_compare(args, argv)
         if args.command == "linearize":
             from birotor.cli.linearize import cmd_linearize
 

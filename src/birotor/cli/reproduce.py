@@ -23,9 +23,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         from birotor.config import ConfigError
 
         raise ConfigError("--retune re-tunes the gains of the 'tuned' item; add it (--only tuned)")
+    if args.recompute and "compare" not in items:
+        from birotor.config import ConfigError
+
+        raise ConfigError("--recompute flies the 'compare' item again; add it (--only compare)")
     out = prepare_out(args.out)
     enable_compile_cache()
-    summary = reproduce(out, items, progress=not args.quiet, retune=args.retune)
+    summary = reproduce(out, items, progress=not args.quiet, retune=args.retune, recompute=args.recompute)
     if not args.quiet:
         failed = [k for k, r in summary["runs"].items() if r["failed"]]
         where = outdir.label(out / "report.html")

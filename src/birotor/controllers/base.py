@@ -137,6 +137,16 @@ class AbstractController(abc.ABC):
     ) -> tuple[Inputs, Any, dict[str, Array]]:
         """One control update: virtual inputs, new controller state, logged info."""
 
+    def step_active(
+        self, t: Array, state: State, ref: RefSample, cstate: Any, active: Array
+    ) -> tuple[Inputs, Any, dict[str, Array]]:
+        """:meth:`step` as the simulator's loop calls it: ``active`` (bool, one per run) is false
+        for a run that has ended, whose result the loop discards.  The default steps every run;
+        a controller with an iterative inner solve skips its extra iterations for the others
+        (under ``vmap`` a ``while_loop`` runs until its last run has converged, and a run frozen
+        at the step that ended it may never converge)."""
+        return self.step(t, state, ref, cstate)
+
 
 CONTROLLERS: dict[str, type[AbstractController]] = {}
 

@@ -530,7 +530,7 @@ class CascadeController(AbstractController):
     def solve_attitude(
         self, s: State, F: tuple[Array, Array, Array], cs: CascadeState, cmd_d: tuple,
         cmd_dd: tuple, dr: Drift, co: Coefficients, n_newton: int, n_max: int | None = None,
-        acc_psi: Array | None = None,
+        acc_psi: Array | None = None, active: Array | None = None,
     ) -> AttitudeSolution:
         """Commands, ``u2`` and ``u1`` consistent with each other (decision a).
 
@@ -546,7 +546,8 @@ class CascadeController(AbstractController):
 
         With ``model="exact"`` the pitch input is that of the exact torque
         (:meth:`exact_torques`, which needs the yaw law's acceleration ``acc_psi``), otherwise
-        eq. (85).
+        eq. (85).  ``active`` false (a run that has ended, :meth:`step_active`) takes only the
+        first ``n_newton`` steps.
         """
         g, v = self.gains, self.vehicle
         n_max = g.loop_max_iterations if n_max is None else max(n_max, n_newton)
@@ -595,7 +596,8 @@ class CascadeController(AbstractController):
 
             def unsolved(c: tuple) -> Array:
                 k, u, ph, _ = c
-                return (k < n_max) & ~(jnp.abs(ph - u) <= tol)
+                go = (k < n_max) & ~(jnp.abs(ph - u) <= tol)
+                return go if active is None else go & active
 
             def more(c: tuple) -> tuple:
                 k, u, _, _ = c
@@ -769,9 +771,14 @@ class CascadeController(AbstractController):
     ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
         return self._step(t, s, ref, cs, self.gains.loop_iterations)
 
+    def step_active(
+        self, t: Array, s: State, ref: RefSample, cs: CascadeState, active: Array
+    ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
+        return self._step(t, s, ref, cs, self.gains.loop_iterations, active=active)
+
     def _step(
         self, t: Array, s: State, ref: RefSample, cs: CascadeState, n_newton: int,
-        n_max: int | None = None,
+        n_max: int | None = None, active: Array | None = None,
     ) -> tuple[Inputs, CascadeState, dict[str, Array]]:
         v = self.vehicle
         co = coefficients(v)
@@ -785,7 +792,8 @@ class CascadeController(AbstractController):
         cmd_d, cmd_dd = self.command_derivatives(s, cs)
         # yaw (independent of u1)
         acc_psi, V_psi = self.attitude_law(2, s, ref.psi, ref.psi_d, ref.psi_dd, cs.e_int_att[2])
-        sol = self.solve_attitude(s, F, cs, cmd_d, cmd_dd, dr, co, n_newton, n_max, acc_psi)  # 2.
+        sol = self.solve_attitude(s, F, cs, cmd_d, cmd_dd, dr, co, n_newton, n_max, acc_psi,  # 2.
+                                  active)
         ac = sol.commands
         # 3. roll (through phi_c)
         acc_phi, V_phi = self.attitude_law(0, s, ac.phi, cmd_d[0], cmd_dd[0], cs.e_int_att[0])

@@ -285,6 +285,59 @@ def _exact_html(e: dict[str, Any]) -> str:
     return "".join(parts)
 
 
+def _compare_html(c: dict[str, Any], out: Path) -> str:
+    """The verdict over uncertainty (``birotor compare``): per path, each entrant's success with
+    its Wilson interval, its median int e^2, its nominal flight and the paired differences against
+    the path's reference; the two figures."""
+    t = c.get("timing", {})
+    parts = ["<h2 id=compare>The verdict over uncertainty</h2>",
+             f"<p>{_esc(c['title'])}. Every entrant of a path flies the same held-out draws (vehicles of "
+             "the example uncertainty file, actuator numbers, noise and turbulence streams), from a seed "
+             "that tuning never draws from. Success: completed the 50 s flight, with the 95 % Wilson "
+             "interval; int e²: over the completed runs, median with its 95 % bootstrap interval; "
+             "Δ: paired differences against the path's reference (the highest Wilson lower bound), with "
+             "95 % paired-bootstrap intervals, <b>bold</b> where the interval excludes 0. Nominal: the "
+             "nominal vehicle on the same plant, ideal actuators and sensors, still air. "
+             f"Results: {_esc(c['source'])}; command <code>{_esc(c['command'])}</code>"
+             + (f", {_num(t.get('total_s', float('nan')) / 60, '.0f')} min" if t.get("total_s") else "")
+             + ". Files: compare/verdict.md, compare/verdict.csv.</p>"]
+    paths = dict.fromkeys(r["path"] for r in c["rows"])
+    for path in paths:
+        rows = [r for r in c["rows"] if r["path"] == path]
+        parts.append(f"<h3>{_esc(path)}</h3><table><tr><th>entrant</th><th>completed</th><th>success "
+                     "(95 % CI)</th><th>median int e² (m² s)</th><th>nominal int e²</th><th>Δ success "
+                     "(pp)</th><th>Δ int e² (median)</th></tr>")
+        for r in rows:
+            pct = lambda x: _num(100 * x, ".1f")
+            ds = ("reference" if r["reference"] else
+                  f"{100 * r['success_diff']:+.1f} [{100 * r['success_diff_low']:+.1f}, "
+                  f"{100 * r['success_diff_high']:+.1f}]")
+            de = ("reference" if r["reference"] else f"{r['int_e_sq_diff']:+.4g} "
+                  f"[{r['int_e_sq_diff_low']:+.4g}, {r['int_e_sq_diff_high']:+.4g}]")
+            real = lambda lo, hi: lo == lo and hi == hi and (lo > 0 or hi < 0)
+            if not r["reference"] and real(r["success_diff_low"], r["success_diff_high"]):
+                ds = f"<b>{ds}</b>"
+            if not r["reference"] and real(r["int_e_sq_diff_low"], r["int_e_sq_diff_high"]):
+                de = f"<b>{de}</b>"
+            cls = "fail" if r["completed"] < r["flown"] else "ok"
+            nom = (_num(r["nominal_int_e_sq"], ".4g") if r["nominal_status"] in ("ok", "saturated")
+                   else _esc(r["nominal_status"]))
+            parts.append(f"<tr><td>{_esc(r['entrant'])}</td><td class={cls}>{r['completed']}/"
+                         f"{r['flown']}</td><td>{pct(r['success'])} ({pct(r['success_low'])}-"
+                         f"{pct(r['success_high'])})</td><td>{_num(r['int_e_sq_q50'], '.4g')} "
+                         f"[{_num(r['int_e_sq_q50_low'], '.4g')}, {_num(r['int_e_sq_q50_high'], '.4g')}]"
+                         f"</td><td>{nom}</td><td>{ds}</td><td>{de}</td></tr>")
+        parts.append("</table>")
+    for name, caption in (
+            ("success", "Success rate of every entrant with its 95 % Wilson interval, per path"),
+            ("paired", "Paired differences against each path's reference, with 95 % paired-bootstrap "
+                       "intervals")):
+        png = out / c["folder"] / f"{name}.png"
+        if png.is_file():
+            parts.append(_figure(png, name, f"{caption} (file compare/{name}.png)."))
+    return "".join(parts)
+
+
 def _animation_html(a: dict[str, Any], out: Path) -> str:
     data = base64.b64encode((out / a["file"]).read_bytes()).decode("ascii")
     return ("<h2 id=animation>Animation</h2><p>CBFL on the circle of eq. (90), run "
@@ -321,6 +374,8 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
         parts.append(_tuned_html(summary["tuned"]))
     if "exact" in summary:
         parts.append(_exact_html(summary["exact"]))
+    if "compare" in summary:
+        parts.append(_compare_html(summary["compare"], path.parent))
     parts.append("<h2>Runs</h2>" + _runs_html(summary))
     if "validation" in summary:
         parts.append(_validation_html(summary["validation"], path.parent / "validation"))

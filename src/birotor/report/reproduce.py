@@ -47,6 +47,7 @@ from birotor.experiment import (
 )
 from birotor.files import atomic_path, atomic_write_text
 from birotor.progress import Progress
+from birotor.report.compare import COMPARE_DIR
 from birotor.report.items import ANIMATION, BOUNDED, CONTROLLERS, FIGURES, ITEMS, OPT_IN, SCENARIOS
 from birotor.sim import Result, simulate
 
@@ -118,7 +119,7 @@ def begin_generation(out: Path, items: list[str]) -> None:
             outdir.remove(out, rel)
     for name in run_names():
         outdir.remove_tree(out, f"runs/{name}")
-    for d in (VALIDATION_DIR, RETUNE_DIR):
+    for d in (VALIDATION_DIR, RETUNE_DIR, COMPARE_DIR):
         outdir.remove_tree(out, d)
     # folders left empty by an older generation (a listed file in a subfolder, runs/, figures/)
     parents = set()
@@ -176,7 +177,7 @@ def needed_runs(items: list[str]) -> list[tuple[str, str, str]]:
             new += [("paraboloid", "bounded", c) for c in CONTROLLERS]
         elif it == "animation":
             new = [(ANIMATION[0], "strict", ANIMATION[1])]
-        elif it in ("validation", "exact", "exact-paper", "exact-mujoco"):
+        elif it in ("validation", "exact", "exact-paper", "exact-mujoco", "compare"):
             new = []  # their own runs (validation/runs/; the exact item keeps its table only)
         elif it == "tuned":
             from birotor.report.tuned import TUNED_SCENARIOS, VARIANTS
@@ -207,7 +208,8 @@ def run_spec(scenario: str, variant: str, controller: str, tuned_dir: Path | Non
     return resolve(sections, controller=controller, source=f"reproduce {scenario}/{variant}")
 
 
-def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool = False) -> dict[str, Any]:
+def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool = False,
+              recompute: bool = False) -> dict[str, Any]:
     """Run what ``items`` need and write their outputs into ``out``; returns a summary.
 
     ``retune``: the ``tuned`` item tunes its gains again (``birotor tune``, the commands
@@ -215,16 +217,19 @@ def reproduce(out: Path, items: list[str], progress: bool = True, retune: bool =
     The folder is locked meanwhile (:func:`birotor.outdir.locked`: a second writer is refused).
     """
     with outdir.locked(out, "reproduce"):
-        return _reproduce(out, items, progress, retune)
+        return _reproduce(out, items, progress, retune, recompute)
 
 
-def _reproduce(out: Path, items: list[str], progress: bool, retune: bool) -> dict[str, Any]:
+def _reproduce(out: Path, items: list[str], progress: bool, retune: bool, recompute: bool = False
+               ) -> dict[str, Any]:
     from birotor import figures as F
     from birotor.report.html import write_report
     from birotor.report.table4 import table4_rows, write_table4
 
     if retune and "tuned" not in items:
         raise ConfigError("--retune re-tunes the gains of the 'tuned' item; add it (--only tuned)")
+    if recompute and "compare" not in items:
+        raise ConfigError("--recompute flies the 'compare' item again; add it (--only compare)")
     t_start = time.perf_counter()
     begin_generation(out, items)
     written: list[Path] = []
@@ -232,7 +237,7 @@ def _reproduce(out: Path, items: list[str], progress: bool, retune: bool) -> dic
     n_fig = sum(1 for it in items if it in FIGURES)
     from birotor.validation import STEPS as VALIDATION_STEPS
 
-    n_extra = ("animation" in items) + VALIDATION_STEPS * ("validation" in items)
+    n_extra = ("animation" in items) + VALIDATION_STEPS * ("validation" in items) + ("compare" in items)
     from birotor.report.tuned import TUNED_SCENARIOS
 
     n_tune = len(TUNED_SCENARIOS) * len(CONTROLLERS) if retune else 0
@@ -317,6 +322,14 @@ def _reproduce(out: Path, items: list[str], progress: bool, retune: bool) -> dic
 
         bar.step("exact: every controller variant on " + ", ".join(exact_plants))
         extra["exact"], files = run_item(out, DURATION, items, tuned_dir, bar.advance)
+        written += files
+
+    if "compare" in items:
+        from birotor.report.compare import item as compare_item
+
+        bar.step("compare: " + ("flying the comparison again (--recompute)" if recompute else
+                                "the shipped verdict"))
+        extra["compare"], files = compare_item(out, recompute, bar.advance)
         written += files
 
     summary_runs = {

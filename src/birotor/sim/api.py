@@ -30,7 +30,7 @@ from birotor.plants import AbstractPlant, as_plant
 from birotor.recorder import layout_for
 from birotor.sensors import SensorModel, key_data
 from birotor.sim.loop import check_types, make_flight
-from birotor.sim.outcome import Result, reasons, to_result
+from birotor.sim.outcome import Result, Status, reasons, to_result
 from birotor.sim.settings import SimConfig, envelope_violation, float64
 from birotor.vehicle import Vehicle
 from birotor.wind import WindModel
@@ -86,11 +86,17 @@ def compiled_flight(reference: Any, cfg: SimConfig, components: tuple[Component,
 
 def fly(fn: Compiled, cfg: SimConfig, controller: Any, plant: Any, x0: Any, key: Any) -> dict[str, Any]:
     """Fly a compiled flight segment by segment (the rows gathered on the host); Ctrl-C raises
-    ``KeyboardInterrupt`` between two segments, when the computation has ended."""
+    ``KeyboardInterrupt`` between two segments, when the computation has ended.
+
+    Without logged rows (``series = "none"``: a study, a tuning's generation) the flight stops
+    after the segment in which its last run ended: the segments left would change nothing
+    (a run that has ended is frozen) and cost as much as any other."""
     carry = fn.start(controller, plant, x0, key)
     n, le = cfg.n_steps, cfg.log_every
     parts = []
     for k0 in range(0, n, fn.length):
+        if k0 and cfg.series == "none" and bool(np.all(np.asarray(carry.status) > Status.SATURATED)):
+            break  # every run has ended
         cancel.check()  # a Ctrl-C that a callback swallowed (birotor.cancel)
         try:
             carry, rows = fn.segment(controller, plant, carry, key, jnp.asarray(k0, jnp.int32))

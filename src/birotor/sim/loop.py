@@ -91,8 +91,8 @@ class Pending(NamedTuple):
 
 
 def decide_step(controller: AbstractController, plant: AbstractPlant, t: Array, s: State,
-                ref: RefSample, cs: Any, allocation: str = "clip", limited: bool = True
-                ) -> tuple[Any, dict, Actuators, Inputs, Array, Array, Array]:
+                ref: RefSample, cs: Any, allocation: str = "clip", limited: bool = True,
+                active: Array | None = None) -> tuple[Any, dict, Actuators, Inputs, Array, Array, Array]:
     """The controller's part of a control period: its inputs from the observed state ``s``,
     allocated with its nominal vehicle (eq. 32-35) within the plant's limits
     (:func:`birotor.allocation.allocate`, ``allocation`` = ``"clip"`` or ``"priority"``).
@@ -101,9 +101,13 @@ def decide_step(controller: AbstractController, plant: AbstractPlant, t: Array, 
 
     ``limited`` (static) is false when no run's vehicle has a finite limit
     (:func:`~birotor.sim.api.has_limits`): nothing can then be clipped, and the loop is exactly
-    the paper's (no unallocated wrench to form: zeros).
+    the paper's (no unallocated wrench to form: zeros).  ``active`` (bool, one per run; ``None``:
+    all) is false for runs that have ended (:meth:`AbstractController.step_active`).
     """
-    u_cmd, cs_new, info = controller.step(t, s, ref, cs)
+    if active is None:
+        u_cmd, cs_new, info = controller.step(t, s, ref, cs)
+    else:
+        u_cmd, cs_new, info = controller.step_active(t, s, ref, cs, active)
     if limited:
         act, each, unalloc = allocate(u_cmd, controller.vehicle, plant.vehicle, allocation)
     else:
@@ -261,13 +265,13 @@ class Flight:
         words = tuple(w for w, _ in self._streams(key))
         padded = not (isinstance(k0, int) and k0 + length <= n_steps)  # steps past the end possible
 
-        def decide(c: Carry, k: Array, ref: RefSample) -> Pending:
+        def decide(c: Carry, k: Array, ref: RefSample, live: Array) -> Pending:
             s = plant.observe(c.plant_state)
             y, states = s, list(c.comps)
             for i, comp in enumerate(comps):  # the controller sees the measurement
                 y, states[i] = comp.observe(states[i], y, k, dt, words[i])
             cs_new, info, act, u, clipped, each, du = decide_step(controller, plant, k * dt, y, ref,
-                                                                  c.cstate, cfg.allocation, limited)
+                                                                  c.cstate, cfg.allocation, limited, live)
             return Pending(s, cs_new, info, act, u, clipped | info["cmd_limited"], each, tuple(states), du)
 
         def settle(c: Carry, k: Array, ref: RefSample, p: Pending, ps_new: Any, live: Array
@@ -317,7 +321,7 @@ class Flight:
             live = carry.status <= Status.SATURATED
             if padded:
                 live = live & (k < n_steps)
-            p = decide(carry, k, ref)
+            p = decide(carry, k, ref, live)
             ext = total_load(comps, p.comps, plant, p.s, p.act, k * dt, dt)
             ps_new = plant.step_active(carry.plant_state, p.act, k * dt, dt, cfg.substeps, live, ext)
             return settle(carry, k, ref, p, ps_new, live)
