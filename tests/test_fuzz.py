@@ -604,6 +604,9 @@ _TUNE_FLAGS = {
     "--generations": st.sampled_from(["40", "1", "0", "100001", ""]),
     "--sigma": st.sampled_from(["0.3", "0", "-1", "5", "6", "nan", "inf", "x"]),
     "--heldout": st.sampled_from(["256", "1", "0", "100001"]),
+    "--start": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", *(
+        str(Path(birotor.__file__).parent / "data" / f) for f in (
+            "tuned/paraboloid-fl.toml", "paper_table1.toml", "conditions/robust.toml"))]),
     **{f: _FLAG_VALUES[f] for f in ("--controller", "--trajectory", "--duration", "--dt", "--seed",
                                      "--vehicle", "--config", "--set", "--waypoints")},
 }

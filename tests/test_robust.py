@@ -219,6 +219,30 @@ def test_tune_method_cmaes_dry_run_and_refusals(tmp_path, capsys):
     assert "holds no tuning state" in capsys.readouterr().err
 
 
+def test_tune_start_takes_the_gains_of_a_gains_file(tmp_path, capsys):
+    """``--start FILE.toml``: the [controller] table of a gains file replaces the config's (here the
+    robust conditions' config, whose plant, actuators and wind stay); a file that is not a gains
+    file is refused in one line."""
+    import json
+    import tomllib
+
+    import birotor
+    from birotor.cli import main
+
+    data = Path(birotor.__file__).parent / "data"
+    start = data / "tuned" / "paraboloid-fl.toml"
+    assert main(["tune", "--method", "cmaes", "--config", str(data / "conditions" / "robust.toml"),
+                 "--start", str(start), "--dry-run", "--out", str(tmp_path / "t")]) == 0
+    cfg = json.loads(capsys.readouterr().out)["config"]
+    want = tomllib.loads(start.read_text())["controller"]
+    assert cfg["controller"]["name"] == "fl" and cfg["controller"]["kp"] == want["kp"]
+    assert cfg["plant"]["name"] == "rigid" and cfg["actuators"]["servo"] == "second"
+    assert main(["tune", "--start", str(data / "paper_table1.toml"), "--dry-run", "--out",
+                 str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err
+    assert "--start:" in err and "[controller] table alone" in err and err.count("\n") == 1
+
+
 @pytest.mark.slow  # 3 generations of 4 x 2 flights of 1 s and 8 held-out flights (about 30 s)
 def test_tune_method_cmaes_writes_gains_history_heldout_and_resumes(tmp_path, capsys):
     import json

@@ -45,7 +45,7 @@ import pickle
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -144,23 +144,31 @@ def cma_search(evaluate: Callable[[np.ndarray, int], tuple[np.ndarray, float]], 
 
 def flight_cost(res: Any, objective: Any, vehicle: Any, horizon: float) -> np.ndarray:
     """The cost of each flight of a batch (:class:`~birotor.sim.Result`): the tuning objective of
-    :mod:`birotor.tune` without its thrust-margin term (which only shapes a gradient; here a
-    flight that stops pays ``incomplete``), from the integrals the loop accumulates:
+    :mod:`birotor.tune` (:func:`birotor.tune.integral_cost`) without its thrust-margin term
+    (which only shapes a gradient; here a flight that stops pays ``incomplete``), from the
+    integrals the loop accumulates:
 
     ``J = [w_e int|e|^2 + w_u int (u1^2 + u2^2) / (m g)^2 + w_a int |du|^2_scaled] / T
     + w_i (1 - t_end / T)``.
     """
-    mg = np.asarray(vehicle.m * vehicle.g, dtype=float)
+    from birotor.tune import integral_cost
+
     m = res.metrics
     e2 = np.asarray(m["int_e_sq"], dtype=float)
-    u2 = (np.asarray(m["int_u1_sq"], dtype=float) + np.asarray(m["int_u2_sq"], dtype=float)) / mg**2
+    u12 = np.asarray(m["int_u1_sq"], dtype=float) + np.asarray(m["int_u2_sq"], dtype=float)
     t_end = np.asarray(res.end_time, dtype=float)
     ua = np.asarray(res.unallocated_rms, dtype=float) ** 2 * t_end[..., None]  # int du^2 dt
-    sat = (ua[..., 0] + ua[..., 1]) / mg**2 + (ua[..., 2] + ua[..., 3]) / (mg * np.asarray(vehicle.l)) ** 2
-    incomplete = np.maximum(1.0 - t_end / horizon, 0.0)
-    total = ((objective.error * e2 + objective.effort * u2 + objective.unallocated * sat) / horizon
-             + objective.incomplete * incomplete)
+    v = _Numbers(*(np.asarray(getattr(vehicle, k), dtype=float) for k in ("m", "g", "l")))
+    total = integral_cost(objective, e2, u12, ua, t_end, v, horizon, np)[0]
     return np.where(np.isfinite(total), total, np.inf)
+
+
+class _Numbers(NamedTuple):
+    """The vehicle numbers the cost needs, as NumPy arrays."""
+
+    m: Any
+    g: Any
+    l: Any  # noqa: E741 - the paper's name of the arm
 
 
 @dataclasses.dataclass(frozen=True)

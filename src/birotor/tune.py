@@ -213,22 +213,39 @@ class GainSpace:
 
 # -- the objective of a flight ------------------------------------------------------------------
 
+def integral_cost(objective: Objective, int_e_sq: Any, int_u_sq: Any, unallocated_sq: Any,
+                  end_time: Any, vehicle: Any, horizon: float, xp: Any = jnp,
+                  shortfall: Any = None) -> tuple[Any, Any, Any, Any]:
+    """``J`` of the module docstring from a flight's integrals: ``int |e|^2``, ``int (u1^2 +
+    u2^2)``, the integral of the squared unallocated wrench ``(..., 4)``, the end time and (the
+    thrust-margin term, which only shapes a gradient) ``int shortfall^2`` or ``None`` to leave it
+    out; ``xp`` is ``jax.numpy`` or ``numpy``.  Returns ``(J, scaled effort, scaled unallocated,
+    fraction not flown)``; the gradient path (:func:`cost_terms`) and the robust tuning
+    (:func:`birotor.robust.flight_cost`) both use it."""
+    mg = vehicle.m * vehicle.g
+    ua = unallocated_sq
+    u2 = int_u_sq / mg**2  # Table 4: int u1^2 + int u2^2
+    sat = (ua[..., 0] + ua[..., 1]) / mg**2 + (ua[..., 2] + ua[..., 3]) / (mg * vehicle.l) ** 2
+    incomplete = xp.maximum(1.0 - end_time / horizon, 0.0)
+    weighted = objective.error * int_e_sq + objective.effort * u2 + objective.unallocated * sat
+    if shortfall is not None:
+        weighted = weighted + objective.singular * shortfall
+    return weighted / horizon + objective.incomplete * incomplete, u2, sat, incomplete
+
+
 def cost_terms(out: dict[str, Any], objective: Objective, vehicle: Any, horizon: float,
                row_dt: float) -> dict[str, Any]:
     """The terms of ``J`` (module docstring) from a flight's outputs (:func:`birotor.make_flight`
     with ``series = "full"``; ``row_dt`` is the time between logged rows)."""
     mg = vehicle.m * vehicle.g
-    acc, ua = out["acc"], out["unallocated_sq"]
+    acc = out["acc"]
     e2 = acc[2] + acc[3] + acc[4]  # Table 4: int ex^2 + int ey^2 + int ez^2
-    u2 = (acc[0] + acc[1]) / mg**2  # Table 4: int u1^2 + int u2^2
-    sat = (ua[..., 0] + ua[..., 1]) / mg**2 + (ua[..., 2] + ua[..., 3]) / (mg * vehicle.l) ** 2
     uz = out["info"]["u_z"]
     short = jnp.maximum(objective.thrust_margin - uz / mg, 0.0)
     sing = row_dt * jnp.sum(jnp.where(out["valid"] | (jnp.arange(uz.shape[-1]) == 0), short * short, 0.0),
                             axis=-1)
-    incomplete = jnp.maximum(1.0 - out["end_time"] / horizon, 0.0)
-    total = ((objective.error * e2 + objective.effort * u2 + objective.unallocated * sat
-              + objective.singular * sing) / horizon + objective.incomplete * incomplete)
+    total, u2, sat, incomplete = integral_cost(objective, e2, acc[0] + acc[1], out["unallocated_sq"],
+                                               out["end_time"], vehicle, horizon, jnp, sing)
     return {"cost": total, "int_e_sq": e2, "int_u_sq_scaled": u2, "unallocated": sat,
             "thrust_shortfall": sing, "incomplete": incomplete,
             "min_u_z": jnp.min(jnp.where(out["valid"], uz, jnp.inf), axis=-1) / mg}

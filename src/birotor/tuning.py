@@ -52,6 +52,8 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--vehicle", metavar="FILE.toml", help="vehicle file (default: the paper's Table 1)")
     s.add_argument("--config", metavar="FILE", help="run config (TOML or run.json), as for simulate; "
                    "its [controller] gains are the starting point")
+    s.add_argument("--start", metavar="FILE.toml", help="the starting gains: the [controller] table of a "
+                   "gains file (a tuning's gains.toml, birotor/data/tuned/...), in place of the config's")
     s.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config value, e.g. controller.kp=[2,2,2] or sim.duration=20")
     s.add_argument("--duration", type=number("--duration"), help="simulated time of a flight, s (50)")
@@ -142,6 +144,19 @@ def parse_horizons(text: str | None, duration: float, dt: float | None = None
     return tuple(zip(hs, schedule_fractions(len(hs)), strict=True))
 
 
+def start_gains(path: Path) -> dict[str, Any]:
+    """The ``[controller]`` table of the gains file ``path`` (``--start``): a TOML file holding
+    that table alone; one line otherwise."""
+    from birotor.config import file_label, load_toml, shorten
+
+    data = load_toml(path)
+    other = sorted(k for k in data if k != "controller")
+    if not isinstance(data.get("controller"), dict) or other:
+        raise ConfigError(f"--start: {file_label(path)} must hold a [controller] table alone (a gains "
+                          f"file), got {shorten(sorted(data))}")
+    return dict(data["controller"])
+
+
 def _setup(args: argparse.Namespace) -> dict[str, Any]:
     """Everything checked and resolved, nothing compiled."""
     from birotor.config import check_path, parse_set
@@ -151,9 +166,13 @@ def _setup(args: argparse.Namespace) -> dict[str, Any]:
     for name in ("plant", "substeps", "log_every"):  # flag_sections reads them
         setattr(args, name, None)
     sections: dict = load_config_file(check_path(args.config, "--config")) if args.config is not None else {}
+    start = getattr(args, "start", None)
+    if start is not None:
+        sections = {**sections, "controller": start_gains(check_path(start, "--start"))}
     sections, notes = flag_sections(args, sections)
     sections = merge(sections, parse_set(args.set))
-    source = " + ".join(([str(args.config)] if args.config is not None else []) + ["flags"]
+    source = " + ".join(([str(args.config)] if args.config is not None else [])
+                        + ([str(start)] if start is not None else []) + ["flags"]
                         + (["--set"] if args.set else []))
     spec = resolve(sections, source=source)
     cma_flags = ("population", "draws", "generations", "sigma", "heldout")
