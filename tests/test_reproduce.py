@@ -354,3 +354,32 @@ def test_retuned_gains_land_within_tolerance_of_the_shipped(tmp_path):
     shipped = float(pat.search(T.gains_file("paraboloid", "cbfl").read_text()).group(1))
     again = float(pat.search((out / "gains.toml").read_text()).group(1))
     assert abs(again - shipped) <= 0.05 * shipped
+
+
+def test_reproduce_compare_item_renders_the_shipped_verdict(tmp_path):
+    """The ``compare`` item renders the shipped verdict (birotor/data/compare/verdict.json, made
+    by the command recorded in it) without flying anything: its tables and figures in
+    ``compare/`` and a section of the report with every path and entrant of the verdict."""
+    import json
+
+    from birotor.report.compare import SHIPPED, load_shipped, verdict_markdown
+
+    shipped = load_shipped()
+    assert shipped["command"][:2] == ["birotor", "compare"] and shipped["settings"]["n"] >= 1000
+    out = tmp_path / "r"
+    assert main(["reproduce", "--only", "compare", "--out", str(out), "--quiet"]) == 0
+    for name in ("verdict.md", "verdict.csv", "success.png", "paired.png"):
+        assert (out / "compare" / name).is_file(), name
+    assert (out / "compare" / "verdict.md").read_text() == verdict_markdown(shipped, shipped["title"])
+    html = (out / "report.html").read_text()
+    assert "id=compare" in html
+    for path, p in shipped["paths"].items():
+        for name in p["entrants"]:
+            assert f"<td>{name}</td>" in html, (path, name)
+    summary = json.loads((out / "reproduce.json").read_text())
+    assert summary["compare"]["source"].startswith("shipped") and SHIPPED.is_file()
+
+
+def test_recompute_needs_the_compare_item(tmp_path, capsys):
+    assert main(["reproduce", "--only", "fig7", "--recompute", "--out", str(tmp_path / "r")]) == 2
+    assert "--recompute flies the 'compare' item again" in capsys.readouterr().err

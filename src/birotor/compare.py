@@ -219,6 +219,7 @@ def resolve_cells(
         for e in es:
             sections = merge(conditions, {"trajectory": dict(PATHS[path][0]), **e.sections()})
             sections["trajectory"] = dict(PATHS[path][0])  # the path, whole (not merged key by key)
+            sections["controller"] = e.sections()["controller"]  # the entrant's, whole
             if duration is not None:
                 sections = merge(sections, {"sim": {"duration": duration}})
             what = f"{source}, {path}, {e.name}"
@@ -264,10 +265,16 @@ def fly_cell(
     client: Any,
     chunk: int,
     progress: Callable[[int, int, int], None] | None = None,
-) -> dict[str, np.ndarray]:
-    """The held-out study of ``cell`` into ``out`` (chunks of ``chunk`` runs); its columns.  With
-    ``resume`` the chunks already there are kept, unless they belong to another study (the
-    entrant's gains, the conditions or the draws changed): that cell is flown again."""
+) -> tuple[dict[str, np.ndarray], float]:
+    """The held-out study of ``cell`` into ``out`` (chunks of ``chunk`` runs): its columns and
+    the seconds its runs took to fly (``cell.json``; those of the flight that flew them, when a
+    resumed cell flies nothing again).  With ``resume`` the chunks already there are kept, unless
+    they belong to another study (the entrant's gains, the conditions or the draws changed): that
+    cell is flown again."""
+    import json
+
+    from birotor.experiment import dump_json
+    from birotor.files import atomic_write_text
     from birotor.montecarlo.runner import done_chunks, run_study
 
     study = dataclasses.replace(cell.study, chunk=chunk)
@@ -276,7 +283,17 @@ def fly_cell(
             done_chunks(out, study)
         except ConfigError:
             resume = False  # another study's chunks: this cell starts again
-    return run_study(study, out, resume, client, progress)["columns"]
+    before = 0.0
+    if resume and (out / "cell.json").is_file():
+        try:
+            old = json.loads((out / "cell.json").read_text(encoding="utf-8"))
+            before = float(old["fly_s"]) if old.get("fingerprint") == study.fingerprint else 0.0
+        except (OSError, ValueError, KeyError, TypeError):
+            before = 0.0
+    res = run_study(study, out, resume, client, progress)
+    fly_s = res["timing"]["fly_s"] + (before if res["timing"]["runs_flown"] < study.n else 0.0)
+    atomic_write_text(out / "cell.json", dump_json({"fingerprint": study.fingerprint, "fly_s": fly_s}))
+    return res["columns"], fly_s
 
 
 def fly_nominal(cell: Cell) -> dict[str, Any]:
@@ -436,29 +453,25 @@ def run_compare(
     """Fly every cell (held-out draws, the nominal flight, the MuJoCo subset) into ``out/cells``
     (``out/cells-mujoco``) and return :func:`verdict` with the timing of each part."""
     columns, nominal, mujoco = {}, {}, {}
-    timing: dict[str, float] = {"rigid_s": 0.0, "nominal_s": 0.0, "mujoco_s": 0.0}
+    timing: dict[str, Any] = {"rigid_s": 0.0, "nominal_s": 0.0, "mujoco_s": 0.0, "cells": {}}
     total = len(cells)
     for i, cell in enumerate(cells):
         n = cell.study.n
-        ch = chunk or n
         if progress:
             progress(f"{cell.path} {cell.entrant.name}", i, total)
-        t0 = time.perf_counter()
-        columns[cell.key] = fly_cell(cell, out / "cells" / cell.key, resume, client, ch)
-        timing["rigid_s"] += time.perf_counter() - t0
+        columns[cell.key], rigid_s = fly_cell(cell, out / "cells" / cell.key, resume, client, chunk or n)
         t0 = time.perf_counter()
         nominal[cell.key] = fly_nominal(cell)
-        timing["nominal_s"] += time.perf_counter() - t0
+        nominal_s = time.perf_counter() - t0
+        mujoco_s = 0.0
         if cell.mujoco is not None:  # in this process: the engine is not a Dask task's
-            t0 = time.perf_counter()
-            mujoco[cell.key] = fly_cell(
-                dataclasses.replace(cell, study=cell.mujoco),
-                out / "cells-mujoco" / cell.key,
-                resume,
-                None,
-                cell.mujoco.n,
-            )
-            timing["mujoco_s"] += time.perf_counter() - t0
+            mujoco[cell.key], mujoco_s = fly_cell(
+                dataclasses.replace(cell, study=cell.mujoco), out / "cells-mujoco" / cell.key, resume,
+                None, cell.mujoco.n)
+        timing["cells"][cell.key] = {"rigid_s": rigid_s, "nominal_s": nominal_s, "mujoco_s": mujoco_s}
+        timing["rigid_s"] += rigid_s
+        timing["nominal_s"] += nominal_s
+        timing["mujoco_s"] += mujoco_s
     if progress:
         progress("", total, total)
     return {"paths": verdict(cells, columns, nominal, mujoco, seed), "timing": timing}
