@@ -296,6 +296,30 @@ def fly_cell(
     return res["columns"], fly_s
 
 
+def nominal_of(cell: Cell, folder: Path, resume: bool) -> dict[str, Any]:
+    """The nominal flight of ``cell`` (:func:`fly_nominal`), kept in the cell's ``nominal.json``
+    with the fingerprint of its configuration; with ``resume`` a kept one of the same
+    configuration is read back instead of flown again."""
+    import hashlib
+    import json
+
+    from birotor.experiment import dump_json
+    from birotor.files import atomic_write_text
+
+    fp = hashlib.sha256(dump_json(cell.nominal.to_dict()).encode()).hexdigest()
+    path = folder / "nominal.json"
+    if resume and path.is_file():
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+            if old.get("fingerprint") == fp:
+                return {k: (math.nan if v is None else v) for k, v in old["nominal"].items()}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            pass
+    nom = fly_nominal(cell)
+    atomic_write_text(path, dump_json({"fingerprint": fp, "nominal": nom}))
+    return nom
+
+
 def fly_nominal(cell: Cell) -> dict[str, Any]:
     """The nominal flight of ``cell``: status, reason, end time, ``int_e_sq``, ``int_u_sq``."""
     from birotor.experiment import run
@@ -461,7 +485,7 @@ def run_compare(
             progress(f"{cell.path} {cell.entrant.name}", i, total)
         columns[cell.key], rigid_s = fly_cell(cell, out / "cells" / cell.key, resume, client, chunk or n)
         t0 = time.perf_counter()
-        nominal[cell.key] = fly_nominal(cell)
+        nominal[cell.key] = nominal_of(cell, out / "cells" / cell.key, resume)
         nominal_s = time.perf_counter() - t0
         mujoco_s = 0.0
         if cell.mujoco is not None:  # in this process: the engine is not a Dask task's
@@ -674,6 +698,7 @@ __all__ = [
     "fly_cell",
     "fly_nominal",
     "mujoco_check",
+    "nominal_of",
     "paired",
     "plan",
     "reference_of",

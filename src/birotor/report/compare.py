@@ -35,6 +35,23 @@ def _ci(d: dict[str, float]) -> str:
     return f"{_num(d['estimate'])} [{_num(d['low'])}, {_num(d['high'])}]"
 
 
+def with_nans(result: dict[str, Any]) -> dict[str, Any]:
+    """A verdict read back from JSON, its ``null`` numbers NaN again (strict JSON has no NaN:
+    :func:`birotor.experiment.dump_json` writes ``null``); the entrants' descriptions are left
+    as they are."""
+    def fix(x: Any, key: str = "") -> Any:
+        if key == "entrant":
+            return x
+        if x is None:
+            return math.nan
+        if isinstance(x, dict):
+            return {k: fix(v, k) for k, v in x.items()}
+        if isinstance(x, list):
+            return [fix(v) for v in x]
+        return x
+    return {**result, "paths": fix(result["paths"])}
+
+
 def verdict_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
     """One flat row per (path, entrant): what ``verdict.csv`` holds."""
     rows = []
@@ -164,6 +181,13 @@ def verdict_markdown(result: dict[str, Any], title: str) -> str:
     return "\n".join(md) + "\n"
 
 
+def _wrap(text: str, fig: Any) -> str:
+    """``text`` wrapped to the figure's width (8-point characters: about 15 to the inch)."""
+    import textwrap
+
+    return textwrap.fill(text, max(30, int(15 * fig.get_figwidth())))
+
+
 def save_figures(result: dict[str, Any], out: Path, title: str) -> list[Path]:
     """``success.png`` and ``paired.png`` (one panel per path)."""
     from birotor.figures import plt, save
@@ -191,8 +215,8 @@ def save_figures(result: dict[str, Any], out: Path, title: str) -> list[Path]:
         ax.set_title(f"{path}: {p['description']}", fontsize=9)
         ax.set_xlim(-3, 103)
         ax.grid(axis="x", alpha=0.3)
-        ax.legend(fontsize=7, loc="lower left")
-    fig.suptitle(title, fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(_wrap(title, fig), fontsize=8)
     figs += save(fig, out, "success", formats=("png",))
     plt.close(fig)
 
@@ -234,21 +258,11 @@ def save_figures(result: dict[str, Any], out: Path, title: str) -> list[Path]:
             ax.axvline(0.0, color="k", lw=0.8)
             ax.set_yticks(y, names, fontsize=8)
             ax.set_xlabel(label, fontsize=8)
-            if key == "int_e_sq_diff" and np.any(ok) and np.nanmax(np.abs(est[ok])) > 0:
-                ax.set_xscale(
-                    "symlog",
-                    linthresh=max(
-                        1e-3,
-                        float(np.nanmin(np.abs(est[ok])[np.abs(est[ok]) > 0]))
-                        if np.any(np.abs(est[ok]) > 0)
-                        else 1.0,
-                    ),
-                )
             ax.set_title(f"{path}: against {p['reference']}", fontsize=9)
             ax.grid(axis="x", alpha=0.3)
             if ax.get_legend_handles_labels()[0]:
-                ax.legend(fontsize=7)
-    fig.suptitle(title + " - paired differences on the same draws", fontsize=9)
+                ax.legend(fontsize=7, loc="best")
+    fig.suptitle(_wrap(title + " - paired differences on the same draws", fig), fontsize=8)
     figs += save(fig, out, "paired", formats=("png",))
     plt.close(fig)
     return figs
@@ -286,7 +300,7 @@ def load_shipped(path: Path = SHIPPED) -> dict[str, Any]:
         ) from None
     if not ok:
         raise ConfigError(f"compare: {path.name} is not a verdict of birotor compare")
-    return data
+    return with_nans(data)
 
 
 def item(out: Path, recompute: bool = False, progress: Any = None) -> tuple[dict[str, Any], list[Path]]:

@@ -80,6 +80,43 @@ def _runs_html(summary: dict[str, Any]) -> str:
             "</tr>" + "".join(rows) + "</table>")
 
 
+def compare_discussion(c: dict[str, Any]) -> list[str]:
+    """The conclusions of the verdict over uncertainty (``birotor compare``), per path, from its
+    rows: the best entrant with its interval, which entrants complete 99 % of the draws, the
+    differences that are real, and the nominal error of the best robust entrant against the best
+    nominal-tuned one."""
+    par = []
+    for path in dict.fromkeys(r["path"] for r in c["rows"]):
+        rows = [r for r in c["rows"] if r["path"] == path]
+        ref = next(r for r in rows if r["reference"])
+        pct = lambda x: f"{100 * x:.1f} %"
+        high = [r["entrant"] for r in rows if r["success"] >= 0.99]
+        worse = [r["entrant"] for r in rows if not r["reference"] and r["success_diff_high"] < 0]
+        txt = (f"<b>Which controller flies it ({_esc(path)})?</b> On the exact rigid body with actuator "
+               f"lags, wind, turbulence and noise, over {ref['flown']} held-out draws of the example "
+               f"uncertainty, {_esc(ref['entrant'])} completes the most: {ref['completed']}/{ref['flown']} "
+               f"({pct(ref['success'])}, 95 % Wilson interval {pct(ref['success_low'])}-"
+               f"{pct(ref['success_high'])}), median ∫e² {_num(ref['int_e_sq_q50'], '.4g')} m² s. ")
+        txt += (f"At least 99 % of the draws: {_esc(', '.join(high))}. " if high else
+                "No entrant completes 99 % of the draws. ")
+        if worse:
+            txt += (f"Completing fewer, by a paired difference whose 95 % interval excludes 0: "
+                    f"{_esc(', '.join(worse))}. ")
+        flies = lambda r, kind: r["entrant"].endswith(kind) and r["nominal_status"] in ("ok", "saturated")
+        robust = [r for r in rows if flies(r, " robust")]
+        tuned = [r for r in rows if flies(r, " tuned")]
+        if robust and tuned:
+            br = max(robust, key=lambda r: (r["success_low"], -r["int_e_sq_q50"]))
+            bt = min(tuned, key=lambda r: r["nominal_int_e_sq"])
+            ratio = br["nominal_int_e_sq"] / bt["nominal_int_e_sq"]
+            txt += (f"On the nominal vehicle (ideal actuators and sensors, still air) {_esc(br['entrant'])} "
+                    f"has ∫e² {_num(br['nominal_int_e_sq'], '.4g')} m² s, {100 * (ratio - 1):+.0f} % against "
+                    f"the best nominal-tuned entrant ({_esc(bt['entrant'])}, "
+                    f"{_num(bt['nominal_int_e_sq'], '.4g')} m² s).")
+        par.append(txt)
+    return par
+
+
 def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> list[str]:
     """Paragraphs (HTML) of the honest discussion, with the numbers of this run."""
     runs = summary["runs"]
@@ -141,6 +178,8 @@ def discussion(summary: dict[str, Any], rows: list[dict[str, Any]] | None) -> li
                    f"{_esc(CONTROLLER_TITLES.get(only, only))} completes eq. (91) in our model, so the "
                    "paper's claim that CBFL beats the other two cannot be checked on equal terms; "
                    "the bounded variant above compares them where all three complete.")
+    if "compare" in summary:
+        par += compare_discussion(summary["compare"])
     par.append(
         "<b>Where the model differs from the printed equations.</b> We integrate the equations of "
         "motion derived from Euler's equation with the full inertia of eq. (8) and the rotor momentum; "
