@@ -101,6 +101,20 @@ def test_paired_differences_and_reference_on_synthetic_cells():
     )
 
 
+def test_failure_reasons_count_by_kind():
+    from birotor.compare import cell_summary, reason_kind
+
+    a = "roll/pitch |phi| = 1.60402 rad exceeds sim.max_tilt = 1.5708 rad at t = 0.042 s"
+    b = "roll/pitch |phi| = 1.7 rad exceeds sim.max_tilt = 1.5708 rad at t = 1e-3 s"
+    c = "|Phi(u1) - u1| = 45.1 N > controller.loop_tol = 1e-09 N after 30 Newton steps"
+    assert reason_kind(a) == reason_kind(b) != reason_kind(c)
+    assert "Phi(u1) - u1" in reason_kind(c) and "45.1" not in reason_kind(c)
+    cols = _cols(["diverged", "diverged", "loop_unsolved", "ok"], [np.nan, np.nan, np.nan, 1.0])
+    cols["reason"] = np.asarray([a, b, c, "completed"], object)
+    top = cell_summary(cols, 0)["reasons"]
+    assert [(r["runs"], r["reason"]) for r in top] == [(2, a), (1, c)]
+
+
 def test_mujoco_check_matches_draws_by_run():
     rigid = _cols(["ok", "ok", "diverged", "ok"], [1.0, 2.0, np.nan, 4.0])
     mj = _cols(["ok", "diverged"], [1.0 + 1e-9, np.nan], runs=[0, 2])
@@ -111,8 +125,8 @@ def test_mujoco_check_matches_draws_by_run():
 
 @pytest.fixture(scope="module")
 def small_compare(tmp_path_factory):
-    """``birotor compare`` on eq. (91), CBFL with the paper's and the robust gains and LQR, 6 draws of
-    0.3 s, 2 of them again on MuJoCo."""
+    """``birotor compare`` on eq. (91), CBFL with the paper's gains and LQR, 6 draws of 0.3 s, 2 of
+    them again on MuJoCo."""
     from birotor.cli import main
 
     out = tmp_path_factory.mktemp("compare")
@@ -122,7 +136,7 @@ def small_compare(tmp_path_factory):
             "--paths",
             "eq91",
             "--entrants",
-            "cbfl,cbfl robust,lqr",
+            "cbfl,lqr",
             "--n",
             "6",
             "--mujoco",
@@ -146,7 +160,7 @@ def test_compare_writes_the_verdict_on_the_same_draws(small_compare):
         assert (out / name).is_file(), name
     res = json.loads((out / "compare.json").read_text())
     p = res["paths"]["eq91"]
-    assert set(p["entrants"]) == {"cbfl", "cbfl robust", "lqr"}
+    assert set(p["entrants"]) == {"cbfl", "lqr"}
     assert all(("paired" in r) == (n != p["reference"]) for n, r in p["entrants"].items())
     # each draw flown by every entrant: the same drawn vehicles, run by run
     tables = {
@@ -154,7 +168,7 @@ def test_compare_writes_the_verdict_on_the_same_draws(small_compare):
         for n in p["entrants"]
     }
     ms = [t["p_m"] for t in tables.values()]
-    assert ms[0] == ms[1] == ms[2] and len(set(ms[0])) == 6
+    assert ms[0] == ms[1] and len(set(ms[0])) == 6
     for n, r in p["entrants"].items():
         assert r["success"]["n"] == 6 and r["nominal"]["status"] in ("ok", "saturated")
         mj = r["mujoco"]
@@ -162,10 +176,13 @@ def test_compare_writes_the_verdict_on_the_same_draws(small_compare):
         if mj["mujoco_success"]["k"]:  # MuJoCo is the rigid body again, to round-off
             assert mj["int_e_sq_rel_diff_max"] < 1e-6, (n, mj)
     run = json.loads((out / "run.json").read_text())
-    assert run["status"] == "ok" and run["seed"] == 1_000_003 and len(run["cells"]) == 3
+    assert run["status"] == "ok" and run["seed"] == 1_000_003 and len(run["cells"]) == 2
     assert "versions" in run and run["timing"]["total_s"] > 0
     md = (out / "verdict.md").read_text()
     assert "(reference)" in md and "Wilson" in md and "MuJoCo" in md
+    for key in ("cells", "rigid_s", "mujoco_s", "nominal_s"):  # where the time went
+        assert key in run["timing"]
+    assert set(run["timing"]["cells"]) == {"eq91/cbfl", "eq91/lqr"}
 
 
 def test_compare_resume_reuses_the_cells(small_compare, capsys):
@@ -179,7 +196,7 @@ def test_compare_resume_reuses_the_cells(small_compare, capsys):
             "--paths",
             "eq91",
             "--entrants",
-            "cbfl,cbfl robust,lqr",
+            "cbfl,lqr",
             "--n",
             "6",
             "--mujoco",

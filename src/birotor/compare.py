@@ -358,9 +358,23 @@ def cell_summary(cols: dict[str, np.ndarray], seed: int) -> dict[str, Any]:
     s = summarize(cols, list(METRICS), seed=seed, quantiles=QUANTILES)
     st = np.asarray(cols["status"], dtype=str)
     failed = ~np.isin(st, sorted(SUCCESS)) & (st != "invalid")
-    reasons = Counter(str(r) for r in np.asarray(cols["reason"], dtype=object)[failed])
-    s["reasons"] = [{"reason": r, "runs": c} for r, c in reasons.most_common(TOP_REASONS)]
+    kinds: Counter[str] = Counter()
+    example: dict[str, str] = {}
+    for r in np.asarray(cols["reason"], dtype=object)[failed]:
+        k = reason_kind(str(r))
+        kinds[k] += 1
+        example.setdefault(k, str(r))
+    s["reasons"] = [{"reason": example[k], "kind": k, "runs": c} for k, c in kinds.most_common(TOP_REASONS)]
     return s
+
+
+def reason_kind(reason: str) -> str:
+    """A failure reason with its numbers left out (``#``), so the reasons of one kind count
+    together: ``"... |phi| = 1.6 rad exceeds ... at t = 0.04 s"`` -> ``"... |phi| = # rad exceeds
+    ... at t = # s"``."""
+    import re
+
+    return re.sub(r"(?<!\w)[-+]?\d+(\.\d*)?([eE][-+]?\d+)?", "#", reason)
 
 
 def reference_of(summaries: dict[str, dict[str, Any]]) -> str:
@@ -699,6 +713,7 @@ __all__ = [
     "fly_nominal",
     "mujoco_check",
     "nominal_of",
+    "reason_kind",
     "paired",
     "plan",
     "reference_of",

@@ -157,10 +157,11 @@ def verdict_markdown(result: dict[str, Any], title: str) -> str:
                 f"{_ci(e50)} | {_num(e05['estimate'])}-{_num(e95['estimate'])} | {_ci(u50)} | {nom_txt} | "
                 f"{ds} | {de} |"
             )
-        md += ["", "Most frequent failure reasons:", ""]
+        md += ["", "Most frequent kinds of failure (reasons alike but for their numbers), each with one "
+               "example:", ""]
         for name, r in p["entrants"].items():
             if r["reasons"]:
-                top = "; ".join(f"{x['runs']}× {x['reason']}" for x in r["reasons"])
+                top = "; ".join(f"{x['runs']}× like \"{x['reason']}\"" for x in r["reasons"])
                 md.append(f"- {name}: {top}")
         mj = {n: r["mujoco"] for n, r in p["entrants"].items() if "mujoco" in r}
         if mj:

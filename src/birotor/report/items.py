@@ -49,6 +49,10 @@ ITEMS: dict[str, str] = {
     "exact-paper": "The same matrix as 'exact' on the paper's model (eq. 29), both starts, for "
                    "comparison (opt-in: --only exact-paper)",
     "exact-mujoco": "The same matrix as 'exact' on MuJoCo, 10 s of eq. (89), both starts",
+    "compare": "The verdict over uncertainty: every controller of eq. (91) on the same 1000 "
+               "held-out draws of the example uncertainty with actuator lags, wind, turbulence and "
+               "sensor noise on the exact rigid body, MuJoCo confirming 50 of them (birotor compare; "
+               "the shipped results, --recompute flies them again)",
 }
 #: Items left out of a plain ``birotor reproduce`` (run them with ``--only``): the variant matrix
 #: on the paper's model repeats, on the model the controllers invert, what ``exact`` flies on the
