@@ -99,6 +99,21 @@ def wilson_interval(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
     return (low, high)
 
 
+def _replicates(v: np.ndarray, stat: Any, n_boot: int, seed: int) -> np.ndarray:
+    """``n_boot`` bootstrap replicates ``stat(resamples)`` of the sample ``v`` (``stat`` maps a
+    ``(block, n)`` array of resamples to ``(block,)``): ``np.random.default_rng(seed)``'s
+    indices drawn in blocks of rows of about :data:`_BLOCK_BYTES`."""
+    n = int(v.size)
+    rng = np.random.default_rng(seed)
+    rows = max(1, _BLOCK_BYTES // (8 * n))
+    reps = np.empty(n_boot)
+    for start in range(0, n_boot, rows):
+        stop = min(start + rows, n_boot)
+        idx = rng.integers(0, n, size=(stop - start, n))
+        reps[start:stop] = stat(v[idx])
+    return reps
+
+
 def bootstrap_quantile(x: Any, q: float, n_boot: int = 1000, level: float = 0.95,
                        seed: int = 0) -> dict:
     """Quantile of a sample with a percentile-bootstrap confidence interval.
@@ -147,13 +162,7 @@ def bootstrap_quantile(x: Any, q: float, n_boot: int = 1000, level: float = 0.95
     estimate = float(np.quantile(v, q, method="linear"))
     if n < 2:
         return {"estimate": estimate, "low": math.nan, "high": math.nan, "n": n}
-    rng = np.random.default_rng(seed)
-    rows = max(1, _BLOCK_BYTES // (8 * n))
-    reps = np.empty(n_boot)
-    for start in range(0, n_boot, rows):
-        stop = min(start + rows, n_boot)
-        idx = rng.integers(0, n, size=(stop - start, n))
-        reps[start:stop] = np.quantile(v[idx], q, axis=1, method="linear")
+    reps = _replicates(v, lambda x: np.quantile(x, q, axis=1, method="linear"), n_boot, seed)
     low, high = np.quantile(reps, [(1.0 - level) / 2.0, (1.0 + level) / 2.0], method="linear")
     return {"estimate": estimate, "low": float(low), "high": float(high), "n": n}
 
@@ -192,13 +201,7 @@ def paired_bootstrap(a: Any, b: Any, statistic: str = "median", n_boot: int = 20
            "level": level, "statistic": statistic, "excludes_zero": False}
     if n < 2:
         return out
-    rng = np.random.default_rng(seed)
-    rows = max(1, _BLOCK_BYTES // (8 * n))
-    reps = np.empty(n_boot)
-    for start in range(0, n_boot, rows):
-        stop = min(start + rows, n_boot)
-        idx = rng.integers(0, n, size=(stop - start, n))
-        reps[start:stop] = f(d[idx], axis=1)
+    reps = _replicates(d, lambda x: f(x, axis=1), n_boot, seed)
     low, high = np.quantile(reps, [(1.0 - level) / 2.0, (1.0 + level) / 2.0], method="linear")
     out.update(low=float(low), high=float(high), excludes_zero=bool(low > 0 or high < 0))
     return out
