@@ -123,6 +123,11 @@ def test_mujoco_check_matches_draws_by_run():
     assert m["int_e_sq_rel_diff_max"] == pytest.approx(1e-9, rel=1e-3)
 
 
+#: The small comparison of the end-to-end tests.
+SMALL = ["compare", "--paths", "eq91", "--entrants", "cbfl,lqr", "--n", "6", "--mujoco", "2",
+         "--duration", "0.3"]
+
+
 @pytest.fixture(scope="module")
 def small_compare(tmp_path_factory):
     """``birotor compare`` on eq. (91), CBFL with the paper's gains and LQR, 6 draws of 0.3 s, 2 of
@@ -130,24 +135,7 @@ def small_compare(tmp_path_factory):
     from birotor.cli import main
 
     out = tmp_path_factory.mktemp("compare")
-    code = main(
-        [
-            "compare",
-            "--paths",
-            "eq91",
-            "--entrants",
-            "cbfl,lqr",
-            "--n",
-            "6",
-            "--mujoco",
-            "2",
-            "--duration",
-            "0.3",
-            "--out",
-            str(out),
-            "--quiet",
-        ]
-    )
+    code = main([*SMALL, "--out", str(out), "--quiet"])
     assert code == 0
     return out
 
@@ -190,25 +178,7 @@ def test_compare_resume_reuses_the_cells(small_compare, capsys):
     from birotor.cli import main
 
     before = json.loads((small_compare / "compare.json").read_text())["paths"]
-    code = main(
-        [
-            "compare",
-            "--paths",
-            "eq91",
-            "--entrants",
-            "cbfl,lqr",
-            "--n",
-            "6",
-            "--mujoco",
-            "2",
-            "--duration",
-            "0.3",
-            "--out",
-            str(small_compare),
-            "--quiet",
-            "--resume",
-        ]
-    )
+    code = main([*SMALL, "--out", str(small_compare), "--quiet", "--resume"])
     assert code == 0
     after = json.loads((small_compare / "compare.json").read_text())["paths"]
     assert after == before

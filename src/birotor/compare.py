@@ -308,13 +308,15 @@ def nominal_of(cell: Cell, folder: Path, resume: bool) -> dict[str, Any]:
 
     fp = hashlib.sha256(dump_json(cell.nominal.to_dict()).encode()).hexdigest()
     path = folder / "nominal.json"
+    kept = None
     if resume and path.is_file():
-        try:
+        try:  # a torn or foreign file is flown again
             old = json.loads(path.read_text(encoding="utf-8"))
-            if old.get("fingerprint") == fp:
-                return {k: (math.nan if v is None else v) for k, v in old["nominal"].items()}
+            kept = old["nominal"] if old.get("fingerprint") == fp else None
         except (OSError, ValueError, KeyError, TypeError, AttributeError):
-            pass
+            kept = None
+    if isinstance(kept, dict):
+        return {k: (math.nan if v is None else v) for k, v in kept.items()}
     nom = fly_nominal(cell)
     atomic_write_text(path, dump_json({"fingerprint": fp, "nominal": nom}))
     return nom
