@@ -140,6 +140,7 @@ def small_compare(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow  # two entrants compiled for the rigid batch, the nominal flight and MuJoCo (1-4 min)
 def test_compare_writes_the_verdict_on_the_same_draws(small_compare):
     import pyarrow.parquet as pq
 
@@ -173,6 +174,7 @@ def test_compare_writes_the_verdict_on_the_same_draws(small_compare):
     assert set(run["timing"]["cells"]) == {"eq91/cbfl", "eq91/lqr"}
 
 
+@pytest.mark.slow  # the comparison of the test above
 def test_compare_resume_reuses_the_cells(small_compare, capsys):
     """A resumed comparison flies nothing again and writes the same verdict."""
     from birotor.cli import main
@@ -194,7 +196,7 @@ def test_compare_dry_run_and_refusals(tmp_path, capsys):
                 "--paths",
                 "eq90",
                 "--entrants",
-                "lqr",
+                "cbfl",  # (LQR's design linearizes and imports python-control: 17 s)
                 "--mujoco",
                 "0",
                 "--n",

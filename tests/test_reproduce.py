@@ -27,6 +27,16 @@ def table4_out(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def report_out(tmp_path_factory):
+    """A report without flights (the shipped verdict's item), for the report's own checks: a
+    report is put together the same way whatever its items (Table 4's is checked, slow, in
+    ``test_table4_files``)."""
+    out = tmp_path_factory.mktemp("report")
+    assert main(["reproduce", "--only", "compare", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
 def test_list(capsys):
     assert main(["reproduce", "--list"]) == 0
     out = capsys.readouterr().out
@@ -72,21 +82,23 @@ def test_table4_files(table4_out):
     for run in ("paraboloid-strict-cbfl", "paraboloid-bounded-fl"):
         for f in ("timeseries.csv", "metrics.json", "run.json"):
             assert (table4_out / "runs" / run / f).exists()
-
-
-def test_report_is_self_contained(table4_out):
     page = (table4_out / "report.html").read_text()
-    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
     assert "<h2>Table 4</h2>" in page and "<h2>Discussion</h2>" in page
+    assert "0.0095" in page and "singular" in page  # the honest discussion is there
+
+
+def test_report_is_self_contained(report_out):
+    page = (report_out / "report.html").read_text()
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+    assert "<h2 id=compare>" in page and "<h2>Discussion</h2>" in page
     assert "data:image/png;base64," in page
     # no external resource of any kind
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", page)
     assert "<script" not in page and "@import" not in page
-    assert "0.0095" in page and "singular" in page  # the honest discussion is there
 
 
 @pytest.mark.browser
-def test_report_renders_in_chromium(table4_out, tmp_path):
+def test_report_renders_in_chromium(report_out, tmp_path):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         if os.environ.get("BIROTOR_REQUIRE_BROWSER"):  # set by `make test` (and so by CI)
@@ -97,12 +109,12 @@ def test_report_renders_in_chromium(table4_out, tmp_path):
            "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
            f"--screenshot={shot}", "--window-size=1200,2400",
-           (table4_out / "report.html").as_uri()]
+           (report_out / "report.html").as_uri()]
     subprocess.run(cmd, check=True, timeout=120, capture_output=True)
     assert shot.stat().st_size > 20_000
-    dom = subprocess.run([*cmd[:-3], "--dump-dom", (table4_out / "report.html").as_uri()],
+    dom = subprocess.run([*cmd[:-3], "--dump-dom", (report_out / "report.html").as_uri()],
                          check=True, timeout=120, capture_output=True, text=True).stdout
-    assert "Table 4" in dom and "<img" in dom
+    assert "verdict over uncertainty" in dom and "<img" in dom
 
 
 def test_only_empty_is_an_error(tmp_path, capsys):
@@ -356,7 +368,7 @@ def test_retuned_gains_land_within_tolerance_of_the_shipped(tmp_path):
     assert abs(again - shipped) <= 0.05 * shipped
 
 
-def test_reproduce_compare_item_renders_the_shipped_verdict(tmp_path):
+def test_reproduce_compare_item_renders_the_shipped_verdict(report_out):
     """The ``compare`` item renders the shipped verdict (birotor/data/compare/verdict.json, made
     by the command recorded in it) without flying anything: its tables and figures in
     ``compare/`` and a section of the report with every path and entrant of the verdict."""
@@ -366,8 +378,7 @@ def test_reproduce_compare_item_renders_the_shipped_verdict(tmp_path):
 
     shipped = load_shipped()
     assert shipped["command"][:2] == ["birotor", "compare"] and shipped["settings"]["n"] >= 1000
-    out = tmp_path / "r"
-    assert main(["reproduce", "--only", "compare", "--out", str(out), "--quiet"]) == 0
+    out = report_out
     for name in ("verdict.md", "verdict.csv", "success.png", "paired.png"):
         assert (out / "compare" / name).is_file(), name
     assert (out / "compare" / "verdict.md").read_text() == verdict_markdown(shipped, shipped["title"])
