@@ -51,7 +51,8 @@ def run_dir(tmp_path_factory) -> Path:
     spec = resolve({"trajectory": {"kind": "circle"}, "sim": {"duration": 2.0, "dt": 0.01}})
     res, timing = run(spec)
     assert not res.status_enum().failed
-    return write_outputs(tmp_path_factory.mktemp("animate") / "run", spec, res, timing, ["test"])
+    # CSV: the text reader's checks below mutate its lines (Parquet: test_parquet_run_reads_the_same)
+    return write_outputs(tmp_path_factory.mktemp("animate") / "run", spec, res, timing, ["test"], fmt="csv")
 
 
 @pytest.fixture
@@ -642,7 +643,8 @@ def test_bad_run_folder(copy_run, tmp_path):
     (tmp_path / "afile").write_text("x")
     d = copy_run()
     (d / "timeseries.csv").unlink()
-    cases.append((d, r"timeseries.csv: file not found"))
+    cases.append((d, r"timeseries.parquet: file not found \(a run folder, .* holds timeseries.parquet or "
+                     r"timeseries.csv"))
     d2 = copy_run("run2")
     (d2 / "run.json").unlink()
     cases.append((d2, r"run.json: file not found"))
@@ -881,3 +883,39 @@ def test_fuzz_load_run(fuzz_base, tmp_path_factory, csv_ops, json_ops):
     g = vehicle_geometry(track, plan.rows, scale)
     assert all(np.all(np.isfinite(v)) for v in g.values())
     assert describe(track)
+
+
+def test_parquet_run_reads_the_same(run_dir, tmp_path):
+    """A run folder with ``timeseries.parquet`` (the default of ``simulate``) reads as the same
+    track as its CSV twin; a damaged or mistyped Parquet file is refused in one line."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from birotor.experiment import write_timeseries
+    from birotor.viz.track import read_timeseries
+
+    names, data = read_timeseries(run_dir / "timeseries.csv")
+    d = tmp_path / "pq"
+    d.mkdir()
+    shutil.copyfile(run_dir / "run.json", d / "run.json")
+    write_timeseries(d / "timeseries.parquet", list(names), data, "parquet")
+    a, b = load_run(run_dir), load_run(d)
+    for f in ("t", "position", "euler", "reference", "tilt"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    p = d / "timeseries.parquet"
+    pq.write_table(pa.table({n: (data[:, j].astype(np.int64) if n == "x" else data[:, j])
+                             for j, n in enumerate(names)}), p)
+    with pytest.raises(ConfigError, match=r"column 'x' must be float64, got int64"):
+        load_run(d)
+    pq.write_table(pa.table({n: data[:, j] for j, n in enumerate(names) if n != "tilt1"}), p)
+    with pytest.raises(ConfigError, match=r"timeseries.parquet: lacks column\(s\) 'tilt1'"):
+        load_run(d)
+    p.write_bytes(b"PAR1 not really")
+    with pytest.raises(ConfigError, match=r"timeseries.parquet: not a Parquet file") as exc:
+        load_run(d)
+    assert "\n" not in str(exc.value)
+    x = data.copy()
+    x[3, names.index("z")] = np.nan
+    write_timeseries(p, list(names), x, "parquet")
+    with pytest.raises(ConfigError, match=r"column 'z' must be finite, got nan in data row 4"):
+        load_run(d)

@@ -214,7 +214,7 @@ def test_rerun_from_run_json_is_bit_identical(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path.parent)  # the record holds absolute paths: any folder works
     code, _, err = _run(["simulate", "--config", str(a / "run.json"), "--out", str(b)], capsys)
     assert code == 0, err
-    assert (a / "timeseries.csv").read_bytes() == (b / "timeseries.csv").read_bytes()
+    assert (a / "timeseries.parquet").read_bytes() == (b / "timeseries.parquet").read_bytes()
     ja, jb = (json.loads((d / "run.json").read_text()) for d in (a, b))
     assert ja["config"] == jb["config"] and jb["seed"] == 3
     assert json.loads((a / "metrics.json").read_text()) == json.loads((b / "metrics.json").read_text())

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 import birotor
@@ -33,11 +34,12 @@ def test_simulate_writes_outputs(tmp_path, capsys):
     code, stdout, _ = _run(["simulate", "--controller", "cbfl", "--trajectory", "paraboloid",
                             "--duration", "2", "--log-every", "5", "--out", str(out)], capsys)
     assert code == 0 and stdout.startswith("cbfl on paraboloid: ok at t=2 s (completed)")
-    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    table = pq.read_table(out / "timeseries.parquet")  # the default format: typed float64 columns
+    header = table.column_names
     assert header[: len(ISSUE_COLUMNS)] == ISSUE_COLUMNS
     assert header[: len(BASE_COLUMNS)] == list(BASE_COLUMNS)
-    data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
-    assert data.shape == (400, len(header))
+    assert all(str(f.type) == "double" for f in table.schema) and table.num_rows == 400
+    assert not (out / "timeseries.csv").exists()
     metrics = json.loads((out / "metrics.json").read_text())
     for k in ("int_u1_sq", "int_u2_sq", "int_ex_sq", "int_ey_sq", "int_ez_sq", "int_e_sq",
               "rms_position_error", "final_position_error"):
@@ -55,29 +57,36 @@ def test_simulate_writes_outputs(tmp_path, capsys):
 @pytest.mark.parametrize("series", ["error", "none"])
 def test_simulate_without_full_rows_writes_no_time_series(tmp_path, capsys, series):
     """``sim.series`` other than "full": the metrics and run.json are written (the same
-    metrics), timeseries.csv is not (and one of an earlier run in the folder is removed)."""
+    metrics), the time series is not (and one of an earlier run in the folder is removed)."""
     out = tmp_path / "run"
     args = ["simulate", "--duration", "1", "--log-every", "5", "--out", str(out)]
     assert _run(args, capsys)[0] == 0
     full = json.loads((out / "metrics.json").read_text())
     code, stdout, _ = _run([*args, "--set", f"sim.series={series}"], capsys)
     assert code == 0 and "(completed)" in stdout
-    assert not (out / "timeseries.csv").exists()
+    assert not (out / "timeseries.parquet").exists()
     assert json.loads((out / "metrics.json").read_text()) == full
     run = json.loads((out / "run.json").read_text())
     assert run["config"]["sim"]["series"] == series and run["timeseries"].startswith("none: sim.series")
 
 
-def test_csv_round_trips_exactly(tmp_path, capsys, vehicle):
+def test_csv_and_parquet_round_trip_exactly(tmp_path, capsys, vehicle):
+    """Both formats of the time series read back as the simulated float64 values, bit for bit;
+    a folder written again in the other format keeps one time series only."""
     out = tmp_path / "run"
-    assert _run(["simulate", "--trajectory", "circle", "--duration", "1", "--out", str(out)],
-                capsys)[0] == 0
+    argv = ["simulate", "--trajectory", "circle", "--duration", "1", "--out", str(out)]
+    assert _run([*argv, "--format", "csv"], capsys)[0] == 0
     data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
     res = birotor.simulate(birotor.make_controller("cbfl", vehicle), birotor.make_reference("circle"),
                            birotor.SimConfig(duration=1.0))
     np.testing.assert_array_equal(data[:, 1:13], res.state)
     np.testing.assert_array_equal(data[:, 17:21], res.inputs)
     np.testing.assert_array_equal(data[:, 21:25], res.actuators)
+    assert _run(argv, capsys)[0] == 0
+    assert not (out / "timeseries.csv").exists()
+    table = pq.read_table(out / "timeseries.parquet")
+    np.testing.assert_array_equal(np.stack([c.to_numpy() for c in table.columns], axis=1), data)
+    assert json.loads((out / "run.json").read_text())["timeseries"] == "timeseries.parquet"
 
 
 def test_set_overrides_and_config_file(tmp_path, capsys):
@@ -143,8 +152,8 @@ def test_failed_run_exits_1_and_keeps_results(tmp_path, capsys):
     assert code == 1 and "diverged" in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "diverged" and metrics["failed"] and 0 < metrics["end_time"] < 3
-    data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
-    assert data[-1, 0] == pytest.approx(metrics["end_time"])
+    t = pq.read_table(out / "timeseries.parquet").column("t").to_numpy()
+    assert t[-1] == pytest.approx(metrics["end_time"])
 
 
 @pytest.mark.slow  # a waypoint flight of its own (about 13 s)
@@ -217,10 +226,22 @@ def test_the_catalog_is_the_registries():
         == set(catalog.CONTROLLER_NAMES)
     assert catalog.PLANT_NAMES == PLANT_NAMES and catalog.TRAJECTORY_NAMES == TRAJECTORY_NAMES
     assert (catalog.MC_CHUNK, catalog.MC_MAX_RUNS) == (CHUNK, MAX_RUNS)
+    from birotor.experiment import SECTIONS, TIMESERIES_FILES
+
+    assert SECTIONS == catalog.CONFIG_SECTIONS and tuple(TIMESERIES_FILES) == catalog.TIMESERIES_FORMATS
+
+
+def test_simulate_help_lists_every_config_table(capsys):
+    from birotor.experiment import SECTIONS
+
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(f"[{t}]" in text for t in SECTIONS), text
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["simulate", "--help"], ["montecarlo", "--n", "-3"],
-                                  ["tune", "--help"], ["simulate", "--duration", "x"],
+                                  ["tune", "--help"], ["simulate", "--duration", "x"], ["plot", "--help"],
                                   ["montecarlo", "--n", "2", "--seed", "-1", "--out", "x"]])
 def test_help_and_refused_arguments_do_not_import_jax(argv):
     """``--help`` and a refused argument are answered before JAX (or MuJoCo, Dask) loads."""

@@ -76,7 +76,7 @@ def test_eq61_hurwitz_refused_by_cli(tmp_path, capsys, monkeypatch):
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("birotor: error:")
     assert "not Hurwitz" in err and "roots" in err and "Traceback" not in err
-    assert not (out / "timeseries.csv").exists()
+    assert not (out / "timeseries.parquet").exists()
 
 
 @pytest.mark.parametrize(

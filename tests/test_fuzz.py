@@ -440,6 +440,7 @@ _FLAG_VALUES = {
     "--config": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null", "/etc/hostname",
                                  "/nonexistent.json"]),
     "--waypoints": st.sampled_from(["", "/nonexistent.csv", "/", "/dev/null"]),
+    "--format": st.sampled_from(["parquet", "csv", "CSV", "json", "", "parquet,csv"]),
 }
 
 argvs = st.lists(
@@ -653,6 +654,67 @@ def prop_compare_cli(argv: list[str]) -> None:
     _cli_property(["compare", *argv, "--dry-run", "--out", str(_TMP / "compare-never-written")])
 
 
+# ---- birotor plot: folders and --out ---------------------------------------------------------
+
+
+def _plot_folders() -> dict[str, str]:
+    """Folders for ``birotor plot``: a well-formed run folder (synthetic rows), one whose time
+    series is damaged, one without a time series, an empty folder, a file, a tuning folder."""
+    import json
+
+    import numpy as np
+
+    from birotor.experiment import write_timeseries
+    from birotor.recorder import BASE_COLUMNS
+
+    root = _TMP / "plot"
+    out: dict[str, str] = {}
+    record = json.dumps({"config": {"controller": {"name": "cbfl"}, "trajectory": {"kind": "circle"},
+                                    "vehicle": {"xc": 0.0, "l": 0.2, "zc": 0.1}}, "status": "ok"})
+    metrics = json.dumps({"status": "ok", "reason": "completed", "failed": False, "end_time": 1.0,
+                          "int_e_sq": 1.0})
+    rows = np.zeros((11, len(BASE_COLUMNS)))
+    rows[:, 0] = np.linspace(0, 1, 11)
+    for name, series in (("run", "good"), ("bad", "damaged"), ("noseries", None)):
+        d = root / name
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "run.json").write_text(record)
+        (d / "metrics.json").write_text(metrics)
+        if series == "good":
+            write_timeseries(d / "timeseries.parquet", list(BASE_COLUMNS), rows, "parquet")
+        elif series == "damaged":
+            (d / "timeseries.parquet").write_bytes(b"PAR1" + b"\x00" * 40)
+        out[name] = str(d)
+    (root / "empty").mkdir(exist_ok=True)
+    out["empty"] = str(root / "empty")
+    tune = root / "tune"
+    tune.mkdir(exist_ok=True)
+    (tune / "run.json").write_text(record)
+    (tune / "history.csv").write_text("generation,horizon,best_cost,median_cost,success,sigma,seconds\n"
+                                      "0,1.0,3.0,4.0,0.5,0.3,1.0\n1,1.0,2.0,3.0,0.75,0.3,1.0\n")
+    out["tune"] = str(tune)
+    out["file"] = str(root / "run" / "run.json")
+    return out
+
+
+_PLOT = _plot_folders()
+plot_argvs = st.tuples(
+    st.one_of(  # half of them drawable: the good run (overlaid with itself) or the tuning alone
+        st.sampled_from([[_PLOT["run"]], [_PLOT["run"], _PLOT["run"]], [_PLOT["tune"]]]),
+        st.lists(st.sampled_from([*_PLOT.values(), "/nonexistent", "", "/dev/null"]), max_size=12)),
+    st.sampled_from([None, "p.png", "p.svg", "p.png", "p.PDF", "p.jpg", "p", ".png", "sub/missing/p.png"]),
+    st.booleans(),
+).map(lambda a: [*a[0], *([] if a[1] is None else ["--out", str(_TMP / "plot-out" / a[1])
+                                                    if "missing" not in a[1] else str(_TMP / a[1])]),
+                 *(["--quiet"] if a[2] else [])])
+
+
+def prop_plot_cli(argv: list[str]) -> None:
+    """``birotor plot``: a figure, or exit 2 with one line naming the folder, file or flag."""
+    (_TMP / "plot-out").mkdir(exist_ok=True)
+    _cli_property(["plot", *argv])
+
+
 # ---- trim and linearize: --velocity and the command lines ---------------------------------------
 
 _VELOCITY_PARTS = st.one_of(st.floats(-2e3, 2e3).map(repr), st.sampled_from(
@@ -758,6 +820,7 @@ test_fuzz_objective_files, test_fuzz_objective_files_slow = _pair(prop_objective
 test_fuzz_tune_argv, test_fuzz_tune_argv_slow = _pair(prop_tune_cli, 150, tune_argvs)
 test_fuzz_compare_argv, test_fuzz_compare_argv_slow = _pair(prop_compare_cli, 40, compare_argvs,
                                                             deadline=None)
+test_fuzz_plot_argv, test_fuzz_plot_argv_slow = _pair(prop_plot_cli, 60, plot_argvs, deadline=None)
 test_fuzz_velocity, test_fuzz_velocity_slow = _pair(prop_velocity, 300, velocity_texts)
 test_fuzz_trim_argv, test_fuzz_trim_argv_slow = _pair(prop_trim_cli, 100, trim_argvs)
 # no deadline: a valid command line compiles the plant's Jacobian once per process (4-5 s on

@@ -251,6 +251,13 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     t = pq.read_table(out / "runs.parquet")
     assert t.column("run").to_pylist() == [0, 1, 2, 3, 4]
     assert {"p_m", "p_b", "p_zc", "status", "reason", "int_e_sq", "saturated_fraction"} <= set(t.column_names)
+    # read back from Python, and drawn by birotor plot (the envelope of the kept series, histograms)
+    import birotor
+
+    study = birotor.load_study(out)
+    assert len(study.runs) == 5 and study.series["error"].shape[0] == 2 and study.summary["n_runs"] == 5
+    assert main(["plot", str(out), "--out", str(tmp_path / "study.png"), "--quiet"]) == 0
+    assert (tmp_path / "study.png").stat().st_size > 20_000
 
 
 def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):

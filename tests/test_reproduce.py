@@ -80,7 +80,7 @@ def test_table4_files(table4_out):
     assert (table4_out / "figures" / "fig16.png").stat().st_size > 10_000
     assert (table4_out / "figures" / "fig16.svg").exists()
     for run in ("paraboloid-strict-cbfl", "paraboloid-bounded-fl"):
-        for f in ("timeseries.csv", "metrics.json", "run.json"):
+        for f in ("timeseries.parquet", "metrics.json", "run.json"):
             assert (table4_out / "runs" / run / f).exists()
     page = (table4_out / "report.html").read_text()
     assert "<h2>Table 4</h2>" in page and "<h2>Discussion</h2>" in page

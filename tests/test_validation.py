@@ -199,7 +199,7 @@ def test_simulate_plant_flag_records_plant_and_reruns_bit_identical(tmp_path, pl
         assert info["config"]["plant"]["mujoco"] == info["versions"]["mujoco"]
     assert main(["simulate", "--config", str(out / "run.json"), "--out", str(tmp_path / "b"),
                  "--quiet"]) == 0
-    assert (out / "timeseries.csv").read_bytes() == (tmp_path / "b" / "timeseries.csv").read_bytes()
+    assert (out / "timeseries.parquet").read_bytes() == (tmp_path / "b" / "timeseries.parquet").read_bytes()
 
 
 def test_plant_errors_are_one_line(capsys):

@@ -25,6 +25,7 @@ _WHERE: dict[str, str] = {
     **{n: "birotor.sim" for n in ("Result", "SimConfig", "Status", "make_flight", "simulate",
                                   "simulate_batch", "stack_vehicles")},
     **{n: "birotor.vehicle" for n in ("Vehicle", "load_vehicle", "paper_vehicle")},
+    **{n: "birotor.rundata" for n in ("load_run", "load_study", "load_tuning")},
 }
 
 try:
@@ -72,13 +73,15 @@ if TYPE_CHECKING:  # the names as type checkers and editors see them
         make_reference,
         waypoints_from_arrays,
     )
+    from birotor.rundata import load_run, load_study, load_tuning
     from birotor.sim import Result, SimConfig, Status, make_flight, simulate, simulate_batch, stack_vehicles
     from birotor.vehicle import Vehicle, load_vehicle, paper_vehicle
 
 __all__ = [
     "Actuators", "AbstractController", "AbstractPlant", "CONTROLLERS", "Circle", "ConfigError", "FigureEight",
     "Hover", "Inputs", "Paraboloid", "Result", "SimConfig", "State", "StateIndex", "Status",
-    "Vehicle", "Waypoints", "load_vehicle", "load_waypoints", "make_controller",
+    "Vehicle", "Waypoints", "load_run", "load_study", "load_tuning", "load_vehicle", "load_waypoints",
+    "make_controller",
     "make_plant", "make_reference", "paper_vehicle", "PLANTS", "register", "register_plant",
     "make_flight", "simulate", "simulate_batch", "stack_controllers",
     "stack_vehicles", "waypoints_from_arrays", "__version__",

@@ -15,6 +15,11 @@ CONTROLLER_NAMES: tuple[str, ...] = ("bs", "cbfl", "fl", "lqr")
 PLANT_NAMES: tuple[str, ...] = ("paper", "rigid", "mujoco")
 #: The reference paths (``birotor.references``: the analytic ones, then waypoints).
 TRAJECTORY_NAMES: tuple[str, ...] = ("circle", "paraboloid", "hover", "figure8", "waypoints")
+#: The tables of a run config (``--config``, ``birotor.experiment.resolve``), in order.
+CONFIG_SECTIONS: tuple[str, ...] = ("vehicle", "plant", "actuators", "sensors", "wind", "controller",
+                                    "trajectory", "sim", "initial")
+#: Formats of a run's time series (``simulate --format``; ``birotor.experiment.TIMESERIES_FILES``).
+TIMESERIES_FORMATS: tuple[str, ...] = ("parquet", "csv")
 #: A Monte-Carlo study: runs per chunk of a Study built in Python (birotor.montecarlo.Study), most
 #: runs per chunk that ``birotor montecarlo`` chooses by itself, and at most this many runs.
 MC_CHUNK = 256

@@ -3,7 +3,7 @@
 A run is specified by a nested mapping with the sections ``vehicle``, ``controller``,
 ``trajectory``, ``sim`` and ``initial`` (the same layout as a ``--config`` TOML file and as
 ``--set section.key=value`` overrides).  :func:`resolve` checks every key strictly and returns a
-:class:`RunSpec`; :func:`run` simulates it; :func:`write_outputs` writes ``timeseries.csv``,
+:class:`RunSpec`; :func:`run` simulates it; :func:`write_outputs` writes ``timeseries.parquet``,
 ``metrics.json`` and ``run.json`` (resolved config, seed, versions, status, timing).
 """
 
@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from birotor.actuators import ActuatorModel, actuator_model, with_actuators
+from birotor.catalog import CONFIG_SECTIONS, TIMESERIES_FORMATS
 from birotor.config import (
     ConfigError,
     build,
@@ -37,6 +38,7 @@ from birotor.config import (
 from birotor.controllers import AbstractController, gains_to_dict, make_controller
 from birotor.conventions import ACTUATOR_NAMES, INPUT_NAMES, STATE_NAMES
 from birotor.files import atomic_path, atomic_write_text
+from birotor.metrics import response_metrics
 from birotor.noise import check_seed
 from birotor.plants import AbstractPlant, PaperPlant, make_plant
 from birotor.recorder import csv_columns, csv_table, layout_for
@@ -53,8 +55,7 @@ from birotor.vehicle import (
 )
 from birotor.wind import STILL, WindModel, wind_from_mapping
 
-SECTIONS = ("vehicle", "plant", "actuators", "sensors", "wind", "controller", "trajectory", "sim",
-            "initial")
+SECTIONS = CONFIG_SECTIONS
 
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
@@ -336,7 +337,7 @@ def versions() -> dict[str, str]:
 
 
 def timeseries_columns(spec: RunSpec) -> list[str]:
-    """Header of ``timeseries.csv`` for this run's controller (:mod:`birotor.recorder`)."""
+    """Columns of the time series for this run's controller (:mod:`birotor.recorder`)."""
     return csv_columns(layout_for(spec.controller))
 
 
@@ -385,38 +386,68 @@ def dump_json(obj: Any) -> str:
     return json.dumps(_clean(obj), indent=2, allow_nan=False, default=str) + "\n"
 
 
+#: Formats of the time series (``simulate --format``): the file name of each.
+TIMESERIES_FILES: dict[str, str] = {f: f"timeseries.{f}" for f in TIMESERIES_FORMATS}
+
+
 def write_outputs(
     out: str | Path, spec: RunSpec, res: Result, timing: dict[str, float],
-    argv: list[str] | None = None,
+    argv: list[str] | None = None, fmt: str = "parquet",
 ) -> Path:
-    """Write ``timeseries.csv`` (when ``sim.series = "full"``), ``metrics.json`` and ``run.json``
+    """Write the time series (when ``sim.series = "full"``; ``fmt``: ``"parquet"``,
+    ``timeseries.parquet``, or ``"csv"``, ``timeseries.csv``), ``metrics.json`` and ``run.json``
     into ``out``."""
+    if fmt not in TIMESERIES_FILES:
+        raise ConfigError(f"--format: {fmt!r} is not a time-series format; choose from "
+                          f"{', '.join(TIMESERIES_FILES)}")
     d = prepare_out(out)
     try:
-        return _write(d, spec, res, timing, argv)
+        return _write(d, spec, res, timing, argv, fmt)
     except OSError as exc:
         raise ConfigError(f"--out: cannot write to {d}: {exc.strerror or exc}") from None
 
 
-def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
-           argv: list[str] | None) -> Path:
-    t0 = time.perf_counter()
-    if spec.sim.series == "full":
-        table = timeseries_table(spec, res)
-        # each file atomically (a temporary name, then a rename); Arrow's CSV writer prints the
-        # shortest text that reads back as the same float64 (three times as fast as np.savetxt)
-        import pyarrow as pa
-        import pyarrow.csv as pcsv
+def write_timeseries(path: Path, names: list[str], table: np.ndarray, fmt: str) -> None:
+    """``table`` (rows x ``names``, float64) to ``path`` atomically (a temporary name, then a
+    rename): Parquet (float64 columns, byte-stream split, zstd) or CSV (Arrow's writer prints the
+    shortest text that reads back as the same float64, three times as fast as ``np.savetxt``)."""
+    import pyarrow as pa
 
-        cols = pa.table({n: table[:, j] for j, n in enumerate(timeseries_columns(spec))})
-        with atomic_path(d / "timeseries.csv") as tmp:
+    cols = pa.table({n: pa.array(np.ascontiguousarray(table[:, j], dtype=np.float64))
+                     for j, n in enumerate(names)})
+    with atomic_path(path) as tmp:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            # byte-stream split: zstd then finds the slowly changing high bytes (a third smaller)
+            pq.write_table(cols, tmp, compression="zstd", use_dictionary=False, use_byte_stream_split=True)
+        else:
+            import pyarrow.csv as pcsv
+
             pcsv.write_csv(cols, tmp, pcsv.WriteOptions(quoting_style="none", quoting_header="none"))
-        series = "timeseries.csv"
-    else:  # no full rows were logged: no time series (and none of an earlier run in the folder)
-        (d / "timeseries.csv").unlink(missing_ok=True)
+
+
+def _write(d: Path, spec: RunSpec, res: Result, timing: dict[str, float],
+           argv: list[str] | None, fmt: str = "parquet") -> Path:
+    t0 = time.perf_counter()
+    for f in TIMESERIES_FILES.values():  # none of an earlier run in the folder
+        (d / f).unlink(missing_ok=True)
+    response: dict[str, Any] = {}
+    if spec.sim.series == "full":
+        series = TIMESERIES_FILES[fmt]
+        names, table = timeseries_columns(spec), timeseries_table(spec, res)
+        write_timeseries(d / series, names, table, fmt)
+        col = {n: j for j, n in enumerate(names)}
+        e = np.stack([table[:, col[q]] - table[:, col[f"{q}_ref"]] for q in ("x", "y", "z")], axis=1)
+        response = response_metrics(table[:, col["t"]], e)
+    else:  # no full rows were logged: no time series (nor the response read from it)
         series = f"none: sim.series = {spec.sim.series!r} logs no full rows"
     status = status_dict(res)
     metrics = {k: float(v) for k, v in res.metrics.items()}
+    steps = max(1, round(float(res.end_time) / spec.sim.dt))  # the steps flown
+    metrics["saturated_fraction"] = status["saturated_steps"] / steps
+    status["clipped_fraction"] = {k: v / steps for k, v in status["clipped_steps"].items()}
+    metrics.update(response)
     atomic_write_text(d / "metrics.json", dump_json({**metrics, **status}))
     timing = {**timing, "write_s": time.perf_counter() - t0}
     run_info = {

@@ -29,8 +29,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from birotor.catalog import CONFIG_SECTIONS, PLANT_NAMES, TIMESERIES_FORMATS, TRAJECTORY_NAMES
     from birotor.catalog import CONTROLLER_NAMES as CONTROLLERS
-    from birotor.catalog import PLANT_NAMES, TRAJECTORY_NAMES
 
     p = _Parser(prog="birotor", description="Bi-rotor modelling, control and simulation.")
     sub = p.add_subparsers(dest="command", parser_class=_Parser, required=True)
@@ -41,9 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default paper: the paper's model; rigid: an exact rigid body; mujoco: MuJoCo)")
     s.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORY_NAMES)} (default paraboloid)")
     s.add_argument("--vehicle", metavar="FILE.toml", help="vehicle file (default: the paper's Table 1)")
-    s.add_argument("--config", metavar="FILE", help="run config: a TOML file with [vehicle], [plant], "
-                   "[actuators], [controller], [trajectory], [sim], [initial] tables, or a run.json "
-                   "to repeat a run")
+    s.add_argument("--config", metavar="FILE", help="run config: a TOML file with the tables "
+                   + ", ".join(f"[{t}]" for t in CONFIG_SECTIONS) + " (each optional) and a top-level "
+                   "seed, or a run.json to repeat a run")
     s.add_argument("--duration", type=number("--duration"), help="simulated time, s (50)")
     s.add_argument("--dt", type=number("--dt"), help="control period, s (0.001)")
     s.add_argument("--substeps", type=number("--substeps", True, 1), help="RK4 steps per period (1)")
@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "turbulence ([sensors], [wind]); recorded in run.json (default 0; the same seed, "
                    "the same bits)")
     s.add_argument("--out", metavar="DIR", help="output folder (required unless --dry-run)")
+    s.add_argument("--format", choices=TIMESERIES_FORMATS, default="parquet",
+                   help="the time series' file: parquet (timeseries.parquet, float64 columns, about "
+                   "9 MB for 50 s at 1 kHz) or csv (timeseries.csv, text, about 34 MB); default parquet")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
     s.add_argument("--dry-run", action="store_true",
                    help="check the configuration, print it resolved (JSON) and exit; runs nothing")
@@ -74,12 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
     from birotor.cli.compare import add_parser as add_compare
     from birotor.cli.linearize import add_parser as add_linearize
     from birotor.cli.montecarlo import add_parser as add_montecarlo
+    from birotor.cli.plot import add_parser as add_plot
     from birotor.cli.trim import add_parser as add_trim
     from birotor.cli.tune import add_parser as add_tune
     from birotor.cli.validate import add_parser as add_validate
 
     add_validate(sub)
     add_animate(sub)
+    add_plot(sub)
     add_montecarlo(sub)
     add_tune(sub)
     add_compare(sub)
@@ -128,6 +133,10 @@ def _main(argv: list[str] | None = None) -> int:
             from birotor.cli.tune import cmd_tune
 
             return cmd_tune(args, argv)
+        if args.command == "plot":
+            from birotor.cli.plot import cmd_plot
+
+            return cmd_plot(args)
         if args.command == "compare":
             from birotor.cli.compare import cmd_compare
 

@@ -44,7 +44,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                        "animation: the vehicle with its arms and tilting rotors, the reference path, the "
                        "path flown and a clock.  A failed run animates what was flown.")
     a._sub = "animate"  # type: ignore[attr-defined]
-    a.add_argument("run_dir", metavar="RUN_DIR", help="run folder holding timeseries.csv and run.json")
+    a.add_argument("run_dir", metavar="RUN_DIR", help="run folder holding its time series "
+                   "(timeseries.parquet or .csv) and run.json")
     a.add_argument("--out", metavar="FILE", help="output file, .mp4 or .gif (default RUN_DIR/animation.mp4, "
                    "or animation.gif with --gif)")
     a.add_argument("--fps", type=_bounded("--fps", FPS_BOUND.le), default=30.0,

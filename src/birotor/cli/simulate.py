@@ -54,7 +54,7 @@ def cmd_simulate(args: argparse.Namespace, argv: list[str]) -> int:
     prepare_out(args.out)
     enable_compile_cache()
     res, timing = run(spec)
-    out = write_outputs(args.out, spec, res, timing, argv)
+    out = write_outputs(args.out, spec, res, timing, argv, fmt=args.format)
     st = res.status_enum()
     if not args.quiet or st.failed:
         m = res.metrics

@@ -24,7 +24,7 @@ DEFAULT_MAX_FRAMES = 1500
 #: matplotlib.
 RENDERERS = ("auto", "mujoco", "matplotlib")
 #: Files of a run folder that an animation never overwrites.
-RUN_FILES = ("timeseries.csv", "run.json", "metrics.json", "waypoints.csv")
+RUN_FILES = ("timeseries.parquet", "timeseries.csv", "run.json", "metrics.json", "waypoints.csv")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """A run folder (``birotor simulate --out DIR``) read into arrays: :func:`load_run`.
 
-The one reader of a run folder's ``timeseries.csv`` and ``run.json``.  It checks what it reads
+The one reader of a run folder's time series (``timeseries.parquet`` or ``timeseries.csv``) and
+``run.json``.  It checks what it reads
 and turns every defect into a one-line :class:`~birotor.config.ConfigError` naming the file, the
 line or row and the value; :func:`read_timeseries` reads the whole table (every column), and
 :func:`vehicle_of_run` rebuilds the run's :class:`~birotor.vehicle.Vehicle` from ``run.json``.
@@ -30,11 +31,11 @@ from birotor.config import (
     shorten,
 )
 
-#: Columns of ``timeseries.csv`` that :func:`load_run` needs (any others are read and ignored).
+#: Columns of the time series that :func:`load_run` needs (any others are read and ignored).
 REQUIRED_COLUMNS: tuple[str, ...] = (
     "t", "x", "y", "z", "phi", "theta", "psi", "x_ref", "y_ref", "z_ref", "tilt1", "tilt2",
 )
-#: Largest ``timeseries.csv`` read (bytes, about 780 s logged at 1 kHz); longest header and line.
+#: Largest time series read (bytes, about 780 s logged at 1 kHz); longest header and line.
 MAX_TIMESERIES_BYTES = 512 << 20
 MAX_HEADER_BYTES = 64 << 10
 MAX_LINE_CHARS = 1 << 20
@@ -133,11 +134,43 @@ def _first_bad_line(path: Path, names: Sequence[str], where: str) -> str | None:
     return None
 
 
-def read_timeseries(path: str | Path, what: str | None = None) -> tuple[tuple[str, ...], np.ndarray]:
-    """A ``timeseries.csv``: its column names and its rows, a float array ``(n, columns)``.
+def _read_parquet(p: Path, where: str) -> tuple[tuple[str, ...], np.ndarray]:
+    """A ``timeseries.parquet``: float64 columns, :data:`REQUIRED_COLUMNS` among them."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
-    Every row must have a number per header name; the header must hold :data:`REQUIRED_COLUMNS`;
-    empty lines are skipped.  Values are checked by :func:`load_run`, not here.
+    try:
+        schema = pq.read_schema(p)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise ConfigError(f"{where}: not a Parquet file: {shorten(str(exc), 200)}") from None
+    names = tuple(schema.names)
+    missing = [c for c in REQUIRED_COLUMNS if c not in names]
+    if missing:
+        raise ConfigError(f"{where}: lacks column(s) {', '.join(repr(m) for m in missing)}; columns: "
+                          f"{shorten(list(names))}")
+    twice = next((n for i, n in enumerate(names) if n in names[:i]), None)
+    if twice is not None:
+        raise ConfigError(f"{where}: column {shorten(twice)} appears twice")
+    other = next((f for f in schema if f.type != pa.float64()), None)
+    if other is not None:
+        raise ConfigError(f"{where}: column {shorten(other.name)} must be float64, got {other.type}")
+    try:
+        table = pq.read_table(p)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        raise ConfigError(f"{where}: cannot read the table: {shorten(str(exc), 200)}") from None
+    if table.num_rows == 0:
+        raise ConfigError(f"{where}: no data rows (at least 1 is needed)")
+    data = np.stack([table.column(n).to_numpy(zero_copy_only=False) for n in names], axis=1)
+    return names, np.asarray(data, dtype=np.float64)
+
+
+def read_timeseries(path: str | Path, what: str | None = None) -> tuple[tuple[str, ...], np.ndarray]:
+    """A run's time series, ``timeseries.parquet`` or ``timeseries.csv`` (by the suffix): its
+    column names and its rows, a float array ``(n, columns)``.
+
+    Every row must have a number per column; the columns must hold :data:`REQUIRED_COLUMNS`
+    (Parquet: float64 columns; CSV: empty lines are skipped).  Values are checked by
+    :func:`load_run`, not here.
     """
     p = check_path(path, what or "timeseries")
     where = what or file_label(p)
@@ -148,6 +181,8 @@ def read_timeseries(path: str | Path, what: str | None = None) -> tuple[tuple[st
             raise ConfigError(f"{where}: " + ("not a regular file" if p.exists() else "file not found"))
         if (size := p.stat().st_size) > MAX_TIMESERIES_BYTES:
             raise ConfigError(f"{where}: {size} bytes, larger than {MAX_TIMESERIES_BYTES} bytes")
+        if p.suffix == ".parquet":
+            return _read_parquet(p, where)
         with p.open("rb") as fh:
             names = _header(fh.readline(MAX_HEADER_BYTES + 1), where)
             try:
@@ -186,8 +221,16 @@ def _text(info: dict[str, Any], key: str, where: str | None) -> str | None:
     return None
 
 
+def timeseries_path(run_dir: Path) -> Path:
+    """The time series of a run folder: ``timeseries.parquet``, else ``timeseries.csv`` (the
+    Parquet name where neither is there)."""
+    pq_path, csv_path = run_dir / "timeseries.parquet", run_dir / "timeseries.csv"
+    return pq_path if pq_path.exists() or not csv_path.exists() else csv_path
+
+
 def load_run(run_dir: str | Path) -> RunTrack:
-    """Read and check a run folder: ``timeseries.csv`` (its :data:`REQUIRED_COLUMNS`) and ``run.json``.
+    """Read and check a run folder: its time series (:func:`timeseries_path`; its
+    :data:`REQUIRED_COLUMNS`) and ``run.json``.
 
     Raises
     ------
@@ -204,11 +247,12 @@ def load_run(run_dir: str | Path) -> RunTrack:
             raise ConfigError(f"run folder {file_label(d)}: {why}")
     except OSError as exc:
         raise ConfigError(f"run folder {file_label(d)}: cannot read: {exc.strerror or exc}") from None
-    csv_path, json_path = d / "timeseries.csv", d / "run.json"
+    csv_path, json_path = timeseries_path(d), d / "run.json"
     for f in (csv_path, json_path):
         if not f.exists():
             raise ConfigError(f"{file_label(f)}: file not found (a run folder, as written by "
-                              "'birotor simulate --out DIR', holds timeseries.csv and run.json)")
+                              "'birotor simulate --out DIR', holds timeseries.parquet or "
+                              "timeseries.csv, and run.json)")
     jwhere = file_label(json_path)
     info = load_json(json_path, jwhere)
     if not isinstance(info, dict):

@@ -1,0 +1,255 @@
+"""``birotor plot``: a figure of what a command wrote (:mod:`birotor.rundata`).
+
+- **runs** (one or more run folders, overlaid, a colour each): position against the reference,
+  the position error, Euler angles, Euler rates, virtual inputs, rotor speeds and tilts (the
+  actuator commands of the allocation), the end of each run marked with its status, the title
+  naming each run's status, reason and ``int_e_sq``;
+- **a study** (``birotor montecarlo``): the error envelope (median and quantile bands, log scale)
+  and the histograms of its metrics;
+- **a tuning** (``birotor tune``): its convergence (best and median cost, success fraction).
+
+Angles are drawn in degrees (labels only, the documented exception to "radians everywhere").
+"""
+
+from __future__ import annotations
+
+import math
+import textwrap
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from birotor.config import ConfigError, file_label  # noqa: E402
+from birotor.figures import DPI  # noqa: E402
+from birotor.files import atomic_path  # noqa: E402
+from birotor.rundata import Run, Study, Tuning, folder_kind, load_run, load_study, load_tuning  # noqa: E402
+
+#: Most run folders overlaid in one figure (a colour each, from matplotlib's cycle of 10).
+MAX_RUNS = 10
+#: Formats of ``--out`` (by its suffix).
+FORMATS = (".png", ".svg", ".pdf")
+#: Units of the study metrics drawn as histograms (key -> (label, unit)).
+METRIC_LABELS: dict[str, tuple[str, str]] = {
+    "int_e_sq": ("∫|e|² dt", "m² s"),
+    "int_u1_sq": ("∫u₁² dt", "N² s"),
+    "int_u2_sq": ("∫u₂² dt", "N² s"),
+    "rms_position_error": ("RMS position error", "m"),
+    "final_position_error": ("final position error", "m"),
+    "max_position_error": ("largest position error", "m"),
+    "end_time": ("end time", "s"),
+}
+
+
+def _end_marks(ax: Any, runs: Sequence[Run], colours: Sequence[str]) -> None:
+    """A vertical line where each run that failed ended."""
+    for r, c in zip(runs, colours, strict=True):
+        if r.metrics.get("failed"):
+            ax.axvline(r.end_time, color=c, ls=":", lw=1.0)
+
+
+def _names(runs: Sequence[Run]) -> list[str]:
+    """A legend name per run: its label, with the folder's name where labels repeat."""
+    labels = [r.label for r in runs]
+    return [f"{lab} [{r.path.name}]" if labels.count(lab) > 1 else lab
+            for lab, r in zip(labels, runs, strict=True)]
+
+
+def plot_runs(runs: Sequence[Run]) -> Any:
+    """The figure of one or more runs (module docstring); runs without a time series are refused
+    (one line naming the folder)."""
+    for r in runs:
+        if r.timeseries is None:
+            why = r.record.get("timeseries", "sim.series was not 'full'")
+            raise ConfigError(f"run folder {file_label(r.path)}: has no time series to plot ({why})")
+    colours = [f"C{i}" for i in range(len(runs))]
+    names = _names(runs)
+    fig, axes = plt.subplots(4, 2, figsize=(11.0, 11.5), sharex=True, layout="constrained")
+    (ax_p, ax_e), (ax_a, ax_w), (ax_u12, ax_u34), (ax_o, ax_t) = axes
+    deg = 180.0 / math.pi
+    for r, c, name in zip(runs, colours, names, strict=True):
+        d = r.timeseries
+        t = d["t"].to_numpy()
+        for k, (q, ls) in enumerate((("x", "-"), ("y", "--"), ("z", "-."))):
+            ax_p.plot(t, d[q], color=c, ls=ls, lw=1.2, label=f"{q}" if r is runs[0] else None)
+            if r is runs[0]:
+                ax_p.plot(t, d[f"{q}_ref"], color="k", ls=ls, lw=0.8, alpha=0.6,
+                          label=f"{q} reference" if k == 0 else None)
+        e = np.sqrt(sum((d[q] - d[f"{q}_ref"]) ** 2 for q in ("x", "y", "z")))
+        ax_e.semilogy(t, np.maximum(e.to_numpy(), 1e-9), color=c, lw=1.2, label=name)
+        for q, ls in (("phi", "-"), ("theta", "--"), ("psi", "-.")):
+            ax_a.plot(t, deg * d[q], color=c, ls=ls, lw=1.0)
+            ax_w.plot(t, deg * d[f"{q}_dot"], color=c, ls=ls, lw=1.0)
+        ax_u12.plot(t, d["u1"], color=c, ls="-", lw=1.0)
+        ax_u12.plot(t, d["u2"], color=c, ls="--", lw=1.0)
+        ax_u34.plot(t, d["u3"], color=c, ls="-", lw=1.0)
+        ax_u34.plot(t, d["u4"], color=c, ls="--", lw=1.0)
+        ax_o.plot(t, d["omega1"], color=c, ls="-", lw=1.0)
+        ax_o.plot(t, d["omega2"], color=c, ls="--", lw=1.0)
+        ax_t.plot(t, deg * d["tilt1"], color=c, ls="-", lw=1.0)
+        ax_t.plot(t, deg * d["tilt2"], color=c, ls="--", lw=1.0)
+    for ax in axes.flat:
+        _end_marks(ax, runs, colours)
+        ax.grid(True, alpha=0.3)
+    ax_p.set_ylabel("position [m]")
+    ax_e.set_ylabel("|p - p_ref| [m]")
+    ax_a.set_ylabel("φ (—), θ (--), ψ (-.) [deg]")
+    ax_w.set_ylabel("φ', θ', ψ' [deg/s]")
+    ax_u12.set_ylabel("u₁ (—), u₂ (--) [N]")
+    ax_u34.set_ylabel("u₃ (—), u₄ (--) [N m]")
+    ax_o.set_ylabel("ω₁ (—), ω₂ (--) [rad/s]")
+    ax_t.set_ylabel("tilt₁ (—), tilt₂ (--) [deg]")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    # line styles of the position panel in its own legend; the runs in the error panel's
+    ax_p.legend(loc="best", fontsize=8, ncol=2)
+    ax_e.legend(loc="best", fontsize=8)
+    fig.suptitle("\n".join(_run_title(r, n) for r, n in zip(runs, names, strict=True)), fontsize=9)
+    return fig
+
+
+def _run_title(r: Run, name: str) -> str:
+    m = r.metrics
+    e2 = m.get("int_e_sq")
+    text = f"{name}: {r.status} at t = {r.end_time:g} s ({r.reason})"
+    if isinstance(e2, (int, float)):
+        text += f", ∫|e|² = {e2:.4g} m² s"
+    osc = m.get("oscillation")
+    if isinstance(osc, dict) and osc.get("oscillating"):
+        text += f", oscillating ±{osc['amplitude_m']:.2g} m, period {osc['period_s']:.2g} s"
+    st = m.get("settling_time_s")
+    if isinstance(st, (int, float)):
+        text += f", settles in {st:.3g} s"
+    return textwrap.shorten(text, 170, placeholder=" ...")
+
+
+def plot_study(study: Study) -> Any:
+    """The error envelope (from ``series.npz``, where written) and the metric histograms."""
+    cols = [k for k in METRIC_LABELS if k in study.runs.columns]
+    err = np.asarray(study.series.get("error", np.zeros((0, 0))), dtype=float)
+    env = err.ndim == 2 and err.shape[0] > 0 and "t" in study.series
+    n_hist = len(cols)
+    rows = (n_hist + 2) // 3 + (1 if env else 0)
+    fig = plt.figure(figsize=(11.0, 3.0 * rows + 0.6), layout="constrained")
+    grid = fig.add_gridspec(rows, 3)
+    r0 = 0
+    if env:
+        ax = fig.add_subplot(grid[0, :])
+        t = np.asarray(study.series["t"], dtype=float)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: every run had ended
+            q = np.nanpercentile(err, [5.0, 25.0, 50.0, 75.0, 95.0], axis=0)
+        floor = lambda a: np.maximum(a, 1e-6)
+        ax.fill_between(t, floor(q[0]), floor(q[4]), color="C0", alpha=0.2, lw=0, label="5-95 %")
+        ax.fill_between(t, floor(q[1]), floor(q[3]), color="C0", alpha=0.4, lw=0, label="25-75 %")
+        ax.semilogy(t, floor(q[2]), color="C0", lw=1.4, label="median")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("|p - p_ref| [m]")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+        ax.set_title(f"position error of the {err.shape[0]} runs whose series were kept (log scale)",
+                     fontsize=9)
+        r0 = 1
+    ok = study.runs["status"].isin(["ok", "saturated"]) if "status" in study.runs else None
+    for k, key in enumerate(cols):
+        ax = fig.add_subplot(grid[r0 + k // 3, k % 3])
+        v = study.runs[key].to_numpy(dtype=float)
+        v = v[np.isfinite(v) & (ok.to_numpy() if ok is not None else True)]
+        label, unit = METRIC_LABELS[key]
+        if v.size:
+            positive = bool(np.all(v > 0)) and v.max() / max(v.min(), 1e-300) > 100
+            bins = np.geomspace(v.min(), v.max(), 30) if positive else 30
+            ax.hist(v, bins=bins, color="C0", alpha=0.8)
+            if positive:
+                ax.set_xscale("log")
+        else:
+            ax.text(0.5, 0.5, "no completed run", ha="center", va="center", transform=ax.transAxes)
+        ax.set_xlabel(f"{label} [{unit}]")
+        ax.set_ylabel("runs")
+    n = len(study.runs)
+    k_ok = int(ok.sum()) if ok is not None else n
+    fig.suptitle(f"{study.label}: {n} runs, {k_ok} completed (histograms: the completed runs)", fontsize=10)
+    return fig
+
+
+def plot_tuning(t: Tuning) -> Any:
+    """Convergence: the cost per iteration (gradient) or the best and median cost and the
+    success fraction per generation (CMA-ES)."""
+    h = t.history
+    fig, ax = plt.subplots(figsize=(8.0, 4.5), layout="constrained")
+    if t.method == "cmaes":
+        g = h["generation"].to_numpy()
+        ax.semilogy(g, h["best_cost"], ".-", color="C0", label="best of the generation")
+        ax.semilogy(g, h["median_cost"], ".-", color="C1", alpha=0.7, label="median of the generation")
+        ax.set_xlabel("generation")
+        ax2 = ax.twinx()
+        ax2.plot(g, 100 * h["success"], color="C2", lw=1.0, label="completed flights")
+        ax2.set_ylabel("completed flights [%]")
+        ax2.set_ylim(0, 105)
+        lines = ax.get_lines() + ax2.get_lines()
+        ax.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=8)
+    else:
+        x = h[h.columns[0]].to_numpy()
+        cost = next((c for c in ("objective", "cost", "loss") if c in h.columns), h.columns[1])
+        ax.semilogy(x, h[cost], ".-", ms=3, color="C0", label=cost)
+        ax.set_xlabel(h.columns[0])
+        ax.legend(loc="best", fontsize=8)
+    ax.set_ylabel("cost [-]")
+    ax.grid(True, which="both", alpha=0.3)
+    name = t.record.get("config", {}).get("controller", {}).get("name", "?")
+    ax.set_title(f"tuning of {name} ({t.method}): {len(h)} rows", fontsize=10)
+    return fig
+
+
+def plot_folders(paths: Sequence[str | Path]) -> tuple[Any, str]:
+    """The figure of ``paths`` and the kind drawn: one or more run folders (overlaid), or one
+    study or tuning folder.  Refused in one line: no folder, more than :data:`MAX_RUNS` runs, a
+    study or tuning mixed with others, a comparison (its figures are in its folder)."""
+    if not paths:
+        raise ConfigError("plot: give at least one folder")
+    kinds = [folder_kind(p) for p in paths]
+    if kinds[0] in ("study", "tuning") and len(paths) > 1:
+        raise ConfigError(f"plot: a {kinds[0]} folder is drawn alone, got {len(paths)} folders")
+    if kinds[0] == "study":
+        return plot_study(load_study(paths[0])), "study"
+    if kinds[0] == "tuning":
+        return plot_tuning(load_tuning(paths[0])), "tuning"
+    if "compare" in kinds:
+        p = paths[kinds.index("compare")]
+        raise ConfigError(f"plot: {file_label(Path(p))} is a comparison: its figures are success.png and "
+                          "paired.png in that folder")
+    other = next((k for k in kinds if k != "run"), None)
+    if other is not None:
+        raise ConfigError(f"plot: run folders are overlaid with run folders only, got a {other} folder")
+    if len(paths) > MAX_RUNS:
+        raise ConfigError(f"plot: at most {MAX_RUNS} run folders in one figure, got {len(paths)}")
+    return plot_runs([load_run(p) for p in paths]), "runs"
+
+
+def default_out(paths: Sequence[str | Path]) -> Path:
+    """Where the figure goes without ``--out``: ``plot.png`` in the (first) folder."""
+    return Path(paths[0]) / "plot.png"
+
+
+def write(fig: Any, out: Path) -> Path:
+    """Save ``fig`` to ``out`` (its suffix: :data:`FORMATS`) atomically, and close it."""
+    if out.suffix.lower() not in FORMATS:
+        raise ConfigError(f"--out: {file_label(out)} must end in {', '.join(FORMATS)}, got {out.suffix!r}")
+    try:
+        with atomic_path(out) as tmp:
+            fig.savefig(tmp, dpi=DPI, format=out.suffix.lower().lstrip("."))
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot write {file_label(out)}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
+    return out
+
+
+__all__ = ["FORMATS", "MAX_RUNS", "default_out", "plot_folders", "plot_runs", "plot_study",
+           "plot_tuning", "write"]
