@@ -256,6 +256,7 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
 
     study = birotor.load_study(out)
     assert len(study.runs) == 5 and study.series["error"].shape[0] == 2 and study.summary["n_runs"] == 5
+    assert study.label == "cbfl on hover"
     assert main(["plot", str(out), "--out", str(tmp_path / "study.png"), "--quiet"]) == 0
     assert (tmp_path / "study.png").stat().st_size > 20_000
 

@@ -161,7 +161,9 @@ class Study:
 
     @property
     def label(self) -> str:
-        return _label(self.record.get("config", {}))
+        """``"cbfl on circle (rigid)"``: the run every draw flies (``run.json``'s ``config.run``)."""
+        config = self.record.get("config", {})
+        return _label(config.get("run", {}) if isinstance(config, dict) else {})
 
 
 def load_study(path: str | Path) -> Study:

@@ -29,22 +29,17 @@ import numpy as np  # noqa: E402
 from birotor.config import ConfigError, file_label  # noqa: E402
 from birotor.figures import DPI  # noqa: E402
 from birotor.files import atomic_path  # noqa: E402
+from birotor.report.montecarlo_figures import hist_panel  # noqa: E402
 from birotor.rundata import Run, Study, Tuning, folder_kind, load_run, load_study, load_tuning  # noqa: E402
 
 #: Most run folders overlaid in one figure (a colour each, from matplotlib's cycle of 10).
 MAX_RUNS = 10
 #: Formats of ``--out`` (by its suffix).
 FORMATS = (".png", ".svg", ".pdf")
-#: Units of the study metrics drawn as histograms (key -> (label, unit)).
-METRIC_LABELS: dict[str, tuple[str, str]] = {
-    "int_e_sq": ("∫|e|² dt", "m² s"),
-    "int_u1_sq": ("∫u₁² dt", "N² s"),
-    "int_u2_sq": ("∫u₂² dt", "N² s"),
-    "rms_position_error": ("RMS position error", "m"),
-    "final_position_error": ("final position error", "m"),
-    "max_position_error": ("largest position error", "m"),
-    "end_time": ("end time", "s"),
-}
+#: The metric columns of a study drawn as histograms.
+STUDY_METRICS = ("int_e_sq", "int_u1_sq", "int_u2_sq", "rms_position_error", "final_position_error",
+                 "end_time", "saturated_fraction")
+
 
 
 def _end_marks(ax: Any, runs: Sequence[Run], colours: Sequence[str]) -> None:
@@ -131,7 +126,7 @@ def _run_title(r: Run, name: str) -> str:
 
 def plot_study(study: Study) -> Any:
     """The error envelope (from ``series.npz``, where written) and the metric histograms."""
-    cols = [k for k in METRIC_LABELS if k in study.runs.columns]
+    cols = [k for k in STUDY_METRICS if k in study.runs.columns]
     err = np.asarray(study.series.get("error", np.zeros((0, 0))), dtype=float)
     env = err.ndim == 2 and err.shape[0] > 0 and "t" in study.series
     n_hist = len(cols)
@@ -156,24 +151,14 @@ def plot_study(study: Study) -> Any:
         ax.set_title(f"position error of the {err.shape[0]} runs whose series were kept (log scale)",
                      fontsize=9)
         r0 = 1
-    ok = study.runs["status"].isin(["ok", "saturated"]) if "status" in study.runs else None
+    ok = study.runs["status"].isin(["ok", "saturated"]).to_numpy() if "status" in study.runs else None
     for k, key in enumerate(cols):
         ax = fig.add_subplot(grid[r0 + k // 3, k % 3])
         v = study.runs[key].to_numpy(dtype=float)
-        v = v[np.isfinite(v) & (ok.to_numpy() if ok is not None else True)]
-        label, unit = METRIC_LABELS[key]
-        if v.size:
-            positive = bool(np.all(v > 0)) and v.max() / max(v.min(), 1e-300) > 100
-            bins = np.geomspace(v.min(), v.max(), 30) if positive else 30
-            ax.hist(v, bins=bins, color="C0", alpha=0.8)
-            if positive:
-                ax.set_xscale("log")
-        else:
-            ax.text(0.5, 0.5, "no completed run", ha="center", va="center", transform=ax.transAxes)
-        ax.set_xlabel(f"{label} [{unit}]")
-        ax.set_ylabel("runs")
+        v = v[np.isfinite(v) & (ok if ok is not None else True)]
+        hist_panel(ax, v, key)
     n = len(study.runs)
-    k_ok = int(ok.sum()) if ok is not None else n
+    k_ok = int(np.sum(ok)) if ok is not None else n
     fig.suptitle(f"{study.label}: {n} runs, {k_ok} completed (histograms: the completed runs)", fontsize=10)
     return fig
 
