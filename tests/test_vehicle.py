@@ -88,7 +88,8 @@ def _variant(tmp_path, replace: dict[str, str | None], extra: str = ""):
         ({"Ix": "0.0"}, "", r"'Ix' must be in \(0, "),
         ({"Ixz": "1.2"}, "", r"not positive definite"),
         ({"gamma_x": "-1.0"}, "", r"'gamma_x' must be in \[0, "),
-        ({"b": "2.0e-4"}, "", r"'b' = 0.0002 disagrees with eq. \(12\)"),
+        ({"b": "2.0e-4"}, "", r"'b' = 0.0002 disagrees with eq. \(12\) .*: to set 'b' yourself, "
+         r"remove the keys cT, cD, rho, A, R"),
         ({"d": "5.0e-6"}, "", r"'d' = 5e-06 disagrees with eq. \(19\)"),
         ({"rho": None}, "", r"aerodynamic data incomplete, missing rho"),
         ({"m": None}, "", r"missing key\(s\) 'm'"),
@@ -177,3 +178,32 @@ def test_paper_vehicle_is_hashable_and_frozen():
     hash(v)
     with pytest.raises(AttributeError):
         v.m = 3.0  # type: ignore[misc]
+
+
+def test_example_vehicle_comments_state_the_ranges_the_code_checks():
+    """Every ``LOW <= key <= HIGH`` written in the example vehicle file's comments is the bound
+    the code checks (:func:`birotor.config.field_bound`), so a user editing it reads the truth."""
+    import re
+    from pathlib import Path
+
+    import birotor
+    from birotor.config import field_bound
+    from birotor.vehicle import _AERO_BOUNDS, Vehicle
+
+    text = (Path(birotor.__file__).parent / "data" / "example_vehicle.toml").read_text()
+    num = r"(-?[0-9.]+(?:e[+-]?[0-9]+)?|inf)"
+    pat = re.compile(rf"{num}\s*(<=|<)\s*([A-Za-z_]+)\s*(<=|<)\s*{num}")
+    seen = 0
+    for line in text.splitlines():
+        for lo, op_lo, key, op_hi, hi in pat.findall(line.partition("#")[2]):
+            # the key named in the range, else the line's own (gamma of gamma_x, k of rotor_drag)
+            own = line.partition("=")[0].strip()
+            b = (field_bound(Vehicle, key) or _AERO_BOUNDS.get(key) or field_bound(Vehicle, own)
+                 or _AERO_BOUNDS.get(own))
+            assert b is not None, (key, line)
+            want_lo = b.gt if op_lo == "<" else b.ge
+            want_hi = b.lt if op_hi == "<" else b.le
+            assert want_lo is not None and float(lo) == want_lo, (key, line, b)
+            assert want_hi is not None and float(hi) == want_hi, (key, line, b)
+            seen += 1
+    assert seen >= 15

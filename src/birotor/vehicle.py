@@ -310,7 +310,9 @@ def vehicle_from_mapping(mapping: dict[str, Any], source: str) -> Vehicle:
                     eq = "12" if key == "b" else "19"
                     raise ConfigError(
                         f"{source}: '{key}' = {given!r} disagrees with eq. ({eq}) from the "
-                        f"aerodynamic data ({derived:.6g}) by more than {_AERO_TOL:.0%}"
+                        f"aerodynamic data ({derived:.6g}) by more than {_AERO_TOL:.0%}: to set "
+                        f"'{key}' yourself, remove the keys {', '.join(_AERO)} (then 'b' and 'd' are "
+                        "given directly), or change them so that they give it"
                     )
             else:
                 data[key] = derived
