@@ -135,6 +135,24 @@ def test_an_interrupted_tune_leaves_no_earlier_result_looking_like_its_own(tmp_p
     assert outdir.read_status(out)["status"] == "incomplete"
 
 
+def test_tune_says_it_is_compiling_before_it_compiles(tmp_path, monkeypatch, capsys):
+    """A user sees a first line before the first (long) compilation: ``tune`` says it is
+    compiling before the tuning starts (here the tuning is replaced by an interruption, so
+    nothing is compiled at all)."""
+    import birotor.tune as T
+
+    seen: list[str] = []
+
+    def interrupted(*args, **kwargs):
+        seen.append(capsys.readouterr().err)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(T, "tune", interrupted)
+    code = main(["tune", "--duration", "0.4", "--horizons", "0.4", "--iterations", "1", "--out",
+                 str(tmp_path / "t")])
+    assert code == 130 and "compiling the flight and its gradient" in seen[0]
+
+
 # --- workers ----------------------------------------------------------------------------------
 
 

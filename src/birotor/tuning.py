@@ -365,6 +365,8 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], st: dict[st
             keys = jnp.asarray(key_data(spec.seed))
         # on a terminal every iteration; in a log every tenth
         with Progress(args.iterations, not args.quiet, every=10) as bar:
+            bar.step("compiling the flight and its gradient (a minute or more; the first iteration "
+                     "waits for it)")
             res = tune(spec.controller, spec.trajectory, spec.sim, plant, x0, keys, objective, batched,
                        spec.sensors, spec.wind, args.iterations, args.learning_rate, args.clip, schedule,
                        _show(bar))

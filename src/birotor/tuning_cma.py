@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -123,10 +124,19 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], spec: Any, 
             bar.update(done, f"horizon {gen.horizon:g} s, best {gen.best_cost:.5g} (ever "
                        f"{state.best_cost:.5g}), success {100 * gen.success:.0f} %, "
                        f"{rate * (g_total - done):.0f} s left")
+            if done < g_total and horizons[done] != gen.horizon:  # a new flight length: a new program
+                bar.step(f"compiling the {horizons[done]:g} s flight of generation {done + 1}")
+
+        n_flights = cma["population"] * cma["draws"]
+        bar.step(f"compiling the {horizons[0]:g} s flight of {cma['population']} x {cma['draws']} = "
+                 f"{n_flights} runs (a minute or more; the first generation waits for it)")
         res = tune_cmaes(spec, unc, objective, cma["population"], cma["draws"], g_total, cma["sigma0"],
                          schedule, out / "state.pickle", args.resume, show,
                          settings={"method": "cmaes", "heldout": cma["heldout"]})
     tune_s = time.perf_counter() - t_start
+    if not args.quiet:
+        print(f"birotor: flying the {cma['heldout']} held-out draws with the start and the tuned gains",
+              file=sys.stderr)
     with float64():
         held = heldout(spec, unc, objective, {"start": spec.controller, "tuned": res.controller},
                        cma["heldout"])

@@ -39,6 +39,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     out = prepare_out(args.out)
     enable_compile_cache()
     with Progress(STEPS, not args.quiet) as bar:
+        bar.step("compiling the first co-simulation flight (a minute or more; each plant's first "
+                 "flight compiles)")
         summary = validate(out, vehicle, args.duration, progress=bar.advance)
     if not args.quiet:
         lim = summary["open_loop"].get("paper_model_limit", {})
