@@ -715,6 +715,31 @@ def prop_plot_cli(argv: list[str]) -> None:
     _cli_property(["plot", *argv])
 
 
+# ---- birotor validate: the scenario flags ------------------------------------------------------
+
+_VALIDATE_FLAGS = {
+    "--controller": _FLAG_VALUES["--controller"],
+    "--trajectory": _FLAG_VALUES["--trajectory"],
+    "--waypoints": st.sampled_from(["", "/nonexistent.csv", "/", "/dev/null",
+                                    str(Path(birotor.__file__).parent / "data" / "example_waypoints.csv")]),
+    "--config": st.sampled_from(["", "/nonexistent.toml", "/", "/dev/null",
+                                 str(Path(birotor.__file__).parent / "data" / "conditions" / "robust.toml")]),
+    "--vehicle": st.sampled_from(["", "/nonexistent.toml", "/dev/null", *(
+        str(Path(birotor.__file__).parent / "data" / f)
+        for f in ("paper_table1.toml", "paper_table1_drag.toml"))]),
+    "--duration": _FLAG_VALUES["--duration"],
+}
+validate_argvs = st.lists(
+    st.sampled_from(sorted(_VALIDATE_FLAGS)).flatmap(lambda f: _VALIDATE_FLAGS[f].map(lambda v, f=f: [f, v])),
+    max_size=4,
+).map(lambda parts: [x for p in parts for x in p])
+
+
+def prop_validate_cli(argv: list[str]) -> None:
+    """``birotor validate``: the scenario is resolved on every plant before anything flies."""
+    _cli_property(["validate", *argv, "--dry-run", "--out", str(_TMP / "validate-never-written")])
+
+
 # ---- trim and linearize: --velocity and the command lines ---------------------------------------
 
 _VELOCITY_PARTS = st.one_of(st.floats(-2e3, 2e3).map(repr), st.sampled_from(
@@ -820,6 +845,8 @@ test_fuzz_objective_files, test_fuzz_objective_files_slow = _pair(prop_objective
 test_fuzz_tune_argv, test_fuzz_tune_argv_slow = _pair(prop_tune_cli, 150, tune_argvs)
 test_fuzz_compare_argv, test_fuzz_compare_argv_slow = _pair(prop_compare_cli, 40, compare_argvs,
                                                             deadline=None)
+test_fuzz_validate_argv, test_fuzz_validate_argv_slow = _pair(prop_validate_cli, 40, validate_argvs,
+                                                              deadline=None)
 test_fuzz_plot_argv, test_fuzz_plot_argv_slow = _pair(prop_plot_cli, 60, plot_argvs, deadline=None)
 test_fuzz_velocity, test_fuzz_velocity_slow = _pair(prop_velocity, 300, velocity_texts)
 test_fuzz_trim_argv, test_fuzz_trim_argv_slow = _pair(prop_trim_cli, 100, trim_argvs)

@@ -265,7 +265,7 @@ def test_reproduce_validation_and_animation_items(short_flights, tmp_path):
     assert main(["reproduce", "--only", "validation,animation", "--out", str(out), "--quiet"]) == 0
     man = _check_manifest(out, ["validation", "animation"])
     assert {"animation.mp4", "validation/validation.json", "validation/figures/open-loop.png",
-            "validation/runs/paper-vehicle-mujoco/run.json", "runs/circle-strict-cbfl/run.json"} \
+            "validation/runs/paper-table1-cbfl-circle-mujoco/run.json", "runs/circle-strict-cbfl/run.json"} \
         <= man["listed"]
     html = (out / "report.html").read_text()
     assert "id=validation" in html and "data:video/mp4;base64," in html

@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -89,7 +90,7 @@ def test_cosim_trim_start_is_the_hover_trim_of_the_vehicle_flown(vehicle):
     for veh in (vehicle, dataclasses.replace(vehicle, xc=0.5 * vehicle.xc)):
         for p in ("paper", "rigid", "mujoco"):
             spec = cosim_spec(veh, p, duration=0.01, start="trim")
-            assert spec.start == "trim" and spec.vehicle is veh
+            assert spec.start == "trim" and spec.vehicle == veh
             assert np.array_equal(np.asarray(spec.x0), np.asarray(trim(spec.the_plant).state)), p
             assert spec.x0[StateIndex.THETA] == pytest.approx(-math.atan2(veh.xc, veh.zc), abs=1e-12)
             assert np.all(np.asarray(cosim_spec(veh, p, duration=0.01).x0) == 0.0)
@@ -202,6 +203,30 @@ def test_simulate_plant_flag_records_plant_and_reruns_bit_identical(tmp_path, pl
     assert (out / "timeseries.parquet").read_bytes() == (tmp_path / "b" / "timeseries.parquet").read_bytes()
 
 
+def test_validate_takes_the_users_scenario_and_names_its_files_after_it(tmp_path, capsys):
+    """``validate --config/--controller/--waypoints``: the cases are named after the vehicle and
+    the scenario; everything is checked before anything is flown (a vehicle with drag, which the
+    paper's model lacks, is refused in one line)."""
+    from birotor.validation import case_names, cosim_spec, scenario_name
+    from birotor.vehicle import load_vehicle
+
+    sc = {"controller": {"name": "bs"}, "trajectory": {"kind": "figure8"}}
+    assert scenario_name(None) == "cbfl-circle" and scenario_name(sc) == "bs-figure8"
+    assert list(case_names("My Copter #2", sc)) == ["my-copter-2-bs-figure8", "my-copter-2-bs-figure8-trim",
+                                                    "my-copter-2-bs-figure8-level-hover"]
+    spec = cosim_spec(load_vehicle(), "rigid", 1.0, scenario=sc)
+    assert spec.controller_name == "bs" and spec.trajectory.kind == "figure8"
+    assert spec.the_plant.name == "rigid" and spec.sim.duration == 1.0
+    drag = Path(birotor.__file__).parent / "data" / "paper_table1_drag.toml"
+    assert main(["validate", "--vehicle", str(drag), "--out", str(tmp_path / "v")]) == 2
+    err = capsys.readouterr().err
+    assert "has rotor or body drag" in err and err.count("\n") == 1
+    with pytest.raises(SystemExit) as exc:  # one path only (argparse's own refusal)
+        main(["validate", "--trajectory", "circle", "--waypoints", "x.csv"])
+    assert exc.value.code == 2 and "not allowed with argument" in capsys.readouterr().err
+    assert not (tmp_path / "v").exists()
+
+
 def test_plant_errors_are_one_line(capsys):
     assert main(["simulate", "--plant", "mujco", "--dry-run"]) == 2
     err = capsys.readouterr().err.strip()
@@ -215,11 +240,12 @@ def test_validate_command_writes_figures_and_tables(tmp_path):
     out = tmp_path / "val"
     assert main(["validate", "--out", str(out), "--duration", "0.5", "--quiet"]) == 0
     summary = json.loads((out / "validation.json").read_text())
-    assert set(summary["cases"]) == {"paper-vehicle", "paper-vehicle-trim", "level-hover"}
-    assert summary["cases"]["paper-vehicle-trim"]["start"] == "trim"
-    assert (out / "runs" / "paper-vehicle-trim-mujoco" / "run.json").is_file()
-    for stem in ("paper-vehicle-path3d", "paper-vehicle-trim-euler", "level-hover-euler",
-                 "level-hover-errors", "open-loop"):
+    base = "paper-table1-cbfl-circle"  # <vehicle>-<controller>-<path>
+    assert set(summary["cases"]) == {base, f"{base}-trim", f"{base}-level-hover"}
+    assert summary["cases"]["paper-table1-cbfl-circle-trim"]["start"] == "trim"
+    assert (out / "runs" / "paper-table1-cbfl-circle-trim-mujoco" / "run.json").is_file()
+    for stem in (f"{base}-path3d", f"{base}-trim-euler", f"{base}-level-hover-euler",
+                 f"{base}-level-hover-errors", "open-loop"):
         assert (out / "figures" / f"{stem}.png").stat().st_size > 10_000
     md = (out / "validation.md").read_text()
     assert "rigid vs mujoco" in md and "passes 1 cm" in md

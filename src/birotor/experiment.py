@@ -242,7 +242,8 @@ def resolve(
     the_plant = with_actuators(the_plant, model)
     sensors = sensors_from_mapping(sections.get("sensors", {}), f"{source} [sensors]")
     wind = wind_from_mapping(sections.get("wind", {}), f"{source} [wind]")
-    the_plant.check(sim.dt, sim.substeps, f"{source} [vehicle] {vfile or base_name}")
+    vlabel = vfile or (vehicle.name if vsec else base_name)  # the overrides make it another vehicle
+    the_plant.check(sim.dt, sim.substeps, f"{source} [vehicle] {vlabel}")
     wind.check_acts(vehicle, f"{source} [wind]")
     tsec = dict(sections.get("trajectory", {}))
     kind = trajectory if trajectory is not None else _name(tsec, "kind", "paraboloid",

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -47,57 +48,81 @@ AMPLITUDES = tuple(float(a) for a in np.geomspace(1e-4, 0.3, 13))
 #: hover trim of the vehicle on each plant (Table 1's vehicle hovers pitched by -14 deg, so the
 #: level start is not an equilibrium of it).
 STARTS = ("rest-level", "trim")
-#: The co-simulation cases of :func:`validate`: case -> (vehicle: "table1" or "level", start).
-#: The level-hover vehicle (``xc = 0``) trims level, so its trim start is its level start.
-CASES: dict[str, tuple[str, str]] = {
-    "paper-vehicle": ("table1", "rest-level"),
-    "paper-vehicle-trim": ("table1", "trim"),
-    "level-hover": ("level", "rest-level"),
+#: The co-simulation cases of :func:`validate`, by suffix of the case name: suffix -> (vehicle:
+#: "table1" (the vehicle given) or "level" (its level-hover variant), start).  The level-hover
+#: vehicle (``xc = 0``) trims level, so its trim start is its level start.
+CASE_KINDS: dict[str, tuple[str, str]] = {
+    "": ("table1", "rest-level"),
+    "-trim": ("table1", "trim"),
+    "-level-hover": ("level", "rest-level"),
 }
+#: The scenario of the paper's co-simulation (section 5.2): CBFL, Table 3 gains (the CBFL
+#: defaults), the circle of eq. (89) at 3 m; ``birotor validate --config/--controller/
+#: --trajectory/--waypoints`` replaces it.
+DEFAULT_SCENARIO: dict[str, Any] = {"controller": {"name": "cbfl"},
+                                    "trajectory": {"kind": "circle", "height": 3.0}}
 #: Progress steps of :func:`validate`: per case, a run per plant and the figures; the open loop
 #: per plant.
-STEPS = len(CASES) * (len(PLANT_NAMES) + 1) + len(PLANT_NAMES)
+STEPS = len(CASE_KINDS) * (len(PLANT_NAMES) + 1) + len(PLANT_NAMES)
 #: Error limits whose crossing the open-loop study reports.
 LIMITS = {"position": 0.01, "angle": math.radians(1.0)}
 
 
+def slug(text: str) -> str:
+    """``text`` as a file-name part: lower case, runs of other characters as one ``-``."""
+    return re.sub(r"[^a-z0-9]+", "-", str(text).lower()).strip("-")[:40] or "vehicle"
+
+
+def scenario_name(scenario: dict[str, Any] | None) -> str:
+    """``"cbfl-circle"``: the controller and the path of a scenario (:data:`DEFAULT_SCENARIO`)."""
+    sc = DEFAULT_SCENARIO if scenario is None else scenario
+    ctrl = sc.get("controller", {}).get("name", "cbfl")
+    traj = sc.get("trajectory", {})
+    kind = traj.get("kind", "paraboloid") if traj else "paraboloid"
+    if kind == "waypoints" and traj.get("file"):
+        kind = Path(str(traj["file"])).stem
+    return f"{slug(ctrl)}-{slug(kind)}"
+
+
+def case_names(vehicle_name: str, scenario: dict[str, Any] | None = None) -> dict[str, tuple[str, str]]:
+    """The cases of a validation of ``vehicle_name`` on ``scenario``: name -> (vehicle, start)
+    (:data:`CASE_KINDS`), named ``<vehicle>-<controller>-<path>[-trim|-level-hover]``."""
+    base = f"{slug(vehicle_name)}-{scenario_name(scenario)}"
+    return {base + suffix: kind for suffix, kind in CASE_KINDS.items()}
+
+
 def cosim_spec(vehicle: Vehicle | None = None, plant: str = "paper", duration: float = 50.0,
-               log_every: int = 10, name: str = "validate", start: str = "rest-level") -> Any:
-    """The resolved run of the co-simulation scenario (section 5.2): CBFL, Table 3 gains (the
-    CBFL defaults), circle of eq. (89) at 3 m, at rest at the origin, 1 kHz; ``start`` is
+               log_every: int = 10, name: str = "validate", start: str = "rest-level",
+               scenario: dict[str, Any] | None = None) -> Any:
+    """The resolved run of the co-simulation: ``scenario`` (run-config sections without
+    ``[plant]`` and ``[initial]``; default :data:`DEFAULT_SCENARIO`, section 5.2: CBFL, Table 3
+    gains, circle of eq. (89) at 3 m) on ``plant``, at rest at the origin, 1 kHz; ``start`` is
     ``[initial] start``: ``"rest-level"`` (the paper's) or ``"trim"`` (the hover trim of
-    ``vehicle`` on ``plant``)."""
-    from birotor.experiment import initial_state, resolve
+    ``vehicle`` on ``plant``).  ``vehicle`` (default: the scenario's) replaces the scenario's."""
+    from birotor.experiment import merge, resolve
 
-    sections: dict[str, Any] = {
-        "plant": {"name": plant}, "controller": {"name": "cbfl"},
-        "trajectory": {"kind": "circle", "height": 3.0},
-        "sim": {"duration": duration, "log_every": log_every}, "initial": {"start": start},
-    }
-    spec = resolve(sections, source=name)
-    if vehicle is not None:
-        from birotor.controllers import make_controller
+    sc = DEFAULT_SCENARIO if scenario is None else scenario
+    sim = {**sc.get("sim", {}), "duration": duration, "log_every": log_every}
+    sections: dict[str, Any] = merge({k: v for k, v in sc.items() if k not in ("plant", "initial")},
+                                     {"plant": {"name": plant}, "sim": sim, "initial": {"start": start}})
+    if vehicle is not None:  # the vehicle given, whole, in place of the scenario's
+        from birotor.vehicle import vehicle_to_dict
 
-        ctrl = make_controller("cbfl", vehicle, None, spec.sim.dt, name)
-        the_plant = make_plant(plant, vehicle, None, name)
-        the_plant.check(spec.sim.dt, spec.sim.substeps, name)
-        x0, _ = initial_state({"start": start}, the_plant, f"{name} [initial]")  # this vehicle's
-        spec = dataclasses.replace(spec, vehicle=vehicle, controller=ctrl, vehicle_file=None,
-                                   plant=the_plant, x0=tuple(x0))
-    return spec
+        sections["vehicle"] = vehicle_to_dict(vehicle)
+    return resolve(sections, source=name)
 
 
 def cosim(vehicle: Vehicle | None = None, plants: tuple[str, ...] = PLANT_NAMES,
           duration: float = 50.0, log_every: int = 10,
           tick: Callable[[str], None] | None = None,
-          start: str = "rest-level") -> dict[str, tuple[Any, Any]]:
-    """Fly the co-simulation scenario against each plant from ``start``:
+          start: str = "rest-level", scenario: dict[str, Any] | None = None) -> dict[str, tuple[Any, Any]]:
+    """Fly the co-simulation ``scenario`` (:func:`cosim_spec`) against each plant from ``start``:
     ``plant -> (RunSpec, Result)``."""
     from birotor.experiment import run
 
     out = {}
     for p in plants:
-        spec = cosim_spec(vehicle, p, duration, log_every, start=start)
+        spec = cosim_spec(vehicle, p, duration, log_every, start=start, scenario=scenario)
         out[p] = (spec, run(spec)[0])
         if tick:
             tick(f"co-simulation on the {p} plant ({start})")
@@ -233,55 +258,72 @@ def level_variant(vehicle: Vehicle) -> Vehicle:
     return dataclasses.replace(vehicle, xc=0.0, name=f"{vehicle.name} (xc = 0)")
 
 
-#: Figure stems of a validation (``figures/<stem>.png`` and ``.svg``).
-FIGURE_STEMS = (*(f"{c}-{k}" for c in CASES for k in ("path3d", "euler", "errors")), "open-loop")
+def figure_stems(cases: dict[str, Any]) -> tuple[str, ...]:
+    """Figure stems of a validation of ``cases`` (``figures/<stem>.png`` and ``.svg``)."""
+    return (*(f"{c}-{k}" for c in cases for k in ("path3d", "euler", "errors")), "open-loop")
 
 
-def outputs() -> tuple[list[str], list[str]]:
-    """The files and the folders a validation writes into its folder (removed when it starts)."""
+def outputs(cases: dict[str, Any]) -> tuple[list[str], list[str]]:
+    """The files and the folders a validation of ``cases`` writes into its folder (removed when it
+    starts)."""
     files = ["validation.json", "validation.md",
-             *(f"figures/{s}.{ext}" for s in FIGURE_STEMS for ext in ("png", "svg"))]
-    return files, [f"runs/{case}-{p}" for case in CASES for p in PLANT_NAMES]
+             *(f"figures/{s}.{ext}" for s in figure_stems(cases) for ext in ("png", "svg"))]
+    return files, [f"runs/{case}-{p}" for case in cases for p in PLANT_NAMES]
+
+
+def scenario_vehicle(scenario: dict[str, Any] | None) -> Vehicle:
+    """The vehicle of ``scenario`` (its ``[vehicle]`` table; Table 1 without one)."""
+    from birotor.experiment import merge, resolve
+
+    sc = DEFAULT_SCENARIO if scenario is None else scenario
+    rest = {k: v for k, v in sc.items() if k not in ("plant", "initial")}
+    return resolve(merge(rest, {"plant": {"name": "rigid"}}), source="validate").vehicle
 
 
 def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
-             progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Run the whole validation into ``out``: co-simulation figures and agreement table for the
-    vehicle and for its level-hover variant, the open-loop study, ``validation.json`` and
-    ``validation.md``.  Returns the summary (also in ``validation.json``).
+             progress: Callable[[str], None] | None = None,
+             scenario: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the whole validation into ``out``: co-simulation figures and agreement table of
+    ``scenario`` (:func:`cosim_spec`; default the paper's, :data:`DEFAULT_SCENARIO`) for the
+    vehicle (default the scenario's) and for its level-hover variant, the open-loop study,
+    ``validation.json`` and ``validation.md``.  The cases are named after the vehicle and the
+    scenario (:func:`case_names`).  Returns the summary (also in ``validation.json``).
 
     The folder is locked meanwhile (a second writer is refused), marked incomplete
-    (``status.json``) and cleared of an earlier validation's outputs until it is complete, and
-    nothing is written through a symbolic link (:mod:`birotor.outdir`).
+    (``status.json``) and cleared of an earlier validation's outputs of the same names until it
+    is complete, and nothing is written through a symbolic link (:mod:`birotor.outdir`).
     """
     from birotor import outdir
 
+    v = scenario_vehicle(scenario) if vehicle is None else vehicle
+    cases = case_names(v.name, scenario)
     with outdir.locked(out, "validate"):
         outdir.inside(out, "runs/_")
         outdir.inside(out, "figures/_")
-        files, trees = outputs()
+        files, trees = outputs(cases)
         outdir.begin(out, "validate", files, trees)
         outdir.remove_empty_dirs(out, ["runs", "figures"])
-        summary = _validate(out, vehicle, duration, progress)
+        summary = _validate(out, v, duration, progress, scenario, cases)
         outdir.finish(out, "validate")
     return summary
 
 
-def _validate(out: Path, vehicle: Vehicle | None, duration: float,
-              progress: Callable[[str], None] | None) -> dict[str, Any]:
+def _validate(out: Path, v: Vehicle, duration: float, progress: Callable[[str], None] | None,
+              scenario: dict[str, Any] | None, cases: dict[str, tuple[str, str]]) -> dict[str, Any]:
     from birotor import outdir
     from birotor.experiment import dump_json, write_outputs
     from birotor.files import atomic_write_text
-    from birotor.vehicle import load_vehicle
 
     t0 = time.perf_counter()
-    v = load_vehicle() if vehicle is None else vehicle
     tick = progress or (lambda _msg: None)
     vehicles = {"table1": v, "level": level_variant(v)}
-    summary: dict[str, Any] = {"vehicle": v.name, "duration_s": duration, "cases": {}}
-    for case, (which, start) in CASES.items():
+    what = scenario_name(scenario)
+    summary: dict[str, Any] = {"vehicle": v.name, "scenario": what,
+                               "scenario_config": DEFAULT_SCENARIO if scenario is None else scenario,
+                               "duration_s": duration, "cases": {}}
+    for case, (which, start) in cases.items():
         veh = vehicles[which]
-        runs = cosim(veh, duration=duration, tick=tick, start=start)
+        runs = cosim(veh, duration=duration, tick=tick, start=start, scenario=scenario)
         res = {p: r for p, (_, r) in runs.items()}
         for p, (spec, r) in runs.items():
             write_outputs(outdir.subdir(out, f"runs/{case}-{p}"), spec, r, {}, ["birotor", "validate"])
@@ -290,7 +332,8 @@ def _validate(out: Path, vehicle: Vehicle | None, duration: float,
             "runs": {p: run_summary(r) for p, r in res.items()},
             "agreement": agreement(res),
         }
-        save_cosim_figures(res, outdir.subdir(out, "figures"), case, f"{veh.name}, {start} start")
+        save_cosim_figures(res, outdir.subdir(out, "figures"), case, f"{veh.name}, {start} start",
+                           what if scenario is not None else None)
         tick(f"figures of {case}")
     ol = open_loop(v, tick=tick)
     save_open_loop_figure(ol, outdir.subdir(out, "figures"))
@@ -301,12 +344,14 @@ def _validate(out: Path, vehicle: Vehicle | None, duration: float,
     return summary
 
 
-def save_cosim_figures(runs: dict[str, Any], out: Path, case: str, vehicle: str) -> list[Path]:
+def save_cosim_figures(runs: dict[str, Any], out: Path, case: str, vehicle: str,
+                       scenario: str | None = None) -> list[Path]:
     """Path (Fig. 7), Euler angles and position errors (Fig. 8-9) of the co-simulation
-    scenario, one curve per plant (``runs``: plant -> Result)."""
+    scenario (``scenario``, e.g. ``"bs-figure8"``; None: the paper's), one curve per plant
+    (``runs``: plant -> Result)."""
     from birotor import figures
 
-    what = f"CBFL on eq. (89), {vehicle}"
+    what = f"{'CBFL on eq. (89)' if scenario is None else scenario}, {vehicle}"
     paths = []
     paths += figures.save(figures.fig_path3d(runs, f"Co-simulation: path, {what}"), out, f"{case}-path3d")
     paths += figures.save(figures.fig_euler(runs, f"Co-simulation: Euler angles, {what}"), out,
@@ -374,7 +419,9 @@ def markdown(summary: dict[str, Any]) -> str:
     lines = [f"# Validation of the model of {summary['vehicle']}", ""]
     for c in summary["cases"].values():
         start = c.get("start", "rest-level")
-        lines += [f"## Co-simulation, eq. (89), CBFL: {c['vehicle']}, from the {start} start", "",
+        what = ("eq. (89), CBFL" if summary.get("scenario", "cbfl-circle") == scenario_name(None)
+                else summary["scenario"])
+        lines += [f"## Co-simulation, {what}: {c['vehicle']}, from the {start} start", "",
                   "| plant | status | ended at (s) | ∫e² (m² s) | RMS tracking error (m) | final error (m) "
                   "| max loop residual (N) | reason |",
                   "|---|---|---|---|---|---|---|---|"]

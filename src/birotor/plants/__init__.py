@@ -25,8 +25,10 @@ def make_plant(name: str, vehicle: Vehicle, options: dict[str, Any] | None = Non
     """Build a registered plant by name for ``vehicle`` with its options (strictly checked)."""
     _load(name)
     if not isinstance(name, str) or name not in PLANTS:
-        raise ConfigError(f"{source}: unknown plant {shorten(name)}{suggest(name, PLANTS)}; choose "
-                          f"from {', '.join(PLANT_NAMES)}")
+        # the names of every plant, loaded or not (the MuJoCo plant registers when first used)
+        known = [*PLANT_NAMES, *(n for n in PLANTS if n not in PLANT_NAMES)]
+        raise ConfigError(f"{source}: unknown plant {shorten(name)}{suggest(name, known)}; choose "
+                          f"from {', '.join(known)}")
     if not isinstance(vehicle, Vehicle):
         raise ConfigError(f"{source}: the plant's vehicle must be a Vehicle, got {shorten(vehicle)}")
     opts = dict(options or {})
