@@ -427,7 +427,7 @@ def write_report(path: Path, summary: dict[str, Any], rows: list[dict[str, Any]]
         for it, files in fig_files.items():
             png = next(p for p in files if p.suffix == ".png")
             data = base64.b64encode(png.read_bytes()).decode("ascii")
-            title = FIGURES[it][2] if it in FIGURES else it
+            title = FIGURES[it][2] if it in FIGURES else ITEMS.get(it, it).rstrip(".")
             note = FIGURE_NOTES.get(FIGURES[it][1], "") if it in FIGURES else ""
             names = ", ".join(f"{p.parent.name}/{p.name}" for p in files)
             parts.append(f'<figure id="{_esc(it)}"><img alt="{_esc(ITEMS.get(it, it))}" '

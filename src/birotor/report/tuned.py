@@ -214,13 +214,15 @@ def verdict(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def tuned_figure(results: dict[tuple[str, str, str], tuple[Any, Any]]) -> Any:
-    """Distance to the reference of the tuned runs (solid) and the paper's gains (dashed)."""
+    """Distance to the reference of the tuned runs (solid) and the paper's gains (dashed); a run
+    that stops early ends in a cross and says when in the legend.  The time axis is logarithmic
+    from 10 ms, so a run that stops within the first second is seen beside 50 s flights."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(TUNED_SCENARIOS), figsize=(5.5 * len(TUNED_SCENARIOS), 4),
+    fig, axes = plt.subplots(1, len(TUNED_SCENARIOS), figsize=(5.5 * len(TUNED_SCENARIOS), 4.6),
                              sharey=True, squeeze=False)
     axes = axes[0]
     colors = {"cbfl": "C0", "bs": "C1", "fl": "C2"}
@@ -231,14 +233,22 @@ def tuned_figure(results: dict[tuple[str, str, str], tuple[Any, Any]]) -> Any:
                     continue
                 res = results[(sc, var, c)][1]
                 m = np.asarray(res.valid)
-                err = np.asarray(res.position_error)[m]
-                ax.semilogy(np.asarray(res.t)[m], np.maximum(err, 1e-6), ls, color=colors[c], lw=1.2,
-                            label=f"{c.upper()} {VARIANT_TITLES[var]}")
+                t = np.asarray(res.t)[m]
+                err = np.maximum(np.asarray(res.position_error)[m], 1e-6)
+                st = res.status_enum()
+                label = f"{c.upper()} {VARIANT_TITLES[var]}"
+                if st.failed:
+                    label += f" ({st}, t = {float(res.end_time):.2g} s)"
+                keep = t >= 0.01  # the log time axis starts at 10 ms
+                ax.loglog(t[keep], err[keep], ls, color=colors[c], lw=1.2, label=label)
+                if st.failed and t.size:
+                    ax.plot(t[-1], err[-1], "x", color=colors[c], ms=8, mew=2)
         ax.set_title({"circle": "circle, eq. (90)", "paraboloid": "paraboloid-hyperbolic, eq. (91)"}[sc])
-        ax.set_xlabel("t (s)")
+        ax.set_xlabel("t [s]")
+        ax.set_xlim(0.01, None)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("|p - p_r| (m)")
-    axes[-1].legend(fontsize=8)
-    fig.suptitle("Tuned gains (solid) against the paper's (dashed)")
+        ax.legend(fontsize=7, loc="lower left")
+    axes[0].set_ylabel("|p - p_r| [m]")
+    fig.suptitle("Tuned gains (solid) against the paper's (dashed); × where a run stopped")
     fig.tight_layout()
     return fig
