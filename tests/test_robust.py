@@ -274,6 +274,10 @@ def test_shipped_robust_gains_record_their_command_and_verdict_and_load():
 
     files = sorted((Path(birotor.__file__).parent / "data" / "robust").glob("*.toml"))
     assert [f.name for f in files] == ["paraboloid-bs.toml", "paraboloid-cbfl.toml"]
+    from birotor.tune import load_objective
+
+    w = load_objective(Path(birotor.__file__).parent / "data" / "conditions" / "robust-objective.toml")
+    assert w.incomplete == 1e5  # a failure costs more than any completed flight (its comment)
     for f in files:
         text = f.read_text()
         assert "# command: birotor tune --method cmaes" in text and "held-out draws (256)" in text
