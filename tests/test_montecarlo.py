@@ -259,6 +259,10 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     assert study.label == "cbfl on hover"
     assert main(["plot", str(out), "--out", str(tmp_path / "study.png"), "--quiet"]) == 0
     assert (tmp_path / "study.png").stat().st_size > 20_000
+    from birotor.figures import defects
+    from birotor.report.plot import plot_study
+
+    assert defects(plot_study(study)) == []
 
 
 def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):

@@ -121,3 +121,39 @@ def test_metrics_json_says_what_ok_hides(runs):
         assert k in m, k
     assert 0.0 <= m["saturated_fraction"] <= 1.0 and set(m["clipped_fraction"]) == {
         "omega1", "omega2", "tilt1", "tilt2"}
+
+
+def test_figure_defects_are_found():
+    """The checker finds each defect it names on a figure made to have it, and none on a clean
+    one."""
+    import matplotlib.pyplot as plt
+
+    from birotor.figures import defects
+
+    fig, ax = plt.subplots(figsize=(4, 3), layout="constrained")
+    t = np.linspace(0, 1, 50)
+    ax.plot(t, t, label="a")
+    ax.plot(t, 1 - t, "--", label="b")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("x [m]")
+    ax.legend()
+    assert defects(fig) == []
+    ax.plot(t, t, label="a again")  # the same points and style, over "a"
+    ax.plot(t + 5.0, t, label="far")  # nothing within the view
+    ax.set_xlim(0, 1)
+    ax.set_ylabel("x (m)")
+    ax.set_xticks(np.linspace(0, 1, 60))  # crowded tick labels
+    fig.text(0.98, 0.5, "a note that runs off the right edge")
+    found = "\n".join(defects(fig))
+    for what in ("drawn wholly under", "'far' has nothing to see", "unit in parentheses", "overlap",
+                 "cut at the edge"):
+        assert what in found, (what, found)
+    plt.close(fig)
+
+
+def test_plot_figures_have_no_defects(runs):
+    from birotor.figures import defects
+    from birotor.report.plot import plot_runs
+
+    fig = plot_runs([birotor.load_run(d) for d, _ in runs.values()])
+    assert defects(fig) == []

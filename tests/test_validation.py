@@ -47,6 +47,20 @@ def test_eq89_cosim_cbfl_tracks_on_all_three_plants(level_runs):
         assert float(r.metrics["final_position_error"]) < 0.05, p
 
 
+def test_cosim_figures_have_no_defects(level_runs):
+    """Fig. 7-9 of the co-simulation (10 s on the three plants) pass the figure checker: no text
+    cut at the edge, no overlapping tick labels, no legend entry without a visible line, no line
+    hidden under an identical one, units in brackets."""
+    import matplotlib.pyplot as plt
+
+    from birotor import figures
+
+    for f in (figures.fig_path3d, figures.fig_euler, figures.fig_errors):
+        fig = f(level_runs, "CBFL on eq. (89), level-hover vehicle")
+        assert figures.defects(fig) == [], f.__name__
+        plt.close(fig)
+
+
 def test_eq89_cosim_rigid_and_mujoco_agree_within_1e4_m_over_10_s(level_runs):
     """The issue's closed-loop figure, 1e-4 m over 10 s of CBFL, met by far: two independent
     implementations of the exact dynamics (our quaternion RK4 with Euler's equation; MuJoCo's

@@ -20,6 +20,7 @@ PNGs are written at :data:`DPI` (at least 1100 px wide).
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -237,3 +238,101 @@ def save(fig: Any, out: Path, stem: str, formats: tuple[str, ...] = ("png", "svg
     finally:
         plt.close(fig)
     return paths
+
+
+# ---- what a reviewer would see: the defects a figure can be checked for -----------------------
+
+#: Units written in parentheses at the end of an axis label (our labels write them in brackets).
+_PAREN_UNIT = re.compile(r"\((?:m|s|rad|deg|N|N m|m/s|rad/s|m² s|N² s|kg|Hz|-)\)\s*$")
+
+
+def defects(fig: Any, tol_px: float = 1.0) -> list[str]:
+    """What is wrong with ``fig``, drawn: one line per defect (an empty list: none).
+
+    - a text (title, axis label, tick label, legend entry) cut at the edge of the figure;
+    - tick labels of one axis overlapping each other;
+    - a legend entry whose line has no finite point within its axes' view;
+    - a line drawn wholly under another of the same style (the same points);
+    - units in parentheses at the end of an axis label (they go in brackets: ``[m]``).
+    """
+    import itertools
+
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    W, H = fig.bbox.width, fig.bbox.height
+    out: list[str] = []
+
+    def visible(t: Any) -> bool:
+        return t.get_visible() and bool(t.get_text().strip())
+
+    def cut(t: Any, where: str) -> None:
+        b = t.get_window_extent(r)
+        if b.x0 < -tol_px or b.y0 < -tol_px or b.x1 > W + tol_px or b.y1 > H + tol_px:
+            out.append(f"{where}: {t.get_text()!r} is cut at the edge of the figure")
+
+    texts = [(t, "text") for t in fig.texts if visible(t)]
+    if getattr(fig, "_suptitle", None) is not None and visible(fig._suptitle):
+        texts.append((fig._suptitle, "suptitle"))
+    for k, ax in enumerate(fig.axes):
+        if not ax.get_visible():
+            continue
+        name = f"axes {k}" + (f" ({ax.get_title()!r})" if ax.get_title() else "")
+        axis_names = ["x", "y", *(["z"] if hasattr(ax, "zaxis") else [])]
+        for a in axis_names:
+            axis = getattr(ax, f"{a}axis")
+            label = axis.label
+            if visible(label):
+                texts.append((label, f"{name} {a} label"))
+                if _PAREN_UNIT.search(label.get_text()):
+                    out.append(f"{name} {a} label: {label.get_text()!r} has its unit in parentheses, not "
+                               "brackets")
+            if hasattr(ax, "zaxis"):  # 3-D: the labels of the ticks within the view are drawn
+                lo, hi = sorted(axis.get_view_interval())
+                eps = 1e-9 * max(1.0, abs(hi - lo))
+                ticks = [t for loc, t in zip(axis.get_majorticklocs(), axis.get_ticklabels(), strict=False)
+                         if visible(t) and lo - eps <= loc <= hi + eps]
+                # a label of a tick it did not draw keeps an old place, far off: those are left out
+                # (the axis label's and the title's place are checked all the same)
+                mid = lambda b: (0.5 * (b.x0 + b.x1), 0.5 * (b.y0 + b.y1))
+                ticks = [t for t in ticks if fig.bbox.contains(*mid(t.get_window_extent(r)))]
+            else:  # the ticks drawn (those within the view), not every tick label matplotlib keeps
+                ticks = [lab for tk in axis._update_ticks() for lab in (tk.label1, tk.label2)
+                         if visible(lab)]
+            boxes = [t.get_window_extent(r) for t in ticks]
+            for (i, bi), (j, bj) in itertools.combinations(enumerate(boxes), 2):
+                if bi.overlaps(bj) and min(bi.x1, bj.x1) - max(bi.x0, bj.x0) > tol_px \
+                        and min(bi.y1, bj.y1) - max(bi.y0, bj.y0) > tol_px:
+                    out.append(f"{name} {a} tick labels {ticks[i].get_text()!r} and "
+                               f"{ticks[j].get_text()!r} overlap")
+                    break
+            texts += [(t, f"{name} {a} tick label") for t in ticks]
+        for t in (ax.title, ax._left_title, ax._right_title):
+            if visible(t):
+                texts.append((t, f"{name} title"))
+        leg = ax.get_legend()
+        if leg is not None:
+            texts += [(t, f"{name} legend") for t in leg.get_texts() if visible(t)]
+        x0, x1 = sorted(ax.get_xlim())
+        y0, y1 = sorted(ax.get_ylim())
+        lines = [ln for ln in ax.get_lines() if ln.get_visible()]
+        for ln in lines:
+            lab = ln.get_label()
+            if lab.startswith("_") or not hasattr(ln, "get_xdata"):
+                continue
+            x = np.asarray(ln.get_xdata(), dtype=float)
+            y = np.asarray(ln.get_ydata(), dtype=float)
+            if x.size != y.size or not np.any(np.isfinite(x) & np.isfinite(y) & (x >= x0) & (x <= x1)
+                                               & (y >= y0) & (y <= y1)):
+                out.append(f"{name}: the legend's {lab!r} has nothing to see within the axes")
+        for a, b in itertools.combinations(lines, 2):
+            xa, ya = np.asarray(a.get_xdata(), float), np.asarray(a.get_ydata(), float)
+            xb, yb = np.asarray(b.get_xdata(), float), np.asarray(b.get_ydata(), float)
+            same_style = (a.get_linestyle() == b.get_linestyle() and a.get_marker() == b.get_marker()
+                          and a.get_linewidth() <= b.get_linewidth())
+            if same_style and xa.shape == xb.shape and xa.size > 1 and np.array_equal(xa, xb) \
+                    and np.allclose(ya, yb, rtol=0, atol=1e-12 * max(1.0, float(np.nanmax(np.abs(yb))))):
+                out.append(f"{name}: {a.get_label()!r} is drawn wholly under {b.get_label()!r} (the same "
+                           "points, the same style): draw one dashed or offset")
+    for t, where in texts:
+        cut(t, where)
+    return out
