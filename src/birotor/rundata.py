@@ -19,7 +19,7 @@ import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from birotor.config import ConfigError, check_path, file_label, load_json, shorten
+from birotor.config import ConfigError, file_label, load_json, shorten
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -34,14 +34,18 @@ MARKERS: dict[str, str] = {
 
 
 def _folder(path: str | Path, what: str) -> Path:
-    d = check_path(path, what)
-    try:
-        if not d.is_dir():
-            why = "not a folder" if d.exists() else "no such folder"
-            raise ConfigError(f"{what} {file_label(d)}: {why}")
-    except OSError as exc:
-        raise ConfigError(f"{what} {file_label(d)}: cannot read: {exc.strerror or exc}") from None
-    return d
+    from birotor.viz.track import check_folder
+
+    return check_folder(path, what)
+
+
+def _required(d: Path, name: str, kind: str, command: str) -> Path:
+    """``d / name``, which a ``kind`` folder holds, or one line saying so."""
+    p = d / name
+    if not p.is_file():
+        raise ConfigError(f"{file_label(p)}: file not found (a {kind} folder, as written by "
+                          f"'{command} --out DIR', holds {name})")
+    return p
 
 
 def folder_kind(path: str | Path) -> str:
@@ -175,10 +179,7 @@ def load_study(path: str | Path) -> Study:
     import pyarrow.parquet as pq
 
     d = _folder(path, "study folder")
-    p = d / "runs.parquet"
-    if not p.is_file():
-        raise ConfigError(f"{file_label(p)}: file not found (a study folder, as written by "
-                          "'birotor montecarlo --out DIR', holds runs.parquet)")
+    p = _required(d, "runs.parquet", "study", "birotor montecarlo")
     try:
         runs = pq.read_table(p).to_pandas()
     except (pa.ArrowException, OSError, ValueError) as exc:
@@ -219,10 +220,7 @@ def load_tuning(path: str | Path) -> Tuning:
     from birotor.config import load_toml
 
     d = _folder(path, "tuning folder")
-    h = d / "history.csv"
-    if not h.is_file():
-        raise ConfigError(f"{file_label(h)}: file not found (a tuning folder, as written by "
-                          "'birotor tune --out DIR', holds history.csv)")
+    h = _required(d, "history.csv", "tuning", "birotor tune")
     try:
         history = pd.read_csv(h)
     except (OSError, ValueError, UnicodeError) as exc:

@@ -94,14 +94,18 @@ def _header(raw: bytes, where: str) -> tuple[str, ...]:
         raise ConfigError(f"{where}: header line longer than {MAX_HEADER_BYTES} bytes")
     text = decode_text(raw, where, " in the header line").rstrip("\r\n")
     names = tuple(n.strip() for n in text.split(","))
+    _check_names(names, where, "header lacks", f"first line: {shorten(text)}", " in the header")
+    return names
+
+
+def _check_names(names: tuple[str, ...], where: str, lacks: str, shown: str, place: str = "") -> None:
+    """The columns of a time series hold :data:`REQUIRED_COLUMNS`, each once."""
     missing = [c for c in REQUIRED_COLUMNS if c not in names]
     if missing:
-        raise ConfigError(f"{where}: header lacks column(s) {', '.join(repr(m) for m in missing)}; "
-                          f"first line: {shorten(text)}")
+        raise ConfigError(f"{where}: {lacks} column(s) {', '.join(repr(m) for m in missing)}; {shown}")
     twice = next((n for i, n in enumerate(names) if n in names[:i]), None)
     if twice is not None:
-        raise ConfigError(f"{where}: column {shorten(twice)} appears twice in the header")
-    return names
+        raise ConfigError(f"{where}: column {shorten(twice)} appears twice{place}")
 
 
 def _first_bad_line(path: Path, names: Sequence[str], where: str) -> str | None:
@@ -144,13 +148,7 @@ def _read_parquet(p: Path, where: str) -> tuple[tuple[str, ...], np.ndarray]:
     except (pa.ArrowException, OSError, ValueError) as exc:
         raise ConfigError(f"{where}: not a Parquet file: {shorten(str(exc), 200)}") from None
     names = tuple(schema.names)
-    missing = [c for c in REQUIRED_COLUMNS if c not in names]
-    if missing:
-        raise ConfigError(f"{where}: lacks column(s) {', '.join(repr(m) for m in missing)}; columns: "
-                          f"{shorten(list(names))}")
-    twice = next((n for i, n in enumerate(names) if n in names[:i]), None)
-    if twice is not None:
-        raise ConfigError(f"{where}: column {shorten(twice)} appears twice")
+    _check_names(names, where, "lacks", f"columns: {shorten(list(names))}")
     other = next((f for f in schema if f.type != pa.float64()), None)
     if other is not None:
         raise ConfigError(f"{where}: column {shorten(other.name)} must be float64, got {other.type}")
@@ -221,6 +219,18 @@ def _text(info: dict[str, Any], key: str, where: str | None) -> str | None:
     return None
 
 
+def check_folder(path: str | Path, what: str) -> Path:
+    """``path`` as a folder that exists, or one line naming ``what`` and why not."""
+    d = check_path(path, what)
+    try:
+        if not d.is_dir():
+            why = "not a folder" if d.exists() else "no such folder"
+            raise ConfigError(f"{what} {file_label(d)}: {why}")
+    except OSError as exc:
+        raise ConfigError(f"{what} {file_label(d)}: cannot read: {exc.strerror or exc}") from None
+    return d
+
+
 def timeseries_path(run_dir: Path) -> Path:
     """The time series of a run folder: ``timeseries.parquet``, else ``timeseries.csv`` (the
     Parquet name where neither is there)."""
@@ -240,13 +250,7 @@ def load_run(run_dir: str | Path) -> RunTrack:
         large value in a required column; no data row; ``t`` not strictly increasing;
         ``run.json`` not strict JSON or without numbers ``config.vehicle`` ``xc``, ``l`` (> 0), ``zc``.
     """
-    d = check_path(run_dir, "run folder")
-    try:
-        if not d.is_dir():
-            why = "not a folder" if d.exists() else "no such folder"
-            raise ConfigError(f"run folder {file_label(d)}: {why}")
-    except OSError as exc:
-        raise ConfigError(f"run folder {file_label(d)}: cannot read: {exc.strerror or exc}") from None
+    d = check_folder(run_dir, "run folder")
     csv_path, json_path = timeseries_path(d), d / "run.json"
     for f in (csv_path, json_path):
         if not f.exists():
