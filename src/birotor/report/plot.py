@@ -177,6 +177,12 @@ def plot_tuning(t: Tuning) -> Any:
         ax2.plot(g, 100 * h["success"], color="C2", lw=1.0, label="completed flights")
         ax2.set_ylabel("completed flights [%]")
         ax2.set_ylim(0, 105)
+        if "horizon" in h.columns:  # where the flight length changes (a cost per second again)
+            hz = h["horizon"].to_numpy(dtype=float)
+            for k in np.flatnonzero(np.diff(hz) != 0) + 1:
+                ax.axvline(g[k] - 0.5, color="grey", ls=":", lw=1.0)
+                ax.text(g[k] - 0.4, 0.98, f"{hz[k]:g} s flights", transform=ax.get_xaxis_transform(),
+                        fontsize=7, va="top", color="grey")
         lines = ax.get_lines() + ax2.get_lines()
         ax.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=8)
     else:
@@ -188,7 +194,8 @@ def plot_tuning(t: Tuning) -> Any:
     ax.set_ylabel("cost [-]")
     ax.grid(True, which="both", alpha=0.3)
     name = t.record.get("config", {}).get("controller", {}).get("name", "?")
-    ax.set_title(f"tuning of {name} ({t.method}): {len(h)} rows", fontsize=10)
+    what = "generations" if t.method == "cmaes" else "iterations"
+    ax.set_title(f"tuning of {name} ({t.method}): {len(h)} {what}", fontsize=10)
     return fig
 
 
