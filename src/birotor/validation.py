@@ -371,9 +371,12 @@ def save_open_loop_figure(ol: dict[str, Any], out: Path) -> list[Path]:
               "rigid vs mujoco": ("k", ":^")}
     for pair, d in ol["pairs"].items():
         color, fmt = styles.get(pair, ("C0", "-"))
-        axes[0].loglog(ol["amplitude"], d["position_m"], fmt, color=color, ms=4, label=pair)
+        # paper vs MuJoCo lies on paper vs rigid (rigid = MuJoCo to round-off): drawn as larger
+        # hollow squares over the dots, so both are seen
+        kw = {"ms": 8, "mfc": "none", "mew": 1.2} if pair == "paper vs mujoco" else {"ms": 4}
+        axes[0].loglog(ol["amplitude"], d["position_m"], fmt, color=color, label=pair, **kw)
         axes[1].loglog(ol["amplitude"], [math.degrees(a) for a in d["angle_rad"]], fmt, color=color,
-                       ms=4, label=pair)
+                       label=pair, **kw)
     axes[0].axhline(0.01, color="grey", lw=0.8)
     axes[0].set_ylabel("largest position difference [m]")
     axes[1].axhline(1.0, color="grey", lw=0.8)
@@ -381,7 +384,7 @@ def save_open_loop_figure(ol: dict[str, Any], out: Path) -> list[Path]:
     for ax in axes:
         ax.set_xlabel("manoeuvre amplitude a (relative rotor speed; tilt, rad)")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=8, title="paper vs MuJoCo lies on paper vs rigid", title_fontsize=7)
     fig.suptitle(f"Open loop from hover, {ol['duration_s']:g} s: the paper's model (eq. 9: Euler rates "
                  "taken for body rates) against the exact rigid body and MuJoCo", fontsize=10)
     return save(fig, out, "open-loop")
