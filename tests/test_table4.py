@@ -114,9 +114,18 @@ def test_table4_files_of_runs_that_stopped(tmp_path):
         assert r["cbfl_strict_interval_s"] == "0-50" and r["cbfl_bounded_interval_s"] == ""
     md = (tmp_path / "table4.md").read_text()
     assert "∫₀⁵⁰" not in md and "over 0–0.33 s only: singular" in md
-    body = [line for line in md.splitlines() if line.startswith("| ∫")]
-    assert len(body) == 6
-    for line in body:
-        cells = [c.strip() for c in line.strip("|").split("|")]
-        # bs: ours, ours (bounded), paper, diff (stopped: none); cbfl's diff is given
-        assert cells[4] == "—" and cells[-1] == "+100.0 %"
+    tables = {}  # one table per controller, headed "### <controller>"
+    for part in md.split("### ")[1:]:
+        title, _, rest = part.partition("\n")
+        tables[title] = [ln for ln in rest.splitlines() if ln.startswith("| ∫")]
+    assert list(tables) == ["Backstepping", "Feedback linearization", "CBFL"]
+    for title, body in tables.items():
+        assert len(body) == 6, title
+        for line in body:
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if title == "Backstepping":  # ours, ours (bounded), paper: stopped, so no diff column
+                assert len(cells) == 4
+            else:  # FL saturated but completed: its difference is given, as CBFL's
+                assert len(cells) == 5 and cells[-1] != "—"
+                assert cells[-1] == "+100.0 %" or title != "CBFL"
+    assert "No difference to the paper for Backstepping" in md

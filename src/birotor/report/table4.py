@@ -136,23 +136,30 @@ def write_table4(rows: list[dict[str, Any]], out: Path, variants: tuple[str, ...
 
 
 def table4_markdown(rows: list[dict[str, Any]], variants: tuple[str, ...]) -> str:
-    """Table 4 as Markdown: per controller, ours (each variant), the paper's, relative difference."""
-    head = ["Integral"]
+    """Table 4 as Markdown, one table per controller (so that each fits a page): ours (each
+    variant), the paper's and the relative difference; a controller whose run with the paper's
+    gains stopped has no difference column, and a line below its table says why."""
+    lines: list[str] = []
     for c in CONTROLLER_ORDER:
         t = CONTROLLER_TITLES[c]
-        head += [f"{t}: ours" + ("" if v == "strict" else f" ({v})") for v in variants]
-        head += [f"{t}: paper", f"{t}: diff"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        cells = [r["label"]]
-        for c in CONTROLLER_ORDER:
+        with_diff = any(r.get(f"{c}_rel") is not None for r in rows)
+        head = ["Integral", *(f"{t}: ours" + ("" if v == "strict" else f" ({v})") for v in variants),
+                f"{t}: paper", *([f"{t}: diff"] if with_diff else [])]
+        lines += [f"### {t}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in rows:
+            cells = [r["label"]]
             for v in variants:
                 val = r.get(f"{c}_{v}")
                 cells.append("—" if val is None else _fmt(val) + status_note(r, c, v))
             cells.append(_fmt(r[f"{c}_paper"]))
-            rel = r.get(f"{c}_rel")
-            cells.append("—" if rel is None else f"{100 * rel:+.1f} %")
-        lines.append("| " + " | ".join(cells) + " |")
+            if with_diff:
+                rel = r.get(f"{c}_rel")
+                cells.append("—" if rel is None else f"{100 * rel:+.1f} %")
+            lines.append("| " + " | ".join(cells) + " |")
+        if not with_diff:
+            lines += ["", f"No difference to the paper for {t}: with the paper's gains the run stopped "
+                      "early (its cells give the interval flown and the status)."]
+        lines.append("")
     notes = [
         "",
         "*ours*: this package, the paper's gains (Table 2/3), exact model, from rest at the origin, "
