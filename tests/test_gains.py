@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 
 import birotor
 from birotor.config import ConfigError
@@ -193,6 +193,7 @@ _GAIN_VALUES = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.inte
 
 
 @settings(max_examples=150, deadline=None)
+@example(name="fl", field="kp_att", values=[0.0, 0.0, 0.0])  # found by Hypothesis: the field named
 @given(name=st.sampled_from(["cbfl", "bs", "fl"]), field=st.sampled_from(["kp", "kd", "ki", "c", "kp_att"]),
        values=st.lists(_GAIN_VALUES, min_size=0, max_size=13))
 def test_fuzz_replace_gains_is_checked(vehicle, name, field, values):

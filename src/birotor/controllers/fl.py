@@ -46,7 +46,8 @@ class FLGains(LoopOptions):
     def validate(self, source: str) -> None:
         """Eq. (61) per axis: a rule across ``kp``, ``kd``, ``ki`` (ranges are on the fields)."""
         check_hurwitz(source, self.kp, self.kd, self.ki)
-        check_hurwitz(source, self.kp_att, self.kd_att, self.ki_att, axes=("phi", "theta", "psi"))
+        check_hurwitz(source, self.kp_att, self.kd_att, self.ki_att, axes=("phi", "theta", "psi"),
+                      suffix="_att")
 
 
 @register("fl")

@@ -123,9 +123,10 @@ def hurwitz_roots(kp: float, kd: float, ki: float) -> np.ndarray:
 
 def check_hurwitz(
     name: str, kp: Sequence[float], kd: Sequence[float], ki: Sequence[float],
-    axes: Sequence[str] = ("x", "y", "z"),
+    axes: Sequence[str] = ("x", "y", "z"), suffix: str = "",
 ) -> None:
-    """Refuse PID gains whose eq. (61) polynomial is not Hurwitz, reporting its roots.
+    """Refuse PID gains whose eq. (61) polynomial is not Hurwitz, reporting its roots and the
+    fields by name (``kp<suffix>``, ...: ``suffix`` ``"_att"`` for the attitude gains).
 
     This is the rule across ``kp, kd, ki`` of one axis; the range of each gain (``ki >= 0``,
     at most :data:`GAIN_MAX`) is declared on the gains dataclass fields.
@@ -134,7 +135,8 @@ def check_hurwitz(
         roots = hurwitz_roots(kp[i], kd[i], ki[i])
         if not np.all(roots.real < 0):
             txt = ", ".join(f"{r.real:.4g}{r.imag:+.4g}j" for r in roots)
+            s = suffix
             raise ConfigError(
-                f"{name}: gains of axis {ax} (kp={kp[i]!r}, kd={kd[i]!r}, ki={ki[i]!r}) violate "
-                f"eq. (61): s^3 + kD s^2 + kP s + kI is not Hurwitz (roots {txt})"
+                f"{name}: gains of axis {ax} (kp{s}={kp[i]!r}, kd{s}={kd[i]!r}, ki{s}={ki[i]!r}) "
+                f"violate eq. (61): s^3 + kD s^2 + kP s + kI is not Hurwitz (roots {txt})"
             )
