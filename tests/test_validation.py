@@ -235,6 +235,10 @@ def test_validate_takes_the_users_scenario_and_names_its_files_after_it(tmp_path
     assert main(["validate", "--vehicle", str(drag), "--out", str(tmp_path / "v")]) == 2
     err = capsys.readouterr().err
     assert "has rotor or body drag" in err and err.count("\n") == 1
+    from birotor.validation import validate  # the library refuses it too, before writing anything
+
+    with pytest.raises(birotor.ConfigError, match="has rotor or body drag"):
+        validate(tmp_path / "v", load_vehicle(drag), 1.0)
     with pytest.raises(SystemExit) as exc:  # one path only (argparse's own refusal)
         main(["validate", "--trajectory", "circle", "--waypoints", "x.csv"])
     assert exc.value.code == 2 and "not allowed with argument" in capsys.readouterr().err

@@ -300,13 +300,13 @@ def nominal_of(cell: Cell, folder: Path, resume: bool) -> dict[str, Any]:
     """The nominal flight of ``cell`` (:func:`fly_nominal`), kept in the cell's ``nominal.json``
     with the fingerprint of its configuration; with ``resume`` a kept one of the same
     configuration is read back instead of flown again."""
-    import hashlib
     import json
 
     from birotor.experiment import dump_json
     from birotor.files import atomic_write_text
+    from birotor.robust import fingerprint_of
 
-    fp = hashlib.sha256(dump_json(cell.nominal.to_dict()).encode()).hexdigest()
+    fp = fingerprint_of(cell.nominal.to_dict())
     path = folder / "nominal.json"
     kept = None
     if resume and path.is_file():

@@ -280,6 +280,19 @@ def scenario_vehicle(scenario: dict[str, Any] | None) -> Vehicle:
     return resolve(merge(rest, {"plant": {"name": "rigid"}}), source="validate").vehicle
 
 
+def check_vehicle(v: Vehicle) -> Vehicle:
+    """``v`` if the three plants can fly it: a vehicle with rotor or body drag is refused in one
+    line (the paper's model, the first of the three, has neither)."""
+    from birotor.config import ConfigError
+
+    if v.has_drag:
+        raise ConfigError(f"validate: the vehicle {v.name!r} has rotor or body drag (rotor_drag = "
+                          f"{v.rotor_drag:g}, body_drag_x = {v.body_drag_x:g}, ...), which the paper's "
+                          "model, the first of the three plants compared, does not have: validate it "
+                          "with them set to 0 (birotor compare and the rigid and mujoco plants fly it)")
+    return v
+
+
 def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
              progress: Callable[[str], None] | None = None,
              scenario: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -295,7 +308,7 @@ def validate(out: Path, vehicle: Vehicle | None = None, duration: float = 50.0,
     """
     from birotor import outdir
 
-    v = scenario_vehicle(scenario) if vehicle is None else vehicle
+    v = check_vehicle(scenario_vehicle(scenario) if vehicle is None else vehicle)
     cases = case_names(v.name, scenario)
     with outdir.locked(out, "validate"):
         outdir.inside(out, "runs/_")

@@ -29,15 +29,11 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from birotor.config import check_path
-    from birotor.report.plot import FORMATS, default_out, plot_folders, write
+    from birotor.report.plot import check_out, default_out, plot_folders, write
 
     for f in args.folders:
         check_path(f, "DIR")
-    out = check_path(args.out, "--out") if args.out is not None else default_out(args.folders)
-    if out.suffix.lower() not in FORMATS:  # before anything is read
-        from birotor.config import ConfigError, file_label
-
-        raise ConfigError(f"--out: {file_label(out)} must end in {', '.join(FORMATS)}, got {out.suffix!r}")
+    out = check_out(check_path(args.out, "--out") if args.out is not None else default_out(args.folders))
     fig, kind = plot_folders(args.folders)
     write(fig, Path(out))
     if not args.quiet:

@@ -82,14 +82,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
         raise ConfigError(f"--duration must be at most 3600 s for validate, got {args.duration:g}")
     scenario = scenario_of(args)
     vehicle = load_vehicle(check_path(args.vehicle, "--vehicle")) if args.vehicle else None
-    from birotor.validation import scenario_vehicle
+    from birotor.validation import check_vehicle, scenario_vehicle
 
-    v = vehicle if vehicle is not None else scenario_vehicle(scenario)
-    if v.has_drag:
-        raise ConfigError(f"validate: the vehicle {v.name!r} has rotor or body drag (rotor_drag = "
-                          f"{v.rotor_drag:g}, body_drag_x = {v.body_drag_x:g}, ...), which the paper's "
-                          "model, the first of the three plants compared, does not have: validate it "
-                          "with them set to 0 (birotor compare and the rigid and mujoco plants fly it)")
+    check_vehicle(vehicle if vehicle is not None else scenario_vehicle(scenario))
     from birotor.validation import PLANT_NAMES, cosim_spec
 
     specs = [cosim_spec(vehicle, p, args.duration, scenario=scenario, start=start)

@@ -229,10 +229,16 @@ def default_out(paths: Sequence[str | Path]) -> Path:
     return Path(paths[0]) / "plot.png"
 
 
-def write(fig: Any, out: Path) -> Path:
-    """Save ``fig`` to ``out`` (its suffix: :data:`FORMATS`) atomically, and close it."""
+def check_out(out: Path) -> Path:
+    """``out`` if its suffix is one of :data:`FORMATS`, else one line saying so."""
     if out.suffix.lower() not in FORMATS:
         raise ConfigError(f"--out: {file_label(out)} must end in {', '.join(FORMATS)}, got {out.suffix!r}")
+    return out
+
+
+def write(fig: Any, out: Path) -> Path:
+    """Save ``fig`` to ``out`` (its suffix: :data:`FORMATS`) atomically, and close it."""
+    check_out(out)
     try:
         with atomic_path(out) as tmp:
             fig.savefig(tmp, dpi=DPI, format=out.suffix.lower().lstrip("."))
@@ -243,5 +249,5 @@ def write(fig: Any, out: Path) -> Path:
     return out
 
 
-__all__ = ["FORMATS", "MAX_RUNS", "default_out", "plot_folders", "plot_runs", "plot_study",
+__all__ = ["FORMATS", "MAX_RUNS", "check_out", "default_out", "plot_folders", "plot_runs", "plot_study",
            "plot_tuning", "write"]
