@@ -479,7 +479,9 @@ def start_timeout(workers: int) -> float:
 def local_cluster(workers: int, timeout: float | None = None):
     """A local Dask cluster of ``workers`` processes (``spawn``: JAX and ``fork`` do not mix), one
     Dask thread each, and XLA's Eigen thread pool off in each (``--xla_cpu_multi_thread_eigen=
-    false`` added to the worker's ``XLA_FLAGS`` before JAX is imported there).
+    false`` added to the worker's ``XLA_FLAGS`` before JAX is imported there), as is the MuJoCo
+    handler's (``BIROTOR_MUJOCO_THREADS=1``: each worker steps its own chunk on one thread, so
+    ``workers`` processes use ``workers`` cores, not ``workers`` squared threads).
 
     Every worker ends when this process ends, however it ends (the preload
     :mod:`birotor.montecarlo.watchdog`).  Dask's warnings (a nanny restarting or killing a worker
@@ -498,7 +500,8 @@ def local_cluster(workers: int, timeout: float | None = None):
     check_workers(workers)
     timeout = start_timeout(workers) if timeout is None else timeout
     flags = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
-    env = {"XLA_FLAGS": flags, "OMP_NUM_THREADS": "1", PARENT_ENV: str(os.getpid())}
+    env = {"XLA_FLAGS": flags, "OMP_NUM_THREADS": "1", "BIROTOR_MUJOCO_THREADS": "1",
+           PARENT_ENV: str(os.getpid())}
     with dask.config.set({"distributed.worker.multiprocessing-method": "spawn"}):
         cluster = LocalCluster(n_workers=0, threads_per_worker=1, processes=True, dashboard_address=None,
                                env=env, preload=["birotor.montecarlo.watchdog"],
