@@ -16,7 +16,8 @@ from birotor.recorder import BASE_COLUMNS
 
 ISSUE_COLUMNS = (
     "t, x, x_dot, y, y_dot, z, z_dot, phi, phi_dot, theta, theta_dot, psi, psi_dot, x_ref, y_ref, "
-    "z_ref, psi_ref, u1, u2, u3, u4, omega1, omega2, tilt1, tilt2, phi_cmd, theta_cmd"
+    "z_ref, psi_ref, u1, u2, u3, u4, omega1, omega2, tilt1, tilt2, omega1_actual, omega2_actual, "
+    "tilt1_actual, tilt2_actual, phi_cmd, theta_cmd"
 ).split(", ")
 
 

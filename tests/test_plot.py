@@ -16,14 +16,16 @@ from birotor.recorder import BASE_COLUMNS
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Two short run folders (CBFL and FL on the circle, 1 s at dt = 0.01), Parquet and CSV."""
+    """Two short run folders (CBFL and FL on the circle, 1 s at dt = 0.01), Parquet and CSV; CBFL's
+    motors and servos lag (first order, 50 ms)."""
     from birotor.experiment import resolve, run, write_outputs
 
     root = tmp_path_factory.mktemp("plot")
     out = {}
     for name, fmt in (("cbfl", "parquet"), ("fl", "csv")):
+        lags = {"actuators": {"motor_tau": 0.05, "servo": "first", "servo_tau": 0.05}} if name == "cbfl" else {}
         spec = resolve({"controller": {"name": name}, "trajectory": {"kind": "circle"},
-                        "sim": {"duration": 1.0, "dt": 0.01}})
+                        "sim": {"duration": 1.0, "dt": 0.01}, **lags})
         res, timing = run(spec)
         out[name] = (write_outputs(root / name, spec, res, timing, ["test"], fmt=fmt), res)
     return out
@@ -42,12 +44,30 @@ def test_load_run_returns_the_flight_as_a_dataframe(runs):
         assert r.config["controller"]["name"] == name and r.label == f"{name} on circle"
 
 
+def test_actual_actuators_are_logged_behind_their_commands(runs):
+    """The logged ``*_actual`` columns are the actuators' state at each row: with a first-order lag
+    (tau = 50 ms, dt = 10 ms, no rate limit) each follows the held command in closed form,
+    ``a[k+1] = c[k] + (a[k] - c[k]) exp(-dt / tau)``, starting at the first command; with ideal
+    actuators they are the commands."""
+    from birotor.conventions import ACTUAL_NAMES, ACTUATOR_NAMES
+
+    lagged = birotor.load_run(runs["cbfl"][0]).timeseries
+    c, a = lagged[list(ACTUATOR_NAMES)].to_numpy(), lagged[list(ACTUAL_NAMES)].to_numpy()
+    np.testing.assert_array_equal(a[0], c[0])
+    f = np.exp(-0.01 / 0.05)
+    np.testing.assert_allclose(a[1:], c[:-1] + (a[:-1] - c[:-1]) * f, rtol=1e-12, atol=1e-9)
+    assert np.abs(a - c)[1:, :2].max() > 1.0  # rad/s: the motors do lag
+    ideal = birotor.load_run(runs["fl"][0]).timeseries
+    np.testing.assert_array_equal(ideal[list(ACTUAL_NAMES)].to_numpy(), ideal[list(ACTUATOR_NAMES)].to_numpy())
+
+
 def test_plot_overlays_runs(runs, tmp_path, capsys):
     dirs = [str(d) for d, _ in runs.values()]
     assert main(["plot", *dirs, "--out", str(tmp_path / "two.svg")]) == 0
     assert "runs: 2 folder(s)" in capsys.readouterr().out
     svg = (tmp_path / "two.svg").read_text()
     assert "cbfl on circle" in svg and "fl on circle" in svg  # the legend and the titles
+    assert "faint: commanded; bold: actual" in svg  # CBFL's actuators lag
     assert main(["plot", dirs[0], "--quiet"]) == 0  # default: plot.png in the folder
     assert (runs["cbfl"][0] / "plot.png").stat().st_size > 20_000
 

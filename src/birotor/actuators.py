@@ -294,6 +294,15 @@ class ActuatedPlant(AbstractPlant):
     def observe(self, ps: ActuatedState) -> State:
         return self.inner.observe(ps.inner)
 
+    def actual(self, ps: ActuatedState, cmd: Actuators) -> Actuators:
+        """The motors' speeds and the servos' tilts at the start of the step; at the first
+        step (no state yet: the actuators start at the first command) the command."""
+        a = ps.act
+        fresh = jnp.isnan(a.omega[0])
+        pick = lambda c, x: jnp.where(fresh, c, x)
+        return Actuators(pick(cmd.omega1, a.omega[0]), pick(cmd.omega2, a.omega[1]),
+                         pick(cmd.tilt1, a.tilt[0]), pick(cmd.tilt2, a.tilt[1]))
+
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
         self.inner.check(dt, substeps, source)
 

@@ -104,6 +104,9 @@ INPUT_NAMES: tuple[str, ...] = ("u1", "u2", "u3", "u4")
 INPUT_UNITS: tuple[str, ...] = ("N", "N", "N m", "N m")
 ACTUATOR_NAMES: tuple[str, ...] = ("omega1", "omega2", "tilt1", "tilt2")
 ACTUATOR_UNITS: tuple[str, ...] = ("rad/s", "rad/s", "rad", "rad")
+#: The actuators' actual values (what the motors and servos reached, behind the commands
+#: :data:`ACTUATOR_NAMES` when the ``[actuators]`` table gives them dynamics; equal otherwise).
+ACTUAL_NAMES: tuple[str, ...] = tuple(f"{n}_actual" for n in ACTUATOR_NAMES)
 N_STATES = 12
 N_INPUTS = 4
 

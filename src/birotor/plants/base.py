@@ -90,6 +90,13 @@ class AbstractPlant(abc.ABC):
     def observe(self, ps: Any) -> State:
         """The 12 states of eq. (36) that the controller sees."""
 
+    def actual(self, ps: Any, cmd: Actuators) -> Actuators:
+        """The actuators' actual rotor speeds and tilts in the plant state ``ps``, before a step
+        with the command ``cmd``: the command itself for ideal actuators (the default); a plant
+        with actuator dynamics (:class:`~birotor.actuators.ActuatedPlant`) returns its motors'
+        and servos' state."""
+        return cmd
+
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:  # noqa: B027
         """Refuse, before anything is compiled, a plant that cannot fly at this step
         (``dt / substeps``); raise :class:`~birotor.config.ConfigError` naming ``source``."""

@@ -2,8 +2,9 @@
 
 - **runs** (one or more run folders, overlaid, a colour each): position against the reference,
   the position error, Euler angles, Euler rates, virtual inputs, rotor speeds and tilts (the
-  actuator commands of the allocation), the end of each run marked with its status, the title
-  naming each run's status, reason and ``int_e_sq``;
+  allocation's commands, and beside them, bold, the actuators' actual values where the
+  ``[actuators]`` table gave them dynamics), the end of each run marked with its status, the
+  title naming each run's status, reason and ``int_e_sq``;
 - **a study** (``birotor montecarlo``): the error envelope (median and quantile bands, log scale)
   and the histograms of its metrics;
 - **a tuning** (``birotor tune``): its convergence (best and median cost, success fraction).
@@ -65,6 +66,7 @@ def plot_runs(runs: Sequence[Run]) -> Any:
             raise ConfigError(f"run folder {file_label(r.path)}: has no time series to plot ({why})")
     colours = [f"C{i}" for i in range(len(runs))]
     names = _names(runs)
+    lagged = False
     fig, axes = plt.subplots(4, 2, figsize=(11.0, 11.5), sharex=True, layout="constrained")
     (ax_p, ax_e), (ax_a, ax_w), (ax_u12, ax_u34), (ax_o, ax_t) = axes
     deg = 180.0 / math.pi
@@ -85,10 +87,15 @@ def plot_runs(runs: Sequence[Run]) -> Any:
         ax_u12.plot(t, d["u2"], color=c, ls="--", lw=1.0)
         ax_u34.plot(t, d["u3"], color=c, ls="-", lw=1.0)
         ax_u34.plot(t, d["u4"], color=c, ls="--", lw=1.0)
-        ax_o.plot(t, d["omega1"], color=c, ls="-", lw=1.0)
-        ax_o.plot(t, d["omega2"], color=c, ls="--", lw=1.0)
-        ax_t.plot(t, deg * d["tilt1"], color=c, ls="-", lw=1.0)
-        ax_t.plot(t, deg * d["tilt2"], color=c, ls="--", lw=1.0)
+        lag = _lags(d)
+        for ax, q, scale in ((ax_o, "omega", 1.0), (ax_t, "tilt", deg)):
+            for j, ls in ((1, "-"), (2, "--")):
+                cmd = scale * d[f"{q}{j}"].to_numpy()
+                # commands faint where the actual values differ from them (drawn bold over them)
+                ax.plot(t, cmd, color=c, ls=ls, lw=0.8 if lag else 1.0, alpha=0.45 if lag else 1.0)
+                if lag:
+                    ax.plot(t, scale * d[f"{q}{j}_actual"].to_numpy(), color=c, ls=ls, lw=1.4)
+        lagged = lagged or lag
     for ax in axes.flat:
         _end_marks(ax, runs, colours)
         ax.grid(True, alpha=0.3)
@@ -100,6 +107,9 @@ def plot_runs(runs: Sequence[Run]) -> Any:
     ax_u34.set_ylabel("u₃ (—), u₄ (--) [N m]")
     ax_o.set_ylabel("ω₁ (—), ω₂ (--) [rad/s]")
     ax_t.set_ylabel("tilt₁ (—), tilt₂ (--) [deg]")
+    if lagged:
+        for ax in (ax_o, ax_t):
+            ax.set_title("faint: commanded; bold: actual (actuator dynamics)", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     # line styles of the position panel in its own legend; the runs in the error panel's
@@ -107,6 +117,17 @@ def plot_runs(runs: Sequence[Run]) -> Any:
     ax_e.legend(loc="best", fontsize=8)
     fig.suptitle("\n".join(_run_title(r, n) for r, n in zip(runs, names, strict=True)), fontsize=9)
     return fig
+
+
+def _lags(d: Any) -> bool:
+    """Whether the time series logs actual actuator values that differ from the commands (a
+    run with actuator dynamics; older folders and ideal actuators: no)."""
+    from birotor.conventions import ACTUAL_NAMES, ACTUATOR_NAMES
+
+    if not all(n in d.columns for n in ACTUAL_NAMES):
+        return False
+    return any(not np.array_equal(d[a].to_numpy(), d[c].to_numpy())
+               for a, c in zip(ACTUAL_NAMES, ACTUATOR_NAMES, strict=True))
 
 
 def _run_title(r: Run, name: str) -> str:

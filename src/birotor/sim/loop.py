@@ -313,7 +313,7 @@ class Flight:
                         status, end_k, n_sat, acc, n_clip, fault_code, unalloc, emax, failure)
             # time, reference and validity are rebuilt after the loop from its inputs and end step
             if cfg.series == "full":
-                return nxt, layout.row(s, u, p.act, info)
+                return nxt, layout.row(s, u, p.act, plant.actual(c.plant_state, p.act), info)
             return nxt, (jnp.stack(e) if cfg.series == "error" else None)
 
         def step(carry: Carry, xs: tuple[Array, RefSample]) -> tuple[Carry, Any]:
@@ -377,7 +377,8 @@ def _outputs(controller: AbstractController, reference: Any, cfg: SimConfig, pla
     return {
         "t": k_rows * dt, "state": cols["state"],
         "ref": jnp.stack([refs.p[0], refs.p[1], refs.p[2], refs.psi], -1),
-        "inputs": cols["inputs"], "actuators": cols["actuators"], "info": cols["info"],
+        "inputs": cols["inputs"], "actuators": cols["actuators"], "actual": cols["actual"],
+        "info": cols["info"],
         "valid": valid, "final_state": jnp.stack(s_end, -1), "status": status,
         "end_time": end_k * dt, "saturated_steps": carry.n_sat, "acc": carry.acc,
         "clipped_steps": carry.n_clip, "unallocated_sq": carry.unalloc[0],

@@ -48,7 +48,9 @@ class Result:
     """Everything a run computed, as NumPy arrays (a leading batch axis for batches).
 
     ``t, state, ref, inputs, actuators, info[key], valid, position_error`` are per logged row;
-    ``inputs`` and ``actuators`` are what the plant received over the step starting at that row.
+    ``inputs`` and ``actuators`` are what the plant received over the step starting at that row,
+    ``actual`` the actuators' actual values at the row's time (behind ``actuators`` when the
+    actuators have dynamics, :mod:`birotor.actuators`; equal to them otherwise).
     With ``SimConfig.series = "error"`` only ``t, valid, position_error`` have rows, with
     ``"none"`` none has (the other fields are the same).  ``ref``
     holds ``(x_r, y_r, z_r, psi_r)``.  ``metrics`` holds the Table 4 integrals over the valid
@@ -60,6 +62,7 @@ class Result:
     ref: np.ndarray
     inputs: np.ndarray
     actuators: np.ndarray
+    actual: np.ndarray
     info: dict[str, np.ndarray]
     valid: np.ndarray
     #: (..., rows) distance to the reference ``|p - p_r|`` at each logged row (valid or not)
@@ -161,6 +164,7 @@ def to_result(out: dict[str, Any], why: np.ndarray) -> Result:
     return Result(
         t=np.asarray(o["t"]), state=state, ref=ref,
         inputs=np.asarray(o["inputs"]), actuators=np.asarray(o["actuators"]),
+        actual=np.asarray(o["actual"]),
         info={k: np.asarray(v) for k, v in o["info"].items()},
         valid=np.asarray(o["valid"]), position_error=distance(e_rows),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),
