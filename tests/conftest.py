@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import birotor
+import birotor.figures
 from birotor.cache import enable_compile_cache
 
 jax.config.update("jax_enable_x64", True)
@@ -25,6 +26,11 @@ jax.config.update("jax_enable_x64", True)
 # flights, so a flight compiles once per session (set BIROTOR_CACHE_DIR to keep it between
 # sessions).  It never touches the user's own cache (~/.cache/birotor).
 os.environ.pop("BIROTOR_NO_CACHE", None)
+# Every figure a test writes through birotor.figures.save is checked for defects (labels cut or
+# overlapping, legend entries with nothing to see, hidden lines, units in parentheses), in this
+# process and in the commands the tests start.
+os.environ["BIROTOR_CHECK_FIGURES"] = "1"
+birotor.figures.CHECK = True
 os.environ.setdefault("BIROTOR_CACHE_DIR", tempfile.mkdtemp(prefix="birotor-test-cache-"))
 enable_compile_cache()
 

@@ -11,15 +11,16 @@ end and its status in the legend; where the reproduction has it, the same contro
 bounded commands is drawn beside it (dotted).
 
 Layout: the legends sit below the axes (never over the first seconds' transient); the input
-figures (Fig. 13, 18) have a second column zoomed on the first 10 s with the y axes fitted to
-the CBFL curves, since backstepping's spike before it stops (about 0.33 s) sets the scale of the
-full view; the 3-D paths have equal axis scaling, a start marker per path, and the reference
+figures (Fig. 13, 18) fit their y axes to the CBFL curves, since backstepping's spike before it
+stops (about 0.33 s) would set the scale, and name each clipped run's peak in the panel; the 3-D paths have equal axis scaling, a start marker per path, and the reference
 dashed on top.
 PNGs are written at :data:`DPI` (at least 1100 px wide).
 """
 
 from __future__ import annotations
 
+import os
+import math
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -46,9 +47,8 @@ NAMES = {"cbfl": "CBFL", "bs": "Backstepping", "fl": "Feedback linearization",
 
 #: figure kind -> what the figure shows beyond its title (added to its title and caption).
 FIGURE_NOTES: dict[str, str] = {
-    "inputs": "Right column zoomed: the first 10 s, y axes fitted to the CBFL curves, so the "
-              "spikes of the runs that stop early (backstepping's before 0.4 s) are clipped "
-              "there; the left column shows the full range.",
+    "inputs": "Y axes fitted to the CBFL curves; a run that leaves that range (backstepping's "
+              "spike before it stops) is clipped, its peak named in the panel.",
     "path3d": "Equal scales on x, y and z; rings mark where each run starts, the dashed black "
               "line is the reference (drawn on top).",
 }
@@ -60,9 +60,14 @@ EULER = [StateIndex.PHI, StateIndex.THETA, StateIndex.PSI]
 #: Columns of ``Result.ref`` (x_r, y_r, z_r, psi_r) and of ``Result.actuators``.
 REF_POSITION = [0, 1, 2]
 TILTS = [ACTUATOR_NAMES.index("tilt1"), ACTUATOR_NAMES.index("tilt2")]
-#: The run whose range the zoomed input panels show, and the time span they show [s].
+#: The run whose range the input panels are fitted to (the others clipped, their peaks noted).
 ZOOM_ON = "cbfl"
+#: The input panels' time axis: the first ``ZOOM_T`` s (the transient) take ``ZOOM_SHARE`` of
+#: the width, the rest of the flight the remainder (a marked change of scale).
 ZOOM_T = 10.0
+ZOOM_SHARE = 0.65
+#: Short names of the runs, for notes inside a panel.
+SHORT = {"cbfl": "CBFL", "bs": "BS", "fl": "FL", "bs (bounded)": "BS bounded", "fl (bounded)": "FL bounded"}
 
 
 def _label(name: str, res: Result) -> str:
@@ -80,17 +85,21 @@ def _series(res: Result) -> tuple[np.ndarray, ...]:
 def _legend_below(fig: Any, ax: Any) -> None:
     """One legend for the figure, outside the axes, below them (clear of every curve)."""
     handles, labels = ax.get_legend_handles_labels()
+    for other in fig.axes:  # a run labelled on another panel (where its curve shows)
+        if other is not ax:
+            h, lab = other.get_legend_handles_labels()
+            handles, labels = handles + h, labels + lab
     if handles:
         fig.legend(handles, labels, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
 
 
 def _zoom_limits(runs: dict[str, Result], values: Callable[[Result], np.ndarray],
                  n: int) -> list[tuple[float, float]] | None:
-    """Per panel, the y range of the :data:`ZOOM_ON` run over the first :data:`ZOOM_T` seconds,
-    with a 10 % margin (None without such a run)."""
+    """Per panel, the y range of the :data:`ZOOM_ON` run over its flight, with a 10 % margin
+    (None without such a run, or where it covers every run's range anyway)."""
     if ZOOM_ON not in runs:
         return None
-    vals = values(runs[ZOOM_ON])[_series(runs[ZOOM_ON])[0] <= ZOOM_T]
+    vals = values(runs[ZOOM_ON])
     if vals.shape[0] == 0:
         return None
     lims = []
@@ -99,42 +108,94 @@ def _zoom_limits(runs: dict[str, Result], values: Callable[[Result], np.ndarray]
         lo, hi = (float(v.min()), float(v.max())) if v.size else (-1.0, 1.0)
         pad = 0.1 * (hi - lo) or 0.1 * max(abs(hi), 1e-3)
         lims.append((lo - pad, hi + pad))
-    return lims
+    every = [values(r) for r in runs.values()]
+    every = [v for v in every if v.shape[0]]
+    wider = any(float(np.nanmin(v[:, i])) < lims[i][0] or float(np.nanmax(v[:, i])) > lims[i][1]
+                for v in every for i in range(n) if np.isfinite(v[:, i]).any())
+    return lims if wider else None
+
+
+def _clipped_note(ax: Any, runs: dict[str, Result], values: Callable[[Result], np.ndarray], i: int,
+                  lim: tuple[float, float], unit: str) -> None:
+    """Name, above the panel, each run whose curve leaves the fitted range: its extreme value
+    and when (the curve is clipped there)."""
+    notes = []
+    for name, res in runs.items():
+        t, v = _series(res)[0], values(res)[:, i]
+        ok = np.isfinite(v)
+        if not ok.any():
+            continue
+        k = int(np.nanargmax(np.abs(np.where(ok, v, 0.0))))
+        if v[k] < lim[0] or v[k] > lim[1]:
+            notes.append(f"{SHORT.get(name, name)} {v[k]:.3g} {unit} at {t[k]:.2f} s")
+    if notes:
+        ax.set_title("clipped, peak: " + "; ".join(notes), fontsize=7, loc="right", color="0.3")
+
+
+def _two_scale_time(ax: Any, t_end: float) -> None:
+    """The time axis of an input panel: ``[0, ZOOM_T]`` over :data:`ZOOM_SHARE` of the width,
+    the rest of the flight over the remainder, the change marked by a dotted line."""
+    from matplotlib.ticker import FixedLocator
+
+    if not t_end > 2 * ZOOM_T:
+        return
+    a, T, s = ZOOM_T, float(math.ceil(t_end - 1e-6)), ZOOM_SHARE  # 49.98 s of rows: to 50 s
+
+    def fwd(t: Any) -> Any:
+        t = np.asarray(t, dtype=float)
+        return np.where(t <= a, s * t / a, s + (1 - s) * (t - a) / (T - a))
+
+    def inv(u: Any) -> Any:
+        u = np.asarray(u, dtype=float)
+        return np.where(u <= s, u * a / s, a + (u - s) * (T - a) / (1 - s))
+
+    ax.set_xscale("function", functions=(fwd, inv))
+    raw = (T - a) / 4  # at most about 4 ticks after the change, at a round step
+    step = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * step for m in (1, 2, 5, 10) if m * step >= raw)
+    late = np.arange(math.ceil((a + 0.5 * step) / step) * step, T + 1e-9, step)
+    ax.xaxis.set_major_locator(FixedLocator([*np.arange(0.0, a + 1e-9, 2.0), *late]))
+    ax.axvline(a, color="0.5", ls=":", lw=0.9)
+    ax.set_xlim(0.0, T)
 
 
 def _panels(runs: dict[str, Result], title: str, ylabels: list[str],
             values: Callable[[Result], np.ndarray], zoom: bool = False):
-    """One panel per component of ``values`` against time; ``zoom`` adds a column zoomed on CBFL."""
+    """One panel per component of ``values`` against time; with ``zoom`` the y axes are fitted to
+    the :data:`ZOOM_ON` (CBFL) curves, and the runs clipped by it are named with their peaks."""
     n = len(ylabels)
     lims = _zoom_limits(runs, values, n) if zoom else None
-    ncols = 1 if lims is None else 2
-    fig, axes = plt.subplots(n, ncols, figsize=(7.5 * ncols, 1.9 * n + 1.4), sharex="col",
+    fig, axes = plt.subplots(n, 1, figsize=(7.5, 1.9 * n + 1.4), sharex="col",
                              squeeze=False, layout="constrained")
     for name, res in runs.items():
         t = _series(res)[0]
         vals = values(res)
         color, ls = STYLE.get(name, ("k", "-"))
+        # the legend's line: that of the first panel where the curve shows within the fitted range
+        shown = [i for i in range(n) if lims is None
+                 or np.any((vals[:, i] >= lims[i][0]) & (vals[:, i] <= lims[i][1]))]
+        at = shown[0] if shown else 0
         for i in range(n):
-            for j in range(ncols):
-                ax = axes[i, j]
-                ax.plot(t, vals[:, i], color=color, ls=ls, lw=1.3,
-                        label=_label(name, res) if i == 0 and j == 0 else None)
-                if res.status_enum().failed and t.size:
-                    ax.plot(t[-1], vals[-1, i], "x", color=color, ms=7)
+            ax = axes[i, 0]
+            ax.plot(t, vals[:, i], color=color, ls=ls, lw=1.3, label=_label(name, res) if i == at else None)
+            if res.status_enum().failed and t.size:
+                ax.plot(t[-1], vals[-1, i], "x", color=color, ms=7)
     for i, yl in enumerate(ylabels):
-        for j in range(ncols):
-            axes[i, j].set_ylabel(yl)
-            axes[i, j].grid(True, alpha=0.3)
+        axes[i, 0].set_ylabel(yl)
+        axes[i, 0].grid(True, alpha=0.3)
         if lims is not None:
-            axes[i, 1].set_ylim(*lims[i])
-            axes[i, 1].set_xlim(0.0, ZOOM_T)
-    for j in range(ncols):
-        axes[-1, j].set_xlabel("time t [s]")
+            axes[i, 0].set_ylim(*lims[i])
+            _clipped_note(axes[i, 0], runs, values, i, lims[i], yl.split("[")[-1].rstrip("]"))
     if lims is not None:
-        axes[0, 0].set_title("full range", fontsize=9)
-        axes[0, 1].set_title(f"zoomed: first {ZOOM_T:g} s, y axes fitted to the {NAMES[ZOOM_ON]} "
-                             "curves (others clipped)", fontsize=9)
-        title = f"{title}\n{FIGURE_NOTES['inputs']}"
+        t_end = max((float(_series(r)[0][-1]) for r in runs.values() if _series(r)[0].size), default=0.0)
+        for i in range(n):
+            _two_scale_time(axes[i, 0], t_end)
+        if t_end > 2 * ZOOM_T:
+            axes[-1, 0].set_xlabel(f"time t [s] (the scale changes at {ZOOM_T:g} s, dotted)")
+        else:
+            axes[-1, 0].set_xlabel("time t [s]")
+    else:
+        axes[-1, 0].set_xlabel("time t [s]")
     _legend_below(fig, axes[0, 0])
     fig.suptitle(title, fontsize=11)
     return fig
@@ -153,7 +214,13 @@ def _equal_box(ax: Any, pts: np.ndarray) -> None:
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(float(s) for s in span))
+    # a short axis (the height of a flat path) gets fewer ticks, so its labels never overlap
+    from matplotlib.ticker import MaxNLocator
+
+    for axis, s in zip((ax.xaxis, ax.yaxis, ax.zaxis), span, strict=True):
+        axis.set_major_locator(MaxNLocator(nbins=max(2, round(8 * float(s) / float(span.max())))))
+    # shrunk a little inside its box, so the axis labels stay within the figure
+    ax.set_box_aspect(tuple(float(s) for s in span), zoom=0.88)
 
 
 def fig_path3d(runs: dict[str, Result], title: str):
@@ -185,8 +252,8 @@ def fig_path3d(runs: dict[str, Result], title: str):
     ax.scatter([], [], [], facecolor="none", edgecolor="grey", marker="o",
                label="start of each run (ring in its colour)")
     _equal_box(ax, np.concatenate(pts, axis=0))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel("x [m]", labelpad=10)
+    ax.set_ylabel("y [m]", labelpad=10)
     ax.set_zlabel("z [m]")
     _legend_below(fig, ax)
     ax.set_title(f"{title}\n(equal axis scales)", fontsize=11)
@@ -223,12 +290,35 @@ KINDS: dict[str, Callable[..., Any]] = {
 }
 
 
+#: Check every figure :func:`save` writes for :func:`defects` and raise :class:`FigureDefects`
+#: after writing one that has any (``BIROTOR_CHECK_FIGURES=1``; the test suite turns it on, so
+#: every figure a test makes, the reproduction's among them, is checked).
+CHECK = os.environ.get("BIROTOR_CHECK_FIGURES", "").strip() == "1"
+
+
+class FigureDefects(AssertionError):
+    """A figure written by :func:`save` has defects (:func:`defects`, when :data:`CHECK`)."""
+
+
+def checked(fig: Any, where: Any) -> None:
+    """With :data:`CHECK`, raise :class:`FigureDefects` naming ``where`` if ``fig`` has
+    :func:`defects` (for figures written without :func:`save`)."""
+    if CHECK:
+        found = defects(fig)
+        if found:
+            raise FigureDefects(f"{where}: " + "; ".join(found))
+
+
 def save(fig: Any, out: Path, stem: str, formats: tuple[str, ...] = ("png", "svg")) -> list[Path]:
     """Save as PNG and SVG (or ``formats``), each atomically (a temporary name, then
-    ``os.replace``)."""
+    ``os.replace``); with :data:`CHECK`, then raise :class:`FigureDefects` naming the figure
+    and each of its :func:`defects` (the files are written, to be looked at)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = []
+    found: list[str] = []
     try:
+        if CHECK:
+            found = defects(fig)
         for ext in formats:
             p = out / f"{stem}.{ext}"
             with atomic_path(p) as tmp:
@@ -237,6 +327,8 @@ def save(fig: Any, out: Path, stem: str, formats: tuple[str, ...] = ("png", "svg
             paths.append(p)
     finally:
         plt.close(fig)
+    if found:
+        raise FigureDefects(f"{out / stem}: " + "; ".join(found))
     return paths
 
 

@@ -463,6 +463,11 @@ def _figure(path: Path, res: Any, spec: Any) -> None:
     b.set_ylabel("gradient norm (before clipping)")
     b.set_xlabel("iteration")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    from birotor.figures import checked
+
+    try:
+        checked(fig, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+    finally:
+        plt.close(fig)

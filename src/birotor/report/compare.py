@@ -191,6 +191,8 @@ def _wrap(text: str, fig: Any) -> str:
 
 def save_figures(result: dict[str, Any], out: Path, title: str) -> list[Path]:
     """``success.png`` and ``paired.png`` (one panel per path)."""
+    from matplotlib.ticker import MaxNLocator
+
     from birotor.figures import plt, save
 
     paths = list(result["paths"])
@@ -257,6 +259,13 @@ def save_figures(result: dict[str, Any], out: Path, title: str) -> list[Path]:
                         label=lab,
                     )
             ax.axvline(0.0, color="k", lw=0.8)
+            if i == 1 and ok.any() and np.nanmax(np.abs(np.r_[lo[ok], hi[ok]])) > 100.0:
+                # differences of several decades (a controller 10^4 m² s worse): symmetric log
+                ax.set_xscale("symlog", linthresh=10.0)
+                label = label.replace("[m² s]", "[m² s] (symmetric log)")
+            else:
+                ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+            ax.tick_params(axis="x", labelsize=8)
             ax.set_yticks(y, names, fontsize=8)
             ax.set_xlabel(label, fontsize=8)
             ax.set_title(f"{path}: against {p['reference']}", fontsize=9)

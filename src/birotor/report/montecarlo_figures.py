@@ -77,6 +77,11 @@ def hist_panel(ax: Any, v: np.ndarray, name: str) -> None:
         ax.set_xlim(float(v[0]) - 2 * w, float(v[0]) + 2 * w)
     if log:
         ax.set_xscale("log")
+    else:  # long labels of a narrow range ('0.9125'): at most 4 of them, never overlapping
+        from matplotlib.ticker import MaxNLocator
+
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
+    ax.tick_params(labelsize=8)
     med = float(np.median(v))
     ax.axvline(med, color="C3", ls="--", lw=1.2, label=f"median {med:.4g}")
     ax.legend(fontsize=8, frameon=False)

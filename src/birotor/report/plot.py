@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from birotor.config import ConfigError, file_label  # noqa: E402
-from birotor.figures import DPI  # noqa: E402
+from birotor.figures import DPI, checked  # noqa: E402
 from birotor.files import atomic_path  # noqa: E402
 from birotor.report.montecarlo_figures import hist_panel  # noqa: E402
 from birotor.rundata import Run, Study, Tuning, folder_kind, load_run, load_study, load_tuning  # noqa: E402
@@ -260,6 +260,7 @@ def check_out(out: Path) -> Path:
 def write(fig: Any, out: Path) -> Path:
     """Save ``fig`` to ``out`` (its suffix: :data:`FORMATS`) atomically, and close it."""
     check_out(out)
+    checked(fig, out)
     try:
         with atomic_path(out) as tmp:
             fig.savefig(tmp, dpi=DPI, format=out.suffix.lower().lstrip("."))
