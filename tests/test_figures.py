@@ -26,7 +26,8 @@ def _flight(height: float, stop: float | None, spike: float, seed: int, t_end: f
     w = 2 * np.pi / 25.0
     ref = np.stack([10 * np.cos(w * t), 10 * np.sin(w * t), np.full_like(t, height), np.zeros_like(t)], -1)
     decay = np.exp(-t / 2.0)[:, None]
-    pos = ref[:, :3] * (1 - decay) + 0.05 * np.sin(3 * t)[:, None] * decay + 1e-3 * rng.standard_normal((t.size, 3))
+    pos = ref[:, :3] * (1 - decay) + 0.05 * np.sin(3 * t)[:, None] * decay
+    pos = pos + 1e-3 * rng.standard_normal((t.size, 3))
     state = np.zeros((t.size, 12))
     state[:, [0, 2, 4]] = pos
     state[:, [1, 3, 5]] = np.gradient(pos, t, axis=0)

@@ -23,7 +23,8 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("plot")
     out = {}
     for name, fmt in (("cbfl", "parquet"), ("fl", "csv")):
-        lags = {"actuators": {"motor_tau": 0.05, "servo": "first", "servo_tau": 0.05}} if name == "cbfl" else {}
+        lagged = {"motor_tau": 0.05, "servo": "first", "servo_tau": 0.05}
+        lags = {"actuators": lagged} if name == "cbfl" else {}
         spec = resolve({"controller": {"name": name}, "trajectory": {"kind": "circle"},
                         "sim": {"duration": 1.0, "dt": 0.01}, **lags})
         res, timing = run(spec)
@@ -58,7 +59,8 @@ def test_actual_actuators_are_logged_behind_their_commands(runs):
     np.testing.assert_allclose(a[1:], c[:-1] + (a[:-1] - c[:-1]) * f, rtol=1e-12, atol=1e-9)
     assert np.abs(a - c)[1:, :2].max() > 1.0  # rad/s: the motors do lag
     ideal = birotor.load_run(runs["fl"][0]).timeseries
-    np.testing.assert_array_equal(ideal[list(ACTUAL_NAMES)].to_numpy(), ideal[list(ACTUATOR_NAMES)].to_numpy())
+    np.testing.assert_array_equal(ideal[list(ACTUAL_NAMES)].to_numpy(),
+                                  ideal[list(ACTUATOR_NAMES)].to_numpy())
 
 
 def test_plot_overlays_runs(runs, tmp_path, capsys):

@@ -12,15 +12,15 @@ bounded commands is drawn beside it (dotted).
 
 Layout: the legends sit below the axes (never over the first seconds' transient); the input
 figures (Fig. 13, 18) fit their y axes to the CBFL curves, since backstepping's spike before it
-stops (about 0.33 s) would set the scale, and name each clipped run's peak in the panel; the 3-D paths have equal axis scaling, a start marker per path, and the reference
-dashed on top.
+stops (about 0.33 s) would set the scale, and name each clipped run's peak in the panel; the
+3-D paths have equal axis scaling, a start marker per path, and the reference dashed on top.
 PNGs are written at :data:`DPI` (at least 1100 px wide).
 """
 
 from __future__ import annotations
 
-import os
 import math
+import os
 import re
 from collections.abc import Callable
 from pathlib import Path

@@ -16,7 +16,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from birotor.conventions import ACTUAL_NAMES, ACTUATOR_NAMES, INPUT_NAMES, STATE_NAMES, Actuators, Inputs, State
+from birotor.conventions import (
+    ACTUAL_NAMES,
+    ACTUATOR_NAMES,
+    INPUT_NAMES,
+    STATE_NAMES,
+    Actuators,
+    Inputs,
+    State,
+)
 
 #: The reference columns (position and yaw of the reference path).
 REF_NAMES: tuple[str, ...] = ("x_ref", "y_ref", "z_ref", "psi_ref")
