@@ -360,11 +360,19 @@ def test_mujoco_frames_pose_the_model_on_a_copy(run_dir):
     cached = build_model(vehicle, viz_mujoco._TIMESTEP, "run.json config.vehicle")
     assert cached is not fr.model
     assert np.array_equal(cached.body_quat[1:], np.tile([1.0, 0.0, 0.0, 0.0], (cached.nbody - 1, 1)))
-    # the clock (top left) differs between the first and the last frame
-    blank = np.zeros((240, 320, 3), dtype=np.uint8)
+    # the camera follows at the distance where the vehicle (both rotors' reach) spans
+    # VEHICLE_FILL of the frame's height
+    assert fr.px_per_m * 2 * 1.4 * track.arm == pytest.approx(viz_mujoco.VEHICLE_FILL * 240)
+    # the clock (top left) and the inset (top right: the vehicle's dot moves) differ between the
+    # first and the last frame, stamped in dark on the light sky; a scale bar bottom right
+    blank = np.full((240, 320, 3), 235, dtype=np.uint8)
     first, last = fr.stamp(blank, int(plan.rows[0])), fr.stamp(blank, int(row))
     assert first.shape == (240, 320, 3) and first.dtype == np.uint8
     assert np.abs(first[:70, :160].astype(int) - last[:70, :160].astype(int)).max() > 100
+    side = fr.stamp.inset.side
+    inset = lambda im: im[8:8 + side, -side - 8:].astype(int)
+    assert np.abs(inset(first) - inset(last)).max() > 100
+    assert fr.stamp.bar_m > 0 and (first[-60:, -fr.stamp.bar_px - 12:-12] < 60).all(axis=2).any()
 
 
 def mujoco_body(model, name: str) -> int:

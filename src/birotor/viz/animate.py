@@ -143,8 +143,10 @@ def animate_run(run_dir: str | Path, out: str | Path | None = None, *, fps: floa
         if progress and ((k - 1) % max(1, n // 50) == 0 or k == n):
             print(f"\rbirotor animate: frame {k}/{n}", end="", file=sys.stderr, flush=True)
 
+    # MuJoCo's camera follows the vehicle, drawn at its real size; matplotlib shows the whole
+    # scene, the vehicle enlarged where it would be too small to see (scene.vehicle_scale)
     info = AnimationInfo(path, n, fps_v, fmt_v, float(plan.times[-1] - plan.times[0]), plan.speed,
-                         vehicle_scale(track), frame_size(fmt_v), "mujoco")
+                         1.0, frame_size(fmt_v), "mujoco")
     try:
         if renderer_v != "matplotlib":
             from birotor.viz import mujoco
@@ -162,12 +164,13 @@ def animate_run(run_dir: str | Path, out: str | Path | None = None, *, fps: floa
                     raise
         from birotor.viz.mpl import Scene
 
-        scene = Scene(track, fmt_v, plan, info.vehicle_scale)
+        scale = vehicle_scale(track)
+        scene = Scene(track, fmt_v, plan, scale)
         with atomic_path(path) as tmp, Writer(tmp, fmt_v, fps_v, scene.size, path, options["exe"]) as writer:
             for k in range(n):
                 writer.write(scene.render(k))
                 on_frame(k + 1)
-        return dataclasses.replace(info, size=scene.size, renderer="matplotlib")
+        return dataclasses.replace(info, size=scene.size, renderer="matplotlib", vehicle_scale=scale)
     except OSError as exc:  # a full disk
         raise RenderError(f"cannot write {file_label(path)}: {exc.strerror or exc}") from None
     finally:

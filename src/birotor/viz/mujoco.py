@@ -1,10 +1,13 @@
 """The MuJoCo renderer: ``mujoco.Renderer`` drawing a run on its generated vehicle model.
 
-Each frame poses the model of :func:`birotor.plants.mjcf.build_model` (rebuilt from
-``run.json``, scaled on a copy by :func:`~birotor.viz.scene.vehicle_scale`) at the logged
-position, attitude and tilts, over a ground grid, the reference path (dashed), the path flown
-so far and a mark at the reference point; the camera follows the vehicle, the whole scene in
-view.  Pillow stamps the title, the clock and a legend.
+Each frame poses the model of :func:`birotor.plants.mjcf.spec_from_vehicle` (rebuilt from
+``run.json``, at its real size, under a light sky) at the logged position, attitude and tilts,
+with each rotor's thrust axis drawn, over a ground grid, the reference path (dashed), the path
+flown so far and a mark at the reference point.  The camera **follows the vehicle** from a fixed
+direction (no orbit), at the distance where the vehicle spans :data:`VEHICLE_FILL` of the frame's
+height, so tilts and attitude can be seen.  Pillow stamps the title, the clock, a scale bar (at
+the vehicle's distance), a legend, and an inset with the whole path seen from above (the
+reference, the path flown so far, the vehicle now).
 
 ``mujoco.Renderer`` takes its OpenGL context from ``MUJOCO_GL`` as it was when ``mujoco`` was
 first imported: EGL (Debian's ``libegl1 libegl-mesa0``), OSMesa (``libosmesa6``) or GLFW (with
@@ -16,7 +19,6 @@ child too, and remembers the first that works.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import functools
 import json
@@ -41,7 +43,6 @@ from birotor.viz.scene import (
     nice_ceil,
     rotation_matrices,
     sample,
-    vehicle_scale,
 )
 from birotor.viz.track import RunTrack, load_run, vehicle_of_run
 from birotor.viz.writer import RenderError, Writer
@@ -54,13 +55,22 @@ MISSING_HINT = ("MuJoCo's offscreen renderer needs EGL (Debian: libegl1 libegl-m
 #: Most segments of the reference path (every other one drawn: dashes) and of the trail; lines
 #: of the ground grid; widths (pixels at a frame height of 600) and colours (RGBA) of each.
 MAX_SEGMENTS, GRID_LINES = 300, 11
-STYLE = {"grid": (1.0, (0.55, 0.55, 0.6, 0.6)), "ref": (2.5, (0.85, 0.85, 0.85, 1.0)),
-         "trail": (3.5, (0.12, 0.47, 0.71, 1.0)), "mark": (0.0, (0.2, 0.2, 0.2, 1.0))}  # trail: C0
+STYLE = {"grid": (1.0, (0.45, 0.47, 0.5, 0.7)), "ref": (2.5, (0.3, 0.3, 0.3, 1.0)),
+         "trail": (3.5, (0.12, 0.47, 0.71, 1.0)), "mark": (0.0, (0.2, 0.2, 0.2, 1.0)),  # trail: C0
+         "axis1": (3.0, (0.8, 0.15, 0.15, 1.0)), "axis2": (3.0, (0.15, 0.25, 0.8, 1.0))}
 #: matplotlib's view (elevation 25 deg, azimuth -60 deg) in MuJoCo's convention; the camera
-#: looks at the point TRACKING of the way from the scene's centre to the vehicle.
-CAMERA_AZIMUTH, CAMERA_ELEVATION, TRACKING = 120.0, -25.0, 0.5
-TEXT_RGB, NOTE_RGB = (235, 235, 235), (170, 170, 170)
-LEGEND = "grey dashes: reference   blue: flown   red / blue discs: rotor 1 / rotor 2"
+#: looks at the vehicle from there (a chase view that never turns).
+CAMERA_AZIMUTH, CAMERA_ELEVATION = 120.0, -25.0
+#: Share of the frame's height the vehicle (both rotors' reach) spans.
+VEHICLE_FILL = 0.3
+#: Length of each drawn thrust axis, in arm lengths ``l``.
+THRUST_AXIS = 0.9
+#: The sky (a vertical gradient, RGB 0-1) and the text colours on it (RGB 0-255).
+SKY = ((0.93, 0.95, 0.98), (0.72, 0.78, 0.86))
+TEXT_RGB, NOTE_RGB = (25, 25, 30), (80, 80, 90)
+#: The inset (the whole path from above): its side as a share of the frame's height.
+INSET = 0.3
+LEGEND = "dark dashes: reference   blue: flown   red / blue: rotor 1 / rotor 2 and thrust axes"
 _TIMESTEP = 0.01  # of the model built (nothing is simulated)
 #: Exit codes of render_run's child besides 0 (any other: it failed or crashed).
 _RENDER_FAILED, _BAD_INPUT, _NO_CONTEXT = 4, 5, 6
@@ -204,23 +214,24 @@ def _render_job(job_text: str) -> int:
     return 0
 
 
-def _scaled_model(model: Any, scale: float, size: tuple[int, int], extent: float) -> Any:
-    """A copy of ``model`` (never the cached one), its geometry scaled by ``scale``, set up to
-    render ``size`` pixels of a scene of ``extent`` metres."""
+def _scene_model(vehicle: Any, size: tuple[int, int], extent: float) -> Any:
+    """The vehicle's drawing model (its own compile, never the cached one) under a light sky,
+    set up to render ``size`` pixels of a scene of ``extent`` metres."""
     import mujoco
 
-    model = copy.copy(model)
-    if scale != 1.0:
-        root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "airframe")
-        model.body_pos[[b for b in range(model.nbody) if b not in (0, root)]] *= scale
-        for a in (model.geom_pos, model.geom_size, model.geom_rbound, model.site_pos, model.site_size):
-            a *= scale
+    from birotor.plants.mjcf import spec_from_vehicle
+
+    spec = spec_from_vehicle(vehicle, _TIMESTEP, "run.json config.vehicle")
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=list(SKY[0]), rgb2=list(SKY[1]),
+                     width=256, height=256)
+    model = spec.compile()
     g = model.vis.global_
     g.offwidth, g.offheight = max(int(g.offwidth), size[0]), max(int(g.offheight), size[1])
     model.stat.extent = max(float(extent), 1e-6)
-    model.vis.map.znear, model.vis.map.zfar = 0.005, 200.0
+    model.vis.map.znear, model.vis.map.zfar = 0.002, 50.0  # x the extent: about 0.1 mm to 1 km
     light = model.vis.headlight
-    light.ambient[:], light.diffuse[:], light.specular[:] = 0.45, 0.55, 0.1
+    light.ambient[:], light.diffuse[:], light.specular[:] = 0.55, 0.6, 0.15
     return model
 
 
@@ -258,15 +269,12 @@ class Frames:
     def __init__(self, track: RunTrack, vehicle: Any, plan: FramePlan, size: tuple[int, int]) -> None:
         import mujoco
 
-        from birotor.plants.mjcf import build_model
 
         self.track, self.plan, self.px = track, plan, size[1] / 600.0
-        scale = vehicle_scale(track)
-        reach = scale * track.arm * 1.4  # hub plus the disc
+        reach = track.arm * 1.4  # hub plus the disc, at the vehicle's real size
         lo, hi, half = bounds(track, reach)
         self.centre = 0.5 * (lo + hi)
-        model = build_model(vehicle, _TIMESTEP, "run.json config.vehicle")
-        self.model = _scaled_model(model, scale, size, half)
+        self.model = _scene_model(vehicle, size, max(half, 2 * reach))
         self.data = mujoco.MjData(self.model)
         self.quat = np.zeros((len(plan.rows), 4))
         for q, r in zip(self.quat, rotation_matrices(track.euler[plan.rows]).reshape(-1, 9), strict=True):
@@ -274,16 +282,21 @@ class Frames:
         self.camera = cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         cam.azimuth, cam.elevation = CAMERA_AZIMUTH, CAMERA_ELEVATION
-        # the scene's cube is within (1 - TRACKING) * sqrt(3) * half of the point looked at
+        # the vehicle's span 2 reach is VEHICLE_FILL of the height seen at the distance looked at
         fovy = math.radians(float(self.model.vis.global_.fovy))
-        cam.distance = max((2.0 - TRACKING) * half, 4.0 * reach) / math.tan(0.5 * fovy)
+        cam.distance = 2.0 * reach / (VEHICLE_FILL * 2.0 * math.tan(0.5 * fovy))
+        #: pixels per metre at the vehicle's distance (the scale bar)
+        self.px_per_m = size[1] / (2.0 * cam.distance * math.tan(0.5 * fovy))
         ref, idx = track.reference, sample(track.n_rows, 2 * MAX_SEGMENTS)
         self.static = [("grid", a, b) for a, b in _grid(self.centre, half, float(lo[2]) - reach)]
         self.static += [("ref", ref[i], ref[j]) for i, j in zip(idx[:-1:2], idx[1::2], strict=False)
                         if np.any(ref[i] != ref[j])]
         self.trail_rows, self.mark = sample(track.n_rows, MAX_SEGMENTS), 0.15 * reach
         self.max_geom = self.model.ngeom + self.model.nsite + len(self.static) + len(self.trail_rows) + 16
-        self.stamp = _Stamp(track, plan, scale, size[1])
+        self.stamp = _Stamp(track, plan, size, self.px_per_m)
+        body = mujoco.mjtObj.mjOBJ_BODY
+        self._tilt_bodies = [mujoco.mj_name2id(self.model, body, f"tilt{i}") for i in (1, 2)]
+        self._axis_length = THRUST_AXIS * float(track.l)
 
     def pose(self, k: int) -> None:
         """Set the tilts (on this copy of the model) and the free joint to frame ``k``; run the kinematics."""
@@ -300,10 +313,13 @@ class Frames:
         """Frame ``k``, RGB ``(height, width, 3)``, with its text."""
         row, pos = int(self.plan.rows[k]), self.track.position
         self.pose(k)
-        self.camera.lookat[:] = self.centre + TRACKING * (pos[row] - self.centre)
+        self.camera.lookat[:] = pos[row]
         renderer.update_scene(self.data, self.camera)
         for style, a, b in self.static:
             _add(renderer.scene, style, self.px, a, b)
+        for i, b in enumerate(self._tilt_bodies):  # each rotor's thrust axis z_Ti, from its hub
+            hub, z = self.data.xpos[b], self.data.xmat[b].reshape(3, 3)[:, 2]
+            _add(renderer.scene, f"axis{i + 1}", self.px, hub.copy(), hub + self._axis_length * z)
         n = int(np.searchsorted(self.trail_rows, row, side="right"))
         pts = [pos[i] for i in self.trail_rows[:n]] + ([pos[row]] if self.trail_rows[n - 1] != row else [])
         for a, b in zip(pts[:-1], pts[1:], strict=True):
@@ -313,13 +329,19 @@ class Frames:
 
 
 class _Stamp:
-    """Stamps the title, the clock and the notes into a frame (Pillow)."""
+    """Stamps the title, the clock, the legend, a scale bar and the inset into a frame (Pillow)."""
 
-    def __init__(self, track: RunTrack, plan: FramePlan, scale: float, height: int) -> None:
+    def __init__(self, track: RunTrack, plan: FramePlan, size: tuple[int, int], px_per_m: float) -> None:
+        width, height = size
         px = max(10, round(height / 36))
         self.small, self.big, self.line = _font(px), _font(round(1.4 * px)), round(1.3 * px)
         self.t, self.decimals, self.title = track.t, plan.clock_decimals, describe(track).splitlines()
-        self.notes = [LEGEND] + ([f"vehicle drawn x {scale:g}"] if scale != 1.0 else [])
+        self.notes = [LEGEND]
+        # the scale bar: a round length of about a sixth of the frame's width at the vehicle
+        self.bar_m = nice_floor(width / 6.0 / px_per_m)
+        self.bar_px = max(2, round(self.bar_m * px_per_m))
+        self.inset = _Inset(track, round(INSET * height), self.small)
+        self.size = size
 
     def __call__(self, rgb: np.ndarray, row: int) -> np.ndarray:
         from PIL import Image, ImageDraw
@@ -332,7 +354,62 @@ class _Stamp:
                   fill=TEXT_RGB, font=self.big)
         for i, note in enumerate(self.notes):
             draw.text((8, im.size[1] - (i + 1) * self.line - 4), note, fill=NOTE_RGB, font=self.small)
+        # the scale bar, bottom right, above the legend's line
+        w, h = self.size
+        x1, y = w - 12, h - 2 * self.line - 10
+        x0 = x1 - self.bar_px
+        draw.line([(x0, y), (x1, y)], fill=TEXT_RGB, width=3)
+        for x in (x0, x1):
+            draw.line([(x, y - 5), (x, y + 5)], fill=TEXT_RGB, width=2)
+        label = f"{self.bar_m:g} m at the vehicle"
+        tw = draw.textlength(label, font=self.small)
+        draw.text((x1 - tw, y - self.line - 4), label, fill=TEXT_RGB, font=self.small)
+        self.inset.draw(im, row)
         return np.asarray(im)
+
+
+class _Inset:
+    """The whole path from above (x right, y up), top right of the frame: the reference (grey),
+    the path flown up to the frame (blue) and the vehicle (a red dot)."""
+
+    def __init__(self, track: RunTrack, side: int, font: Any) -> None:
+        from PIL import Image, ImageDraw
+
+        self.side, self.pad = max(40, side), 8
+        pts = np.concatenate([track.position[:, :2], track.reference[:, :2]])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        span = max(float(np.max(hi - lo)), 1e-6)
+        inner = self.side - 2 * self.pad
+        self.to_px = lambda xy: np.stack([self.pad + (xy[..., 0] - lo[0]) / span * inner,
+                                          self.side - self.pad - (xy[..., 1] - lo[1]) / span * inner], -1)
+        self.background = bg = Image.new("RGBA", (self.side, self.side), (255, 255, 255, 215))
+        d = ImageDraw.Draw(bg)
+        d.rectangle([0, 0, self.side - 1, self.side - 1], outline=(120, 120, 130, 255))
+        ref = self.to_px(track.reference[sample(track.n_rows, 400), :2])
+        d.line([tuple(p) for p in ref], fill=(110, 110, 110, 255), width=1)
+        d.text((4, 2), "from above", fill=(*NOTE_RGB, 255), font=font)
+        self.rows = sample(track.n_rows, 400)
+        self.flown = self.to_px(track.position[:, :2])
+
+    def draw(self, im: Any, row: int) -> None:
+        from PIL import ImageDraw
+
+        x0 = im.size[0] - self.side - 8
+        panel = self.background.copy()
+        d = ImageDraw.Draw(panel)
+        n = int(np.searchsorted(self.rows, row, side="right"))
+        trail = [tuple(self.flown[i]) for i in self.rows[:n]] + [tuple(self.flown[row])]
+        if len(trail) > 1:
+            d.line(trail, fill=(31, 119, 180, 255), width=2)
+        cx, cy = self.flown[row]
+        d.ellipse([cx - 4, cy - 4, cx + 4, cy + 4], fill=(214, 39, 40, 255))
+        im.paste(panel, (x0, 8), panel)
+
+
+def nice_floor(x: float) -> float:
+    """The largest of ..., 0.1, 0.2, 0.5, 1, 2, 5, 10, ... at most ``x`` (> 0)."""
+    k = math.floor(math.log10(x))
+    return next(m * 10.0 ** k for m in (5, 2, 1) if m * 10.0 ** k <= x * (1 + 1e-12))
 
 
 def _font(size: int) -> Any:
