@@ -51,8 +51,10 @@ def unc(spec, tmp_path_factory):
 
 
 def _table(out: Path) -> dict:
+    """The table, NaN as None (so that equal tables compare equal)."""
     t = pq.read_table(out / "runs.parquet")
-    return {name: t.column(name).to_pylist() for name in t.column_names}
+    nan = lambda v: None if isinstance(v, float) and v != v else v
+    return {name: [nan(v) for v in t.column(name).to_pylist()] for name in t.column_names}
 
 
 def test_draw_of_run_i_is_spawn_i_and_independent_of_n(unc):
@@ -251,6 +253,12 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     t = pq.read_table(out / "runs.parquet")
     assert t.column("run").to_pylist() == [0, 1, 2, 3, 4]
     assert {"p_m", "p_b", "p_zc", "status", "reason", "int_e_sq", "saturated_fraction"} <= set(t.column_names)
+    from birotor.montecarlo.runner import RESPONSE_COLUMNS
+
+    assert t.column_names[-len(RESPONSE_COLUMNS):] == list(RESPONSE_COLUMNS)
+    assert np.isfinite(t.column("overshoot_m").to_numpy()).all()  # every run: its response
+    assert "**Response of the completed runs:**" in (out / "summary.md").read_text()
+    assert "settling_time_s" in summary["metrics"]
     # read back from Python, and drawn by birotor plot (the envelope of the kept series, histograms)
     import birotor
 
@@ -263,6 +271,40 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     from birotor.report.plot import plot_study
 
     assert defects(plot_study(study)) == []
+
+
+def test_study_responses_and_chunks_from_before_them(spec, unc, tmp_path):
+    """Each run's response (settling, overshoot, oscillation) comes from its valid error rows
+    (:func:`birotor.metrics.response_metrics`, known answers: a +-0.2 m, 3.5 s sine is found);
+    a chunk written before the response columns existed is kept on resume and reads back with
+    them NaN."""
+    import types
+
+    from birotor.montecarlo import runner as R
+
+    t = np.arange(0.0, 50.0, 0.01)
+    e = np.zeros((2, t.size, 3))
+    e[0, :, 0] = 0.2 * np.sin(2 * np.pi * t / 3.5)
+    e[1, :, 2] = 2.0 * np.exp(-t)
+    res = types.SimpleNamespace(t=np.stack([t, t]), valid=np.ones((2, t.size), bool), error_rows=e)
+    out = R._responses(res, 2, np.array([False, False]))
+    assert out["oscillating"].tolist() == [1.0, 0.0]
+    assert out["oscillation_amplitude_m"][0] == pytest.approx(0.2, rel=0.01)
+    assert out["oscillation_period_s"][0] == pytest.approx(3.5, rel=0.03)
+    assert np.isnan(out["oscillation_period_s"][1]) and out["settling_time_s"][1] < 5.0
+    assert np.isnan(R._responses(res, 2, np.array([True, False]))["overshoot_m"][0])  # invalid draw
+    # a study, then one chunk rewritten as before (without the response columns): kept, NaN
+    study = R.Study(spec, 4, unc, chunk=2)
+    d = tmp_path / "mc"
+    R.run_study(study, d)
+    _, pq = R._pa()
+    p = R.chunk_path(d, 1)
+    old = pq.read_table(p)
+    old = old.drop_columns(list(R.RESPONSE_COLUMNS))
+    pq.write_table(old, p)
+    assert R.done_chunks(d, study) == {0, 1}
+    cols, _ = R.assemble(d, study)
+    assert np.isfinite(cols["overshoot_m"][:2]).all() and np.isnan(cols["overshoot_m"][2:]).all()
 
 
 def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):
@@ -399,7 +441,8 @@ def test_cli_study_defaults_are_the_users_unless_unset_and_recorded(capsys):
     sim = study()
     assert (sim["unroll"], sim["series"], sim["log_every"]) == (1, "error", 50)
     sim = study("--keep-series", "0", "--set", "sim.unroll=3", "--log-every", "10")
-    assert (sim["unroll"], sim["series"], sim["log_every"]) == (3, "none", 10)
+    # every study logs the error (its runs' responses), whatever it keeps
+    assert (sim["unroll"], sim["series"], sim["log_every"]) == (3, "error", 10)
 
 
 def test_cli_study_chooses_chunk_workers_and_trig_where_the_user_did_not(capsys):

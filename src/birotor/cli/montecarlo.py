@@ -21,7 +21,8 @@ from birotor.progress import Progress
 #: Metrics summarised and plotted (the Table 4 integrals of the position error and of the
 #: inputs, and the error statistics).
 SUMMARY_METRICS = ("int_e_sq", "rms_position_error", "max_position_error", "final_position_error",
-                   "int_u1_sq", "int_u2_sq", "saturated_fraction")
+                   "int_u1_sq", "int_u2_sq", "saturated_fraction", "settling_time_s", "overshoot_m",
+                   "oscillation_amplitude_m")
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[\w.\-\[\]:]+(:\d{1,5})?$|^[\w.\-]+:\d{1,5}$")
 
 

@@ -53,6 +53,10 @@ MAX_RUNS = MC_MAX_RUNS
 CHUNK = MC_CHUNK
 #: Most logged rows per run in a study (the logging interval is chosen to keep at most this).
 MAX_ROWS = 1000
+#: The response of each run (:func:`birotor.metrics.response_metrics` of its logged error, the
+#: rows it flew; NaN for an invalid draw): ``oscillating`` is 1 or 0, the period NaN where none.
+RESPONSE_COLUMNS = ("settling_time_s", "overshoot_m", "oscillating", "oscillation_amplitude_m",
+                    "oscillation_period_s")
 #: Columns of ``runs.parquet`` besides the drawn parameters (``p_<name>``) and the metrics.
 BASE_COLUMNS = ("run", "status", "reason", "end_time", "saturated_fraction",
                 *(f"clipped_{a}" for a in ACTUATOR_NAMES),
@@ -95,10 +99,11 @@ class Study:
 
     @property
     def sim(self) -> SimConfig:
-        """The settings the runs fly with: the run's, logging only the position error (for the
-        kept series; nothing without them).  One compiled batch serves every chunk, and the
-        metrics do not depend on what is logged."""
-        return dataclasses.replace(self.spec.sim, series="error" if self.keep_series else "none")
+        """The settings the runs fly with: the run's, logging only the position error (at most
+        :data:`MAX_ROWS` rows per run: the kept series, and every run's response metrics,
+        :data:`RESPONSE_COLUMNS`).  One compiled batch serves every chunk, and the metrics do not
+        depend on what is logged."""
+        return dataclasses.replace(self.spec.sim, series="error")
 
     @property
     def n_chunks(self) -> int:
@@ -127,12 +132,15 @@ class Study:
         d = self.payload()
         d.pop("chunk")
         d["uncertainty"].pop("source", None)
+        # what the runs log does not change their results: the logging as it was before every
+        # study logged the error (for RESPONSE_COLUMNS), so studies flown before still resume
+        d["run"]["sim"]["series"] = "error" if self.keep_series else "none"
         return hashlib.sha256(dump_json(d).encode()).hexdigest()
 
     @property
     def columns(self) -> tuple[str, ...]:
         return (*BASE_COLUMNS[:1], *(f"p_{k}" for k in self.uncertainty.names), *BASE_COLUMNS[1:],
-                *METRIC_KEYS)
+                *METRIC_KEYS, *RESPONSE_COLUMNS)
 
 
 def study_from_dict(d: dict[str, Any]) -> Study:
@@ -207,6 +215,7 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
             rows[f"unallocated_{q}_{name}"] = nan(np.asarray(arr, dtype=float)[:, j])
     for key in METRIC_KEYS:
         rows[key] = nan(res.metrics[key])
+    rows.update(_responses(res, m, invalid))
     keep = [j for j, i in enumerate(runs) if i < study.keep_series and not invalid[j]]
     t = np.asarray(res.t, dtype=float)[0]  # the same logged times in every run (none unlogged)
     if keep:
@@ -215,6 +224,28 @@ def run_chunk(study: Study, c: int) -> dict[str, Any]:
         err = np.zeros((0, t.shape[-1]))
     return {"rows": rows, "series_run": np.asarray([runs[j] for j in keep], dtype=np.int64),
             "series_t": t, "series_error": err}
+
+
+def _responses(res: Any, m: int, invalid: np.ndarray) -> dict[str, np.ndarray]:
+    """:data:`RESPONSE_COLUMNS` of the first ``m`` runs of a batch, from their valid error rows."""
+    from birotor.metrics import response_metrics
+
+    out = {k: np.full(m, np.nan) for k in RESPONSE_COLUMNS}
+    t, valid, err = np.asarray(res.t, dtype=float), np.asarray(res.valid), res.error_rows
+    if err is None or err.shape[-2] == 0:
+        return out
+    for j in range(m):
+        ok = valid[j]
+        if invalid[j] or not ok.any():
+            continue
+        r = response_metrics(t[j][ok], err[j][ok])
+        osc = r["oscillation"]
+        out["settling_time_s"][j] = np.nan if r["settling_time_s"] is None else r["settling_time_s"]
+        out["overshoot_m"][j] = r["overshoot_m"]
+        out["oscillating"][j] = float(bool(osc["oscillating"]))
+        out["oscillation_amplitude_m"][j] = osc["amplitude_m"]
+        out["oscillation_period_s"][j] = np.nan if osc["period_s"] is None else osc["period_s"]
+    return out
 
 
 def chunk_task(study_dict: dict[str, Any], c: int) -> dict[str, Any]:
@@ -274,8 +305,9 @@ def _chunk_intact(out: Path, study: Study, c: int) -> bool:
         table = pq.read_table(chunk_path(out, c))
         if table.column("run").to_pylist() != list(study.chunk_runs(c)):
             return False
-        if tuple(table.column_names) != study.columns:
-            return False
+        names = tuple(table.column_names)
+        if names != study.columns and names != study.columns[: -len(RESPONSE_COLUMNS)]:
+            return False  # (a chunk from before RESPONSE_COLUMNS is kept: assemble fills them NaN)
         with np.load(series_path(out, c)) as z:
             for k in ("run", "t", "error"):
                 z[k]  # noqa: B018 - reads (and checks the CRC of) each array
@@ -339,10 +371,18 @@ def clear_chunks(out: Path, chunks: bool = True) -> None:
         outdir.remove(out, name)
 
 
+def _with_responses(pa: Any, table: Any) -> Any:
+    """A chunk's table with :data:`RESPONSE_COLUMNS`: NaN where it was written before them."""
+    for name in RESPONSE_COLUMNS:
+        if name not in table.column_names:
+            table = table.append_column(name, pa.array(np.full(table.num_rows, np.nan)))
+    return table
+
+
 def assemble(out: Path, study: Study) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Read every chunk in run order: the columns of ``runs.parquet`` and the kept series."""
     pa, pq = _pa()
-    tables = [pq.read_table(chunk_path(out, c)) for c in range(study.n_chunks)]
+    tables = [_with_responses(pa, pq.read_table(chunk_path(out, c))) for c in range(study.n_chunks)]
     table = pa.concat_tables(tables).replace_schema_metadata({"birotor_study": study.fingerprint})
     if table.column("run").to_pylist() != list(range(study.n)):  # never a row twice or missing
         raise ValueError(f"the chunks in {out} do not hold runs 0..{study.n - 1} in order")
@@ -599,7 +639,8 @@ def run_study(study: Study, out: Path, resume: bool = False, client: Any = None,
 
 
 __all__ = ["AUTO_CHUNK", "AUTO_FAST_TRIG_CHUNK", "AUTO_WORKERS_MIN_CORES", "AUTO_WORKERS_STEPS",
-           "BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "MAX_WORKERS_PER_CORE", "Plan", "Study",
-           "assemble", "check_workers", "chunk_task", "close_cluster", "cores", "done_chunks", "draw_runs",
+           "BASE_COLUMNS", "CHUNK", "MAX_ROWS", "MAX_RUNS", "MAX_WORKERS_PER_CORE", "Plan",
+           "RESPONSE_COLUMNS", "Study", "assemble", "check_workers", "chunk_task", "close_cluster", "cores",
+           "done_chunks", "draw_runs",
            "local_cluster", "plan_study", "run_chunk", "run_study", "start_timeout", "study_from_dict",
            "study_log_every", "write_chunk"]

@@ -16,6 +16,31 @@ from birotor.report.montecarlo_figures import save_envelope, save_histograms
 from birotor.stats import summarize, summary_markdown
 
 
+def _response_lines(cols: dict[str, np.ndarray]) -> str:
+    """What "completed" hides, over the completed runs: how many oscillate at the end (the last
+    30 % of the flight, :func:`birotor.metrics.response_metrics`) and how many never settle."""
+    from birotor.stats import success_mask
+
+    if "oscillating" not in cols:
+        return ""
+    ok = success_mask(cols)
+    osc = np.asarray(cols["oscillating"], dtype=float)[ok]
+    known = np.isfinite(osc)
+    if not known.any():
+        return ""
+    k, n = int((osc[known] > 0).sum()), int(known.sum())
+    settle = np.asarray(cols["settling_time_s"], dtype=float)[ok][known]
+    line = (f"\n**Response of the completed runs:** {k} of {n} oscillate at the end (the last 30 % "
+            f"of the flight; `oscillating` in runs.parquet)")
+    if k:
+        amp = np.asarray(cols["oscillation_amplitude_m"], dtype=float)[ok][known][osc[known] > 0]
+        per = np.asarray(cols["oscillation_period_s"], dtype=float)[ok][known][osc[known] > 0]
+        line += (f", median amplitude {np.median(amp):.3g} m"
+                 + (f", median period {np.nanmedian(per):.3g} s" if np.isfinite(per).any() else ""))
+    line += f"; {int(np.isnan(settle).sum())} never settle within their band (`settling_time_s` NaN).\n"
+    return line
+
+
 def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str] | None,
                  elapsed_s: float, where: str, metrics: tuple[str, ...],
                  defaults: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -28,7 +53,7 @@ def write_report(out: Path, study: Study, result: dict[str, Any], argv: list[str
     title = (f"Monte-Carlo: {spec.controller_name} on {spec.trajectory.kind}, {study.n} runs, "
              f"{spec.the_plant.name} plant, seed {study.seed}; {spec.wind.describe()}")
     unc = ", ".join(study.uncertainty.names) or "none (every run nominal)"
-    md = summary_markdown(summary, title)
+    md = summary_markdown(summary, title) + _response_lines(cols)
     v = spec.vehicle
     drag = (f"rotor drag {v.rotor_drag:g} s/m, body drag ({v.body_drag_x:g}, {v.body_drag_y:g}, "
             f"{v.body_drag_z:g}) N s^2/m^2" if v.has_drag else "no rotor or body drag")

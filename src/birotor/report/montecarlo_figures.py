@@ -31,6 +31,10 @@ METRIC_LABELS: dict[str, tuple[str, str]] = {
     "max_position_error": ("largest position error, the start included", "m"),
     "end_time": ("end time", "s"),
     "saturated_fraction": ("share of the steps saturated", "-"),
+    "settling_time_s": ("settling time", "s"),
+    "overshoot_m": ("overshoot", "m"),
+    "oscillation_amplitude_m": ("oscillation amplitude at the end", "m"),
+    "oscillation_period_s": ("oscillation period", "s"),
 }
 #: Smallest position error drawn on the envelope's log axis (m).
 ENVELOPE_FLOOR_M = 1e-6

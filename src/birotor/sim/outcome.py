@@ -78,6 +78,9 @@ class Result:
     unallocated_max: np.ndarray
     metrics: dict[str, np.ndarray]
     reasons: np.ndarray  # str per run: what ended it, naming the quantity, value and limit
+    #: (..., rows, 3) the position error ``e = p - p_r`` at each logged row (valid or not);
+    #: ``position_error`` is its norm
+    error_rows: np.ndarray | None = None
 
     @property
     def batched(self) -> bool:
@@ -166,7 +169,7 @@ def to_result(out: dict[str, Any], why: np.ndarray) -> Result:
         inputs=np.asarray(o["inputs"]), actuators=np.asarray(o["actuators"]),
         actual=np.asarray(o["actual"]),
         info={k: np.asarray(v) for k, v in o["info"].items()},
-        valid=np.asarray(o["valid"]), position_error=distance(e_rows),
+        valid=np.asarray(o["valid"]), position_error=distance(e_rows), error_rows=np.asarray(e_rows),
         final_state=np.asarray(o["final_state"]), status=np.asarray(o["status"]),
         end_time=np.asarray(o["end_time"]), saturated_steps=np.asarray(o["saturated_steps"]),
         clipped_steps=np.asarray(o["clipped_steps"]), unallocated_rms=u_rms,
