@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", metavar="DIR", help="output folder (required unless --dry-run)")
     s.add_argument("--format", choices=TIMESERIES_FORMATS, default="parquet",
                    help="the time series' file: parquet (timeseries.parquet, float64 columns, about "
-                   "9 MB for 50 s at 1 kHz) or csv (timeseries.csv, text, about 34 MB); default parquet")
+                   "10 MB for 50 s at 1 kHz) or csv (timeseries.csv, text, about 38 MB); default parquet")
     s.add_argument("--quiet", action="store_true", help="print nothing on success")
     s.add_argument("--dry-run", action="store_true",
                    help="check the configuration, print it resolved (JSON) and exit; runs nothing")
