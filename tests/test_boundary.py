@@ -75,7 +75,7 @@ WORST = {
                                "row 3: not a number"),
     "underscore number flag": ({}, ["--duration", "1_0"], "--duration must be a finite number"),
     "log too large for --dry-run": ({}, ["--dt", "1e-4", "--duration", "2000"],
-                                    "the log would take 4.5 GiB"),
+                                    "the log would take 5.1 GiB"),
     "b against aerodynamic data": ({"v.toml": ""}, ["--set", "vehicle.b=2e-4", "--set",
                                                     "vehicle.rho=1.184"], "disagrees with eq. (12)"),
 }

@@ -699,7 +699,7 @@ def _plot_folders() -> dict[str, str]:
 
 _PLOT = _plot_folders()
 plot_argvs = st.tuples(
-    st.one_of(  # half of them drawable: the good run (overlaid with itself) or the tuning alone
+    st.one_of(  # half of them drawable: the good run or the tuning alone (the run twice: refused)
         st.sampled_from([[_PLOT["run"]], [_PLOT["run"], _PLOT["run"]], [_PLOT["tune"]]]),
         st.lists(st.sampled_from([*_PLOT.values(), "/nonexistent", "", "/dev/null"]), max_size=12)),
     st.sampled_from([None, "p.png", "p.svg", "p.png", "p.PDF", "p.jpg", "p", ".png", "sub/missing/p.png"]),
@@ -847,7 +847,8 @@ test_fuzz_compare_argv, test_fuzz_compare_argv_slow = _pair(prop_compare_cli, 40
                                                             deadline=None)
 test_fuzz_validate_argv, test_fuzz_validate_argv_slow = _pair(prop_validate_cli, 40, validate_argvs,
                                                               deadline=None)
-test_fuzz_plot_argv, test_fuzz_plot_argv_slow = _pair(prop_plot_cli, 60, plot_argvs, deadline=None)
+# weight 20: each drawable example renders and checks a figure of 8 panels (a few seconds)
+test_fuzz_plot_argv, test_fuzz_plot_argv_slow = _pair(prop_plot_cli, 20, plot_argvs, deadline=None)
 test_fuzz_velocity, test_fuzz_velocity_slow = _pair(prop_velocity, 300, velocity_texts)
 test_fuzz_trim_argv, test_fuzz_trim_argv_slow = _pair(prop_trim_cli, 100, trim_argvs)
 # no deadline: a valid command line compiles the plant's Jacobian once per process (4-5 s on

@@ -102,6 +102,7 @@ def test_plot_refusals_are_one_line(runs, tmp_path, capsys):
         ([cbfl] * 11, "at most 10 run folders"),
         ([cbfl, "--out", str(tmp_path / "x.jpg")], "must end in .png, .svg, .pdf"),
         ([str(bare)], "has no time series to plot"),
+        ([cbfl, str(runs["fl"][0]), cbfl + "/"], "is given twice"),
     ):
         assert main(["plot", *argv]) == 2, argv
         err = capsys.readouterr().err

@@ -133,6 +133,7 @@ def verdict_markdown(result: dict[str, Any], title: str) -> str:
             s = r["success"]
             e05, e50, e95 = (_q(r, "int_e_sq", q) for q in ("q05", "q50", "q95"))
             u50 = _q(r, "int_u_sq", "q50")
+            spread = (f"{_num(e05['estimate'])}-{_num(e95['estimate'])}" if s["k"] else "—")
             nom = r["nominal"]
             nom_txt = _num(nom["int_e_sq"]) if nom["status"] in ("ok", "saturated") else f"{nom['status']}"
             pd = r.get("paired")
@@ -154,7 +155,7 @@ def verdict_markdown(result: dict[str, Any], title: str) -> str:
                 de = f"**{de}**" if ed["excludes_zero"] else de
             md.append(
                 f"| {name} | {s['k']}/{s['n']} | {_pct(s['rate'])} ({_pct(s['low'])}-{_pct(s['high'])}) | "
-                f"{_ci(e50)} | {_num(e05['estimate'])}-{_num(e95['estimate'])} | {_ci(u50)} | {nom_txt} | "
+                f"{_ci(e50)} | {spread} | {_ci(u50)} | {nom_txt} | "
                 f"{ds} | {de} |"
             )
         md += ["", "Most frequent kinds of failure (reasons alike but for their numbers), each with one "

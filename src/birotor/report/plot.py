@@ -223,7 +223,8 @@ def plot_tuning(t: Tuning) -> Any:
 def plot_folders(paths: Sequence[str | Path]) -> tuple[Any, str]:
     """The figure of ``paths`` and the kind drawn: one or more run folders (overlaid), or one
     study or tuning folder.  Refused in one line: no folder, more than :data:`MAX_RUNS` runs, a
-    study or tuning mixed with others, a comparison (its figures are in its folder)."""
+    study or tuning mixed with others, a comparison (its figures are in its folder), a run folder
+    given twice."""
     if not paths:
         raise ConfigError("plot: give at least one folder")
     kinds = [folder_kind(p) for p in paths]
@@ -242,6 +243,12 @@ def plot_folders(paths: Sequence[str | Path]) -> tuple[Any, str]:
         raise ConfigError(f"plot: run folders are overlaid with run folders only, got a {other} folder")
     if len(paths) > MAX_RUNS:
         raise ConfigError(f"plot: at most {MAX_RUNS} run folders in one figure, got {len(paths)}")
+    seen: dict[Path, str | Path] = {}
+    for p in paths:  # a run overlaid on itself would hide one curve under the other
+        key = Path(p).resolve()
+        if key in seen:
+            raise ConfigError(f"plot: the run folder {file_label(Path(p))} is given twice")
+        seen[key] = p
     return plot_runs([load_run(p) for p in paths]), "runs"
 
 
