@@ -927,3 +927,11 @@ def test_parquet_run_reads_the_same(run_dir, tmp_path):
     write_timeseries(p, list(names), x, "parquet")
     with pytest.raises(ConfigError, match=r"column 'z' must be finite, got nan in data row 4"):
         load_run(d)
+
+
+def test_scale_bar_lengths_are_round_and_never_longer_than_asked():
+    """``nice_floor`` (the scale bar's length) is the largest 1-2-5 number at most ``x``."""
+    from birotor.viz.scene import nice_floor
+
+    for x, want in ((1.0, 1.0), (0.99, 0.5), (2.4, 2.0), (7.0, 5.0), (0.031, 0.02), (12.0, 10.0)):
+        assert nice_floor(x) == pytest.approx(want)

@@ -268,11 +268,7 @@ class ActuatedPlant(AbstractPlant):
 
     def _step(self, ps: ActuatedState, cmd: Actuators, t: Array, dt: float, substeps: int,
               active: Array | None, ext: External | None) -> ActuatedState:
-        a = ps.act
-        fresh = jnp.isnan(a.omega[0])  # the first step: start at the command
-        pick = lambda c, x: jnp.where(fresh, c, x)
-        a = ActuatorState((pick(cmd.omega1, a.omega[0]), pick(cmd.omega2, a.omega[1])),
-                          (pick(cmd.tilt1, a.tilt[0]), pick(cmd.tilt2, a.tilt[1])), a.rate)
+        a = _started(ps.act, cmd)
         inner = ps.inner
         h = dt / substeps
         for i in range(substeps):
@@ -297,11 +293,8 @@ class ActuatedPlant(AbstractPlant):
     def actual(self, ps: ActuatedState, cmd: Actuators) -> Actuators:
         """The motors' speeds and the servos' tilts at the start of the step; at the first
         step (no state yet: the actuators start at the first command) the command."""
-        a = ps.act
-        fresh = jnp.isnan(a.omega[0])
-        pick = lambda c, x: jnp.where(fresh, c, x)
-        return Actuators(pick(cmd.omega1, a.omega[0]), pick(cmd.omega2, a.omega[1]),
-                         pick(cmd.tilt1, a.tilt[0]), pick(cmd.tilt2, a.tilt[1]))
+        a = _started(ps.act, cmd)
+        return Actuators(a.omega[0], a.omega[1], a.tilt[0], a.tilt[1])
 
     def check(self, dt: float, substeps: int, source: str = "vehicle") -> None:
         self.inner.check(dt, substeps, source)
@@ -330,6 +323,15 @@ class ActuatedPlant(AbstractPlant):
             raise ValueError(f"replace_params: {len(models)} models for a batch of shape {shape}")
         return ActuatedPlant(self.inner, self.model,
                              cols if shape else ActuatorParams(*(c[0] for c in cols)))
+
+
+def _started(a: ActuatorState, cmd: Actuators) -> ActuatorState:
+    """The actuator state, or before the first step (NaN: no state yet) the command: the
+    actuators start at the first command."""
+    fresh = jnp.isnan(a.omega[0])
+    pick = lambda c, x: jnp.where(fresh, c, x)
+    return ActuatorState((pick(cmd.omega1, a.omega[0]), pick(cmd.omega2, a.omega[1])),
+                         (pick(cmd.tilt1, a.tilt[0]), pick(cmd.tilt2, a.tilt[1])), a.rate)
 
 
 def _batch(v: Vehicle) -> tuple[int, ...]:

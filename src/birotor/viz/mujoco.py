@@ -41,6 +41,7 @@ from birotor.viz.scene import (
     frame_plan,
     frame_size,
     nice_ceil,
+    nice_floor,
     rotation_matrices,
     sample,
 )
@@ -404,12 +405,6 @@ class _Inset:
         cx, cy = self.flown[row]
         d.ellipse([cx - 4, cy - 4, cx + 4, cy + 4], fill=(214, 39, 40, 255))
         im.paste(panel, (x0, 8), panel)
-
-
-def nice_floor(x: float) -> float:
-    """The largest of ..., 0.1, 0.2, 0.5, 1, 2, 5, 10, ... at most ``x`` (> 0)."""
-    k = math.floor(math.log10(x))
-    return next(m * 10.0 ** k for m in (5, 2, 1) if m * 10.0 ** k <= x * (1 + 1e-12))
 
 
 def _font(size: int) -> Any:

@@ -121,6 +121,12 @@ def nice_ceil(x: float) -> float:
     return next(m * 10.0 ** k for m in (1, 2, 5, 10) if m * 10.0 ** k >= x * (1 - 1e-12))
 
 
+def nice_floor(x: float) -> float:
+    """The largest of ..., 0.1, 0.2, 0.5, 1, 2, 5, 10, ... at most ``x`` (> 0)."""
+    k = math.floor(math.log10(x))
+    return next(m * 10.0 ** k for m in (5, 2, 1) if m * 10.0 ** k <= x * (1 + 1e-12))
+
+
 def sample(n: int, limit: int) -> np.ndarray:
     """At most about ``limit`` increasing indices of ``range(n)``, the first and last included."""
     idx = np.arange(0, n, max(1, math.ceil(n / limit)))
