@@ -793,6 +793,55 @@ def prop_linearize_cli(argv: list[str]) -> None:
     _cli_property(["linearize", *argv, "--quiet"])
 
 
+# ---- the learning environments: make_functional's options and files ------------------------
+
+_ENV_OPTIONS = {
+    "task": st.sampled_from(["hover", "track", "fly", "", 1, None]),
+    "action": st.sampled_from(["actuators", "virtual", "residual", "torque", 0]),
+    "hold": st.sampled_from([1, 10, 0, -1, 100_001, 2.5, "10", True]),
+    "draws": st.sampled_from([1, 256, 0, -1, 10**6, 1.5]),
+    "max_error": st.sampled_from([5.0, -1.0, -0.5, 0.0, 1e5, math.nan, math.inf]),
+    "max_speed_error": st.sampled_from([10.0, 0.0, -1.0, math.nan]),
+    "max_rate": st.sampled_from([10.0, 0.0, 1e5]),
+    "perturb_position": st.sampled_from([-1.0, 0.0, 1.0, -2.0, 1e4]),
+    "perturb_attitude": st.sampled_from([-1.0, 0.2, 1.5]),
+    "perturb_velocity": st.sampled_from([0.5, -3.0]),
+    "perturb_rate": st.sampled_from([0.5, math.inf]),
+    "penalty": st.sampled_from([1.0, 0.0, -1.0, math.nan]),
+    "omega_range": st.sampled_from([0.5, 1.0, 0.0, 0.99]),
+    "tilt_range": st.sampled_from([0.5, 1.6, 0.0]),
+    "virtual_range": st.sampled_from([0.5, 1.0, 1.5]),
+    "residual_range": st.sampled_from([0.1, 0.0, 2.0]),
+    "holdd": st.just(3), "seed": st.sampled_from([0, -1, 2**70, "x"]),
+    "uncertainty": st.sampled_from(["/nonexistent.toml", "/dev/null", "/", None]),
+    "objective": st.sampled_from(["/nonexistent.toml", "/dev/null", 3, None]),
+}
+
+
+@st.composite
+def env_options(draw: Any) -> tuple[Any, dict[str, Any]]:
+    """A config (none, a short run, a circle, a hover point, a file that is not one) and options."""
+    config = draw(st.sampled_from([None, {"sim": {"duration": 1.0}}, {"trajectory": {"kind": "circle"}},
+                                   {"trajectory": {"kind": "hover", "z": 2.0}},
+                                   {"initial": {"start": "rest-level"}},
+                                   "/nonexistent.toml", 5, {"sim": {"duration": -1.0}}]))
+    keys = draw(st.lists(st.sampled_from(sorted(_ENV_OPTIONS)), max_size=5, unique=True))
+    return config, {k: draw(_ENV_OPTIONS[k]) for k in keys}
+
+
+def prop_env_options(case: tuple[Any, dict[str, Any]]) -> None:
+    """``make_functional`` (and so ``gymnasium.make("birotor/...")``) refuses bad options, configs
+    and files in one line before anything is compiled, or builds an environment whose options are
+    within their ranges."""
+    from birotor.envs import make_functional
+
+    config, options = case
+    with _boundary():
+        env = make_functional(config, **options)
+        o = env.options
+        assert o.hold >= 1 and o.error_bound > 0 and 0 < o.omega_range < 1 and env.n_steps >= 1
+
+
 # ---- the tests ------------------------------------------------------------------------------
 
 def _counts() -> tuple[float, float]:
@@ -851,6 +900,7 @@ test_fuzz_validate_argv, test_fuzz_validate_argv_slow = _pair(prop_validate_cli,
 test_fuzz_plot_argv, test_fuzz_plot_argv_slow = _pair(prop_plot_cli, 20, plot_argvs, deadline=None)
 test_fuzz_velocity, test_fuzz_velocity_slow = _pair(prop_velocity, 300, velocity_texts)
 test_fuzz_trim_argv, test_fuzz_trim_argv_slow = _pair(prop_trim_cli, 100, trim_argvs)
+test_fuzz_env_options, test_fuzz_env_options_slow = _pair(prop_env_options, 100, env_options())
 # no deadline: a valid command line compiles the plant's Jacobian once per process (4-5 s on
 # 2 cores), which is not a hang; a refused one still answers at once
 test_fuzz_linearize_argv, test_fuzz_linearize_argv_slow = _pair(prop_linearize_cli, 50, trim_argvs,

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 FILES = ("run.toml", "my_vehicle.toml", "path.csv", "gusty.toml", "uncertainty.toml", "weights.toml",
-         "walkthrough.py")
+         "walkthrough.py", "learn_ppo.py")
 
 
 def test_every_example_is_used_by_the_readme():
