@@ -6,7 +6,8 @@ Usage::
         [--action residual] [--repeat 2]
 
 Both fly CBFL on eq. (91) (the environment: with a zero residual, so the very same closed loop)
-for ``--seconds`` of simulated time at 1 kHz, ``--batch`` runs at once:
+for ``--seconds`` of simulated time at 1 kHz, ``--batch`` runs at once, each from its own start
+(x offset by up to 0.1 m, so that the batch is a batch):
 
 * **env**: ``jit(vmap(scan(step_env)))`` over the episode's environment steps (each holds the
   action ``--hold`` control periods), actions computed inside the scan (zero), observations and
@@ -51,9 +52,9 @@ def main() -> None:
     env = make_functional(config, task="track", action=a.action, hold=a.hold)
     spec, params, n = env.spec, env.default_params, a.batch
 
-    def rollout(keys: jax.Array) -> jax.Array:
-        def one(key: jax.Array) -> jax.Array:
-            obs, st = env.start(params, 0, jnp.asarray(params.x0), key)
+    def rollout(keys: jax.Array, x0s: jax.Array) -> jax.Array:
+        def one(key: jax.Array, x0: jax.Array) -> jax.Array:
+            obs, st = env.start(params, 0, x0, key)
 
             def body(c: tuple, _: None) -> tuple:
                 obs, st, ret = c
@@ -62,18 +63,21 @@ def main() -> None:
 
             (_, st, ret), _ = jax.lax.scan(body, (obs, st, jnp.asarray(0.0)), None, env.n_steps)
             return ret
-        return jax.vmap(one)(keys)
+        return jax.vmap(one)(keys, x0s)
 
     keys = jnp.asarray(np.stack([key_data(0, i) for i in range(n)]))
+    # each run its own start (0.1 m apart at most): a batch whose runs were all equal would fly
+    # one run broadcast (vmap batches only what depends on the batched inputs)
+    x0 = np.tile(np.asarray(spec.x0), (n, 1))
+    x0[:, 0] += np.linspace(-0.1, 0.1, n)
     steps = n * env.cfg.n_steps
     with float64():
         f = jax.jit(rollout)
         t0 = time.perf_counter()
-        jax.block_until_ready(f(keys))
+        jax.block_until_ready(f(keys, jnp.asarray(x0)))
         first_env = time.perf_counter() - t0
-        env_s = min(_time(lambda: jax.block_until_ready(f(keys))) for _ in range(a.repeat))
+        env_s = min(_time(lambda: jax.block_until_ready(f(keys, jnp.asarray(x0)))) for _ in range(a.repeat))
     cfg = dataclasses.replace(spec.sim, series="none")
-    x0 = np.tile(np.asarray(spec.x0), (n, 1))
     plants = spec.the_plant.replace_vehicle(birotor.stack_vehicles([spec.vehicle] * n))
     fly = lambda: birotor.simulate_batch(spec.controller, spec.trajectory, cfg, plants, x0,
                                          sensors=spec.sensors, keys=np.asarray(keys), wind=spec.wind)

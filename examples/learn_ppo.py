@@ -11,6 +11,9 @@ each command)::
 rigid body with the example actuator lags, normalised virtual inputs as actions; judged against
 LQR and CBFL flying the same 256 held-out starts.
 
+The judge counts a flight as completed as ``birotor compare`` does: it flew to the end with
+status ``ok`` or ``saturated`` (the environment's envelope, which ends training episodes, is off).
+
 ``residual``: a residual over LQR on eq. (91) in the robust conditions (rigid plant, drag
 vehicle, actuator lags, 3 m/s wind with moderate turbulence, sensor noise), vehicles drawn from
 the example uncertainty file; judged on the held-out draws of ``birotor compare`` (draw i, its
@@ -55,8 +58,9 @@ TASKS = {
 
 
 def build(task: str, heldout: bool, controller: str | None = None, duration: float | None = None):
-    """The task's environment; ``controller``: fly that controller as a zero residual (the
-    model-based baselines, on the very flights of the policy)."""
+    """The task's environment; ``heldout``: the judge's (the held-out draws, and only the loop's
+    statuses end a flight, as in ``birotor compare``); ``controller``: fly that controller as a
+    zero residual (the model-based baselines, on the very flights of the policy)."""
     from birotor.compare import CONDITIONS, UNCERTAINTY
     from birotor.envs import make_functional
 
@@ -80,6 +84,8 @@ def build(task: str, heldout: bool, controller: str | None = None, duration: flo
         options["action"] = "residual"
     if duration is not None:
         config.setdefault("sim", {})["duration"] = duration
+    if heldout:
+        options["envelope"] = False
     return make_functional(config, **kw, **options)
 
 

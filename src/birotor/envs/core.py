@@ -48,8 +48,9 @@ the envelope's edge to the end costs as much).
 **Termination**: the run ended in the loop (status ``nan``, ``diverged``, ``singular``, ``fault``
 or ``loop_unsolved``, :class:`birotor.sim.Status`), or it left the environment's envelope: a
 position error beyond ``max_error``, a velocity error beyond ``max_speed_error`` or a body rate
-beyond ``max_rate``.  ``info["status"]`` and ``info["envelope"]`` (an index into
-:data:`ENVELOPE_REASONS`) say which.  **Truncation** at the duration of the run
+beyond ``max_rate`` (unless ``envelope = False``: then only the loop's statuses end an episode,
+as they end a run of ``birotor compare``).  ``info["status"]`` and ``info["envelope"]`` (an
+index into :data:`ENVELOPE_REASONS`, reported either way) say which.  **Truncation** at the duration of the run
 (``[sim] duration``).
 
 **Uncertainty**: ``params.plants`` holds ``draws`` vehicles (and actuator numbers) drawn from an
@@ -120,6 +121,9 @@ class EnvOptions(Validated):
                                 "0.5 for hover, 0 for track)")
     penalty: float = param(1.0, ge=0, le=1e6, why="reward lost per environment step not flown after "
                            "an early termination")
+    envelope: bool = param(True, why="whether leaving the envelope ends an episode (false: only the "
+                           "loop's own statuses do, as in birotor compare; the observation is still "
+                           "scaled and clipped by it)")
     omega_range: float = param(0.5, gt=0, lt=1, why="a fraction of the hover rotor speed")
     tilt_range: float = param(0.5, gt=0, lt=1.5707963267948966, why="rad")
     virtual_range: float = param(0.5, gt=0, le=1, why="a fraction of m g (m g l for the torques)")
@@ -301,7 +305,7 @@ class FunctionalEnv:
         st = EnvState(c, k, state.plant, state.key, cost, state.draw)
         env_reason = self._envelope(st)
         ended = c.status > Status.SATURATED
-        terminated = ended | (env_reason > 0)
+        terminated = ended | ((env_reason > 0) if o.envelope else False)
         truncated = ~terminated & (k >= self.n_steps)
         scale = self.step_dt * self.objective.error * o.error_bound**2 if self.objective.error > 0 else \
             self.step_dt * max(self.objective.effort, 1e-12)
