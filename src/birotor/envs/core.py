@@ -50,8 +50,8 @@ or ``loop_unsolved``, :class:`birotor.sim.Status`), or it left the environment's
 position error beyond ``max_error``, a velocity error beyond ``max_speed_error`` or a body rate
 beyond ``max_rate`` (unless ``envelope = False``: then only the loop's statuses end an episode,
 as they end a run of ``birotor compare``).  ``info["status"]`` and ``info["envelope"]`` (an
-index into :data:`ENVELOPE_REASONS`, reported either way) say which.  **Truncation** at the duration of the run
-(``[sim] duration``).
+index into :data:`ENVELOPE_REASONS`, reported either way) say which.  **Truncation** at the
+duration of the run (``[sim] duration``).
 
 **Uncertainty**: ``params.plants`` holds ``draws`` vehicles (and actuator numbers) drawn from an
 uncertainty file as a Monte-Carlo study of the seed draws them; each reset picks one at random.
