@@ -68,9 +68,8 @@ def train_ppo(env: FunctionalEnv, total_timesteps: int, seed: int = 0, eval_freq
               **settings: Any) -> Trained:
     """Train PPO on ``env`` for ``total_timesteps`` environment steps (``settings``: rejax PPO's,
     over :data:`PPO_DEFAULTS`)."""
-    from rejax.evaluate import evaluate
-
     rejax = _rejax()
+    from rejax.evaluate import evaluate
     cfg = {**PPO_DEFAULTS, **settings}
     cfg["agent_kwargs"] = dict(cfg["agent_kwargs"])
     if eval_freq is None:
