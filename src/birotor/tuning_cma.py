@@ -120,10 +120,11 @@ def _tune_into(out: Path, args: argparse.Namespace, argv: list[str], spec: Any, 
             if not first:
                 first.append(gen.index)
             done = gen.index + 1
-            rate = bar.elapsed / (done - first[0])
+            # time left by flown seconds: a generation of 50 s flights costs five of 10 s
+            rate = bar.elapsed / sum(horizons[first[0]:done])
             bar.update(done, f"horizon {gen.horizon:g} s, best {gen.best_cost:.5g} (ever "
                        f"{state.best_cost:.5g}), success {100 * gen.success:.0f} %, "
-                       f"{rate * (g_total - done):.0f} s left")
+                       f"{rate * sum(horizons[done:]):.0f} s left")
             if done < g_total and horizons[done] != gen.horizon:  # a new flight length: a new program
                 bar.step(f"compiling the {horizons[done]:g} s flight of generation {done + 1}")
 

@@ -36,6 +36,8 @@ PPO_DEFAULTS: dict[str, Any] = {
     "vf_coef": 0.5, "normalize_observations": False, "normalize_rewards": False,
     "agent_kwargs": {"hidden_layer_sizes": (64, 64), "activation": "tanh"},
 }
+#: The exploration noise's initial log standard deviation (normalised actions).
+INIT_LOG_STD = -1.5
 #: Evaluation episodes per point of the learning curve.
 EVAL_EPISODES = 16
 
@@ -65,9 +67,11 @@ def _rejax() -> Any:
 
 
 def train_ppo(env: FunctionalEnv, total_timesteps: int, seed: int = 0, eval_freq: int | None = None,
-              **settings: Any) -> Trained:
+              init_log_std: float = INIT_LOG_STD, **settings: Any) -> Trained:
     """Train PPO on ``env`` for ``total_timesteps`` environment steps (``settings``: rejax PPO's,
-    over :data:`PPO_DEFAULTS`)."""
+    over :data:`PPO_DEFAULTS`), from a policy whose exploration noise starts at
+    ``exp(init_log_std)`` (rejax starts at 1, the whole action range: a bi-rotor driven by such
+    noise tumbles within a second, before anything is learned)."""
     rejax = _rejax()
     from rejax.evaluate import evaluate
     cfg = {**PPO_DEFAULTS, **settings}
@@ -84,14 +88,19 @@ def train_ppo(env: FunctionalEnv, total_timesteps: int, seed: int = 0, eval_freq
         algo = rejax.PPO.create(env=env, env_params=env.default_params, total_timesteps=int(total_timesteps),
                                 eval_freq=int(eval_freq), **cfg)
         algo = algo.replace(eval_callback=eval_callback)
-        ts, (lengths, returns) = jax.jit(algo.train)(jax.random.PRNGKey(seed))
+        ts0 = algo.init_state(jax.random.PRNGKey(seed))
+        params = ts0.actor_ts.params
+        inner = dict(params["params"])
+        inner["action_log_std"] = jnp.full_like(inner["action_log_std"], init_log_std)
+        ts0 = ts0.replace(actor_ts=ts0.actor_ts.replace(params={**params, "params": inner}))
+        ts, (lengths, returns) = jax.jit(algo.train)(train_state=ts0)
         jax.block_until_ready(ts)
     seconds = time.perf_counter() - t0
     returns, lengths = np.asarray(returns, float), np.asarray(lengths, float)
     steps = np.arange(returns.shape[0]) * eval_freq
     return Trained(ts.actor_ts.params, steps, returns.mean(axis=1), lengths.mean(axis=1),
                    {**cfg, "total_timesteps": int(total_timesteps), "eval_freq": int(eval_freq),
-                    "seed": seed},
+                    "seed": seed, "init_log_std": init_log_std},
                    seconds, algo, ts)
 
 
