@@ -273,7 +273,8 @@ def test_shipped_robust_gains_record_their_command_and_verdict_and_load():
     import tomllib
 
     files = sorted((Path(birotor.__file__).parent / "data" / "robust").glob("*.toml"))
-    assert [f.name for f in files] == ["circle-cbfl.toml", "paraboloid-bs.toml", "paraboloid-cbfl.toml",
+    assert [f.name for f in files] == ["circle-bs.toml", "circle-cbfl.toml", "paraboloid-bs.toml",
+                                       "paraboloid-cbfl.toml",
                                        "paraboloid-fl.toml"]
     from birotor.tune import load_objective
 
