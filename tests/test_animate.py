@@ -45,10 +45,13 @@ MAX_MESSAGE = 700
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    """One short run folder (cbfl on the circle, 2 s at dt = 0.01: 200 rows, t = 0 .. 1.99)."""
+    """One short run folder (cbfl on the circle, 2 s at dt = 0.01: 200 rows, t = 0 .. 1.99; the
+    motors and servos lag: the run of test_plot.py, its flight compiled once per session)."""
     from birotor.experiment import resolve, run, write_outputs
 
-    spec = resolve({"trajectory": {"kind": "circle"}, "sim": {"duration": 2.0, "dt": 0.01}})
+    lagged = {"motor_tau": 0.05, "servo": "first", "servo_tau": 0.05}
+    spec = resolve({"trajectory": {"kind": "circle"}, "sim": {"duration": 2.0, "dt": 0.01},
+                    "actuators": lagged})
     res, timing = run(spec)
     assert not res.status_enum().failed
     # CSV: the text reader's checks below mutate its lines (Parquet: test_parquet_run_reads_the_same)

@@ -162,12 +162,14 @@ def test_interrupt_exits_130_without_a_crash(tmp_path):
     assert err.strip().splitlines()[-1] == "birotor: interrupted"
 
 
-def test_bom_in_waypoints_is_accepted(tmp_path):
+def test_bom_in_waypoints_is_accepted(tmp_path, capsys, monkeypatch):
+    # in this process: the installed command is sampled by test_worst_inputs_through_the_installed_command
+    monkeypatch.chdir(tmp_path)
     _write(tmp_path / "w.csv", "\ufefft,x,y,z\n0,0,0,0\n2,1,0,1\n".encode())
-    p = _cli(["simulate", "--waypoints", "w.csv", "--duration", "3", "--dry-run", "--out", "o"],
-             tmp_path)
-    assert p.returncode == 0, p.stderr
-    assert json.loads(p.stdout)["trajectory"]["n_waypoints"] == 2
+    code, out, err = _run(["simulate", "--waypoints", "w.csv", "--duration", "3", "--dry-run", "--out", "o"],
+                          capsys)
+    assert code == 0, err
+    assert json.loads(out)["trajectory"]["n_waypoints"] == 2
 
 
 def _run(args, capsys):
@@ -223,15 +225,16 @@ def test_rerun_from_run_json_is_bit_identical(tmp_path, capsys, monkeypatch):
 
 def test_outputs_are_strict_json_with_one_convention(tmp_path, capsys, monkeypatch):
     out = tmp_path / "o"
-    code, _, _ = _run(["simulate", "--duration", "1", "--set", "sim.max_position=0.5", "--out",
-                       str(out)], capsys)
+    # (the failed flight of test_cli.py and test_simulate.py: compiled once per session)
+    code, _, _ = _run(["simulate", "--trajectory", "paraboloid", "--duration", "3", "--set",
+                       "sim.max_position=2.0", "--out", str(out)], capsys)
     assert code == 1
     for name in ("run.json", "metrics.json"):
         data = json.loads((out / name).read_text(),
                           parse_constant=lambda c, n=name: pytest.fail(f"{n}: non-strict {c}"))
         assert data["status"] == "diverged"
         assert data["reason"].startswith("state left the envelope: position |")
-        assert "exceeds sim.max_position = 0.5 m at t = " in data["reason"]
+        assert "exceeds sim.max_position = 2 m at t = " in data["reason"]
         assert set(data["final_state"]) == set(birotor.conventions.STATE_NAMES)
     run = json.loads((out / "run.json").read_text())
     assert run["config"]["vehicle"]["omega_max"] == "inf"  # +inf is written "inf"
@@ -256,6 +259,9 @@ def test_library_constructors_are_checked(vehicle):
     assert isinstance(dataclasses.replace(vehicle, m=6).m, float)
 
 
+@pytest.mark.slow  # a batch compiled (about 12 s); the default suite checks str(Status) and a batch's
+# statuses() and reason(i) in test_simulate.py (test_envelope_reason_names_quantity_value_and_limit,
+# test_batch_equals_single_runs_to_round_off, test_a_batch_whose_runs_all_ended_stops_flying_...)
 def test_status_prints_its_name_and_batches_report_each_run(vehicle):
     assert str(birotor.Status.OK) == "ok" and f"{birotor.Status.SINGULAR}" == "singular"
     ctrl = birotor.make_controller("cbfl", vehicle)

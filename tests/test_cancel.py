@@ -48,9 +48,10 @@ def test_a_run_in_segments_is_the_run_in_one(monkeypatch):
     assert parts.reason() == whole.reason() and float(parts.end_time) == float(whole.end_time)
 
 
-def test_ctrl_c_stops_a_flight_between_two_segments():
+def test_ctrl_c_stops_a_flight_between_two_segments(monkeypatch):
     """SIGINT while a segment runs: KeyboardInterrupt as soon as that segment returns (the next
-    one never starts), and the next flight runs normally."""
+    one never starts), and the next flight runs normally (in the same segments: the very
+    compiled flight that was interrupted)."""
     ctrl = birotor.make_controller("cbfl", birotor.paper_vehicle(), dt=CFG.dt)
     ref = birotor.make_reference("circle")
     with float64():
@@ -73,5 +74,8 @@ def test_ctrl_c_stops_a_flight_between_two_segments():
         finally:
             signal.signal(signal.SIGINT, previous)
     assert len(calls) == 2  # CFG has 7 segments of 96 steps
+    monkeypatch.setattr("birotor.sim.api.segment_steps", lambda cfg, n, cost: 96)
+    misses = compiled_flight.cache_info().misses
     res = simulate(ctrl, ref, CFG)
     assert res.status_enum().name == "OK"
+    assert compiled_flight.cache_info().misses == misses  # the flight above, not one more

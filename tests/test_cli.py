@@ -73,13 +73,15 @@ def test_simulate_without_full_rows_writes_no_time_series(tmp_path, capsys, seri
 
 def test_csv_and_parquet_round_trip_exactly(tmp_path, capsys, vehicle):
     """Both formats of the time series read back as the simulated float64 values, bit for bit;
-    a folder written again in the other format keeps one time series only."""
+    a folder written again in the other format keeps one time series only.  (The flight of
+    test_simulate_writes_outputs: compiled once for the module.)"""
     out = tmp_path / "run"
-    argv = ["simulate", "--trajectory", "circle", "--duration", "1", "--out", str(out)]
+    argv = ["simulate", "--trajectory", "paraboloid", "--duration", "2", "--log-every", "5",
+            "--out", str(out)]
     assert _run([*argv, "--format", "csv"], capsys)[0] == 0
     data = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
-    res = birotor.simulate(birotor.make_controller("cbfl", vehicle), birotor.make_reference("circle"),
-                           birotor.SimConfig(duration=1.0))
+    res = birotor.simulate(birotor.make_controller("cbfl", vehicle), birotor.make_reference("paraboloid"),
+                           birotor.SimConfig(duration=2.0, log_every=5))
     np.testing.assert_array_equal(data[:, 1:13], res.state)
     np.testing.assert_array_equal(data[:, 17:21], res.inputs)
     np.testing.assert_array_equal(data[:, 21:25], res.actuators)
@@ -91,13 +93,14 @@ def test_csv_and_parquet_round_trip_exactly(tmp_path, capsys, vehicle):
 
 
 def test_set_overrides_and_config_file(tmp_path, capsys):
+    """The resolved run (what run.json records as "config", printed by --dry-run without flying
+    it) takes the file's values, and --set's over them."""
     cfg = tmp_path / "c.toml"
     cfg.write_text("[trajectory]\nkind = 'circle'\nradius = 3.0\n[initial]\nz = 1.0\n")
-    out = tmp_path / "r"
-    code, _, _ = _run(["simulate", "--config", str(cfg), "--duration", "1", "--set",
-                       "controller.kp=[3,3,3]", "--set", "vehicle.m=6.0", "--out", str(out)], capsys)
+    code, stdout, _ = _run(["simulate", "--config", str(cfg), "--duration", "1", "--set",
+                            "controller.kp=[3,3,3]", "--set", "vehicle.m=6.0", "--dry-run"], capsys)
     assert code == 0
-    run = json.loads((out / "run.json").read_text())["config"]
+    run = json.loads(stdout)
     assert run["trajectory"]["radius"] == 3.0 and run["controller"]["kp"] == [3.0, 3.0, 3.0]
     assert run["vehicle"]["m"] == 6.0 and run["initial"]["z"] == 1.0
 
@@ -148,8 +151,9 @@ def test_bad_vehicle_file_via_cli(tmp_path, capsys):
 
 def test_failed_run_exits_1_and_keeps_results(tmp_path, capsys):
     out = tmp_path / "o"
-    code, _, err = _run(["simulate", "--duration", "3", "--set", "sim.max_position=2.0",
-                         "--out", str(out)], capsys)
+    # (the failed flight of test_boundary.py and test_simulate.py: compiled once per session)
+    code, _, err = _run(["simulate", "--trajectory", "paraboloid", "--duration", "3", "--set",
+                         "sim.max_position=2.0", "--out", str(out)], capsys)
     assert code == 1 and "diverged" in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "diverged" and metrics["failed"] and 0 < metrics["end_time"] < 3
@@ -192,11 +196,13 @@ def test_directory_as_vehicle_and_config_key_errors_name_the_file(tmp_path, caps
 
 
 def test_set_accepts_paths_and_run_json_is_strict_json(tmp_path, capsys):
+    # the path, vehicle and settings of test_boundary.py's rerun (its flight, once per session)
     wp = tmp_path / "w p.csv"
-    wp.write_text("t,x,y,z\n0,0,0,0\n2,0,0,1\n")
+    wp.write_text("t,x,y,z,psi\n0,0,0,0,0\n1,0.5,0.2,1,0.1\n2,1,0,1.5,0\n")
     out = tmp_path / "o"
     code, _, _ = _run(["simulate", "--set", "trajectory.kind=waypoints", "--set",
-                       f"trajectory.file={wp}", "--duration", "2", "--out", str(out)], capsys)
+                       f"trajectory.file={wp}", "--duration", "2", "--log-every", "2", "--set",
+                       "vehicle.m=6.0", "--out", str(out)], capsys)
     assert code == 0
     for name in ("run.json", "metrics.json"):
         json.loads((out / name).read_text(), parse_constant=lambda c, n=name: pytest.fail(f"{n}: {c}"))

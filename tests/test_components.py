@@ -22,9 +22,10 @@ from birotor.sensors import SensorModel
 from birotor.sim import SimConfig, Status, simulate, simulate_batch
 from birotor.wind import WindModel
 
-#: The short hover of this module (one compiled flight per component set; a loop body of one
-#: step compiles several times faster than the default four).
-HOVER = SimConfig(duration=1.0, dt=0.005, unroll=1, log_every=10)
+#: The short hover of this module (one compiled flight per component set): 3 s of CBFL towards
+#: the default hover (1 m) from rest, the flight without components is the one of
+#: test_controllers.py, test_sensors.py and test_trim.py (compiled once per session).
+HOVER = SimConfig(duration=3.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,18 +75,18 @@ class DriftingBias(Component):
 
 @pytest.fixture(scope="module")
 def cbfl(vehicle):
-    return birotor.make_controller("cbfl", vehicle, dt=HOVER.dt)
+    return birotor.make_controller("cbfl", vehicle)
 
 
 @pytest.fixture(scope="module")
 def hover():
-    return birotor.make_reference("hover", {"z": 0.3})
+    return birotor.make_reference("hover")
 
 
 def test_a_ground_effect_written_outside_src_flies(cbfl, hover):
     """The test's own ground effect flies through ``simulate(components=...)``: below 0.5 m the
-    vehicle is pushed up, so it overshoots a 0.3 m hover more than without it; above the
-    height its load is zero."""
+    vehicle is pushed up, so it climbs from rest towards a 1 m hover faster (higher within the
+    3 s) than without it; above the height its load is zero."""
     free = simulate(cbfl, hover, HOVER)
     ge = simulate(cbfl, hover, HOVER, components=(GroundEffect(),))
     assert free.status_enum() is Status.OK and ge.status_enum() is Status.OK

@@ -304,7 +304,7 @@ def _inner_loop_run(ctrl, x0, cmd, n_steps, dt=1e-3):
                 res.append(-(e * e + ad * ad))
         return tuple(res)
 
-    def step(carry, _):
+    def step(carry, h):
         s, sigma = carry
         for _ in range(30):  # fixed point: sigma of the inputs that use sigma
             u, V = control(s, sigma)
@@ -312,13 +312,14 @@ def _inner_loop_run(ctrl, x0, cmd, n_steps, dt=1e-3):
             sigma, dsig = sigma_new, jnp.maximum(jnp.abs(sigma_new[0] - sigma[0]),
                                                  jnp.abs(sigma_new[1] - sigma[1]))
         u, V = control(s, sigma)
-        s_new = rk4_step(s, actuators_from_inputs(u, v), v, dt)
+        s_new = rk4_step(s, actuators_from_inputs(u, v), v, h)
         return (s_new, sigma), (jnp.stack(V), jnp.stack(vdot(s)), dsig)
 
     s0 = State(*(jnp.asarray(c, dtype=float) for c in x0))
     sigma0 = rotor_momentum_from_inputs(hover_inputs(v), v)
-    run = jax.jit(lambda s, sg: jax.lax.scan(step, (s, sg), None, length=n_steps)[1])
-    V, Vd, dsig = run(s0, sigma0)
+    # the step as data: runs of the same length share one compilation, whatever their step
+    run = jax.jit(lambda s, sg, h: jax.lax.scan(lambda c, _: step(c, h), (s, sg), None, length=n_steps)[1])
+    V, Vd, dsig = run(s0, sigma0, jnp.asarray(dt, dtype=float))
     return np.asarray(V), np.asarray(Vd), float(np.max(dsig))
 
 
@@ -388,7 +389,8 @@ def test_eq82_lyapunov_decreases_inner_loop(vehicle, name, n_steps):
             rate = (Vi[k + 1] - Vi[k]) / dt
             assert rate == pytest.approx(Vd[k, i], rel=0.02), axis
     # ... and it is the zero-order hold: ten times smaller at dt = 0.1 ms (0.1 %, bound 0.2 %)
-    V, Vd, _ = _inner_loop_run(ctrl, X0_ATT, CMD_ATT, 200, 1e-4)
+    # (as many steps as above: the same compiled run; the first hundred are checked)
+    V, Vd, _ = _inner_loop_run(ctrl, X0_ATT, CMD_ATT, n_steps, 1e-4)
     for k in (0, 100):
         rate = (V[k + 1] - V[k]) / 1e-4
         np.testing.assert_allclose(rate, Vd[k], rtol=2e-3)
@@ -405,12 +407,16 @@ def controllers(vehicle):
     }
 
 
-@pytest.mark.parametrize("name", ["cbfl", "bs", "fl"])
+# bs, fl: a flight of its own each (about 12 s); their yaw laws are checked step by step in the
+# default suite: BS's backstepping law of eq. (82) is CBFL's inner loop ([cbfl] here), FL's
+# V' = -|z|^2 in test_eq82_lyapunov_decreases_inner_loop[fl-zPz]
+@pytest.mark.parametrize("name", ["cbfl", *(pytest.param(n, marks=pytest.mark.slow) for n in ("bs", "fl"))])
 def test_lyapunov_psi_decreases_along_tracking_runs(controllers, name):
     """With a constant yaw reference eq. (82) (or ``V' = -|z|^2``) holds for ``psi``."""
     x0 = np.zeros(12)
     x0[4], x0[10] = 1.0, 0.3
     ref = birotor.make_reference("hover", {"x": 0.0, "y": 0.0, "z": 1.0})
+    # (cbfl: the flight of test_components.py, test_sensors.py and test_trim.py, once per session)
     res = simulate(controllers[(name, False)], ref, SimConfig(duration=3.0, unroll=1), x0=x0)
     assert res.status_enum() is Status.OK
     V = res.info["V_psi"]
@@ -607,12 +613,14 @@ def _settled_step(ctrl, s: State, t):
     r = birotor.make_reference("paraboloid").sample(t)
     cs = ctrl.init(s, r)
 
-    def settle(_, cs):
-        u, _, _ = ctrl.step(t, s, r, cs)
-        return cs._replace(sigma=rotor_momentum_from_inputs(u, ctrl.vehicle))
+    def settle(_, carry):  # the 31st step is the one returned: one copy of the step compiled
+        cs, _, _ = carry
+        u, _, info = ctrl.step(t, s, r, cs)
+        return cs._replace(sigma=rotor_momentum_from_inputs(u, ctrl.vehicle)), u, info
 
-    cs = jax.lax.fori_loop(0, 30, settle, cs)
-    u, _, info = ctrl.step(t, s, r, cs)
+    _, u0, info0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype),
+                                          jax.eval_shape(settle, 0, (cs, None, None)))
+    _, u, info = jax.lax.fori_loop(0, 31, settle, (cs, u0, info0))
     zero = jnp.zeros_like(t)
     cmd = ((info["phi_cmd"], zero, zero), (info["theta_cmd"], zero, zero), (r.psi, r.psi_d, r.psi_dd))
     want = tuple(ctrl.attitude_law(i, s, *cmd[i], cs.e_int_att[i])[0] for i in range(3))

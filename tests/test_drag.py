@@ -113,9 +113,10 @@ def test_open_loop_mujoco_in_the_airs_frame_equals_rigid(vd, air):
         for name in ("rigid", "mujoco"):
             p = make_plant(name, v)
             ps = p.init(x0)
-            step = jax.jit(lambda s, p=p: p.step(s, act, 0.0, 1e-3, 1, ext))
+            # the load an argument: both air cases fly the same compiled step of each plant
+            step = jax.jit(lambda s, e, p=p: p.step(s, act, 0.0, 1e-3, 1, e))
             for _ in range(200):
-                ps = step(ps)
+                ps = step(ps, ext)
             out[name] = np.asarray(jnp.stack(p.observe(ps)))
     np.testing.assert_allclose(out["mujoco"], out["rigid"], rtol=0, atol=1e-11)
     assert np.abs(out["rigid"]).max() > 0.1

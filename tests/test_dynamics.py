@@ -127,15 +127,24 @@ def _integrate_wrench(s, w, v, dt, n):
     return jax.lax.fori_loop(0, n, rk4, s)
 
 
+@jax.jit
+def _integrate_steps(s, act, v, dt, n):
+    """:func:`_integrate` with the step and the count as data: one compilation for every step."""
+    return jax.lax.fori_loop(0, n, lambda i, x: rk4_step(x, act, v, dt), s)
+
+
 def test_rk4_convergence_order(vehicle):
     v = dataclasses.replace(vehicle, gamma_x=0.3, gamma_phi=0.02)
     s0 = state_from_array(jnp.array([0, 1.0, 0, -0.5, 2, 0.2, 0.1, 0.8, -0.2, 0.3, 0.05, -0.4]))
     act = Actuators(*(jnp.asarray(a) for a in (460.0, 440.0, 0.25, 0.15)))
     T = 1.0
-    ref = np.asarray(state_to_array(_integrate(s0, act, v, T / 4000, 4000)))
+
+    def run(dt, n):
+        return np.asarray(state_to_array(_integrate_steps(s0, act, v, jnp.asarray(dt), jnp.asarray(n))))
+
+    ref = run(T / 4000, 4000)
     dts = np.array([T / 25, T / 50, T / 100, T / 200])
-    errs = [np.max(np.abs(np.asarray(state_to_array(_integrate(s0, act, v, dt, int(round(T / dt)))))
-                          - ref)) for dt in dts]
+    errs = [np.max(np.abs(run(dt, int(round(T / dt))) - ref)) for dt in dts]
     slope = np.polyfit(np.log(dts), np.log(errs), 1)[0]
     assert 3.8 < slope < 4.3, (slope, errs)
 

@@ -62,6 +62,7 @@ def test_example_waypoints(example_waypoints):
     assert np.linalg.norm([float(c) for c in start.p]) < 1.0  # starts near the origin
 
 
+@pytest.mark.slow  # a flight of its own (about 12 s); the files are checked above without flying
 def test_example_flight(example_vehicle, example_waypoints):
     ctrl = birotor.make_controller("cbfl", example_vehicle)
     res = birotor.simulate(ctrl, example_waypoints, birotor.SimConfig(duration=2.0))

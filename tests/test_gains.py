@@ -84,8 +84,9 @@ def test_new_gains_reuse_the_compiled_flight(vehicle, ref):
 
 def test_simulate_with_new_gains_compiles_nothing(vehicle, ref):
     """``simulate`` flies gains as data: a second gain set of the same controller reuses the
-    compiled single flight (0 new traces, 0 new cache entries), and gives its own results."""
-    a = birotor.make_controller("cbfl", vehicle)
+    compiled single flight (0 new traces, 0 new cache entries), and gives its own results.
+    (FL: the flight of the gradient-step test below, compiled once for the module.)"""
+    a = birotor.make_controller("fl", vehicle)
     b = a.replace_gains(kp=(3.0, 2.5, 2.0))
     ra = simulate(a, ref, SHORT, x0=_x0())
     f = compiled_flight(ref, SHORT, (), False, False, length=SHORT.n_steps).segment

@@ -38,6 +38,11 @@ rel = 0.1
 """
 
 
+#: The studies of this module fly chunks of 3 runs of ``spec`` (the command line's too: --chunk 3
+#: --log-every 10): one compiled batch serves them all.
+CHUNK = 3
+
+
 @pytest.fixture(scope="module")
 def spec():
     return resolve({"sim": {"duration": 0.3, "log_every": 10}, "trajectory": {"kind": "hover"}})
@@ -236,8 +241,8 @@ def test_cli_writes_parquet_summary_figures_and_run_json(tmp_path, capsys):
     u.write_text(UNC)
     out = tmp_path / "m\nc"  # a newline in --out: the success line stays one line
     code = main(["montecarlo", "--n", "5", "--trajectory", "hover", "--duration", "0.3",
-                 "--uncertainty", str(u), "--chunk", "4", "--keep-series", "2", "--seed", "7",
-                 "--out", str(out)])
+                 "--log-every", "10", "--uncertainty", str(u), "--chunk", str(CHUNK),
+                 "--keep-series", "2", "--seed", "7", "--out", str(out)])
     o = capsys.readouterr()
     assert code == 0, o.err
     assert o.out.count("\n") == 1 and "m\\nc" in o.out and "5 runs: 5/5 completed" in o.out, o.out
@@ -294,7 +299,7 @@ def test_study_responses_and_chunks_from_before_them(spec, unc, tmp_path):
     assert np.isnan(out["oscillation_period_s"][1]) and out["settling_time_s"][1] < 5.0
     assert np.isnan(R._responses(res, 2, np.array([True, False]))["overshoot_m"][0])  # invalid draw
     # a study, then one chunk rewritten as before (without the response columns): kept, NaN
-    study = R.Study(spec, 4, unc, chunk=2)
+    study = R.Study(spec, 2 * CHUNK, unc, chunk=CHUNK)
     d = tmp_path / "mc"
     R.run_study(study, d)
     _, pq = R._pa()
@@ -304,7 +309,7 @@ def test_study_responses_and_chunks_from_before_them(spec, unc, tmp_path):
     pq.write_table(old, p)
     assert R.done_chunks(d, study) == {0, 1}
     cols, _ = R.assemble(d, study)
-    assert np.isfinite(cols["overshoot_m"][:2]).all() and np.isnan(cols["overshoot_m"][2:]).all()
+    assert np.isfinite(cols["overshoot_m"][:CHUNK]).all() and np.isnan(cols["overshoot_m"][CHUNK:]).all()
 
 
 def test_resume_with_another_chunk_size_is_refused(spec, unc, tmp_path):

@@ -16,8 +16,9 @@ from birotor.recorder import BASE_COLUMNS
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Two short run folders (CBFL and FL on the circle, 1 s at dt = 0.01), Parquet and CSV; CBFL's
-    motors and servos lag (first order, 50 ms)."""
+    """Two short run folders (CBFL and FL on the circle, 2 s at dt = 0.01), Parquet and CSV; CBFL's
+    motors and servos lag (first order, 50 ms): CBFL's is the run of test_animate.py (its flight
+    compiled once per session)."""
     from birotor.experiment import resolve, run, write_outputs
 
     root = tmp_path_factory.mktemp("plot")
@@ -26,7 +27,7 @@ def runs(tmp_path_factory):
         lagged = {"motor_tau": 0.05, "servo": "first", "servo_tau": 0.05}
         lags = {"actuators": lagged} if name == "cbfl" else {}
         spec = resolve({"controller": {"name": name}, "trajectory": {"kind": "circle"},
-                        "sim": {"duration": 1.0, "dt": 0.01}, **lags})
+                        "sim": {"duration": 2.0, "dt": 0.01}, **lags})
         res, timing = run(spec)
         out[name] = (write_outputs(root / name, spec, res, timing, ["test"], fmt=fmt), res)
     return out
@@ -174,6 +175,8 @@ def test_figure_defects_are_found():
     plt.close(fig)
 
 
+@pytest.mark.slow  # the same figure drawn again (about 5 s): `birotor plot` checks it for defects
+# (BIROTOR_CHECK_FIGURES) in test_plot_overlays_runs
 def test_plot_figures_have_no_defects(runs):
     from birotor.figures import defects
     from birotor.report.plot import plot_runs

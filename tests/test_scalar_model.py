@@ -48,11 +48,11 @@ def _load_scalar_model():
 
 sm = _load_scalar_model()
 
-#: 0.5 s at 1 kHz: 500 control steps, long enough to leave the start (the errors grow from 0 to
-#: about 0.4 m) and short enough for the pure-Python loop (~0.1 s) and one compile (~5 s).
-SHORT = SimConfig(duration=0.5, unroll=1)
-#: Absolute tolerance on states (m, m/s, rad, rad/s of size up to ~10) after 500 steps: measured
-#: difference 7e-16 (a few ulps: the stable closed loop does not amplify rounding over 0.5 s);
+#: 3 s at 1 kHz: 3000 control steps, long enough to leave the start and short enough for the
+#: pure-Python loop (~0.6 s); its compiled flight is test_simulate.py's (once per session).
+SHORT = SimConfig(duration=3.0)
+#: Absolute tolerance on states (m, m/s, rad, rad/s of size up to ~10) after 3000 steps: measured
+#: difference 2e-15 (a few ulps: the stable closed loop does not amplify rounding over 3 s);
 #: 1e-12 leaves a 1000x margin and is still 10^4 times below the smallest model change tried,
 #: a rotational friction gamma_phi = 1e-6 (1e-8 in the states, see the last test).
 STATE_ATOL = 1e-12
@@ -143,7 +143,7 @@ def test_derivative_drift_and_rk4_match(model, vehicle, rng):
 
 
 def test_short_flight_equals_birotor(cbfl, paraboloid, vehicle):
-    """0.5 s of CBFL on eq. (91) from rest: every state, the integrals, the status agree."""
+    """3 s of CBFL on eq. (91) from rest: every state, the integrals, the status agree."""
     res = simulate(cbfl, paraboloid, SHORT)
     flight = sm.build_flight(vehicle, cbfl.gains, paraboloid, SHORT, record=True)
     integrals, final, status, end_k, rows = flight(X0_REST)
@@ -154,7 +154,7 @@ def test_short_flight_equals_birotor(cbfl, paraboloid, vehicle):
     # the flight left the start: the comparison is not of zeros
     assert np.abs(res.final_state).max() > 0.1
     for i, k in enumerate(METRIC_KEYS[:5]):
-        # sums of 500 terms, each equal to a few ulps: relative 1e-12 (measured 4e-16)
+        # sums of 3000 terms, each equal to a few ulps: relative 1e-12 (measured 9e-16)
         assert integrals[i] == pytest.approx(float(res.metrics[k]), rel=1e-12), k
 
 

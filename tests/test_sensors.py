@@ -71,9 +71,14 @@ def test_noisy_run_is_reproducible_from_its_seed_and_changes_with_it():
     assert spec.to_dict()["sensors"]["noise"]["x"] == 0.01 and spec.to_dict()["sensors"]["delay_steps"] == 5
 
 
+#: 3 s towards the default hover: the flight of test_controllers.py, test_components.py and
+#: test_trim.py (compiled once per session).
+HOVER_3S = {"sim": {"duration": 3.0}, "trajectory": {"kind": "hover"}}
+
+
 def test_ideal_sensors_change_nothing_whatever_the_seed():
-    a, _ = run(resolve({**SHORT, "seed": 1}))
-    b, _ = run(resolve({**SHORT, "seed": 2, "sensors": {"delay_steps": 0}}))
+    a, _ = run(resolve({**HOVER_3S, "seed": 1}))
+    b, _ = run(resolve({**HOVER_3S, "seed": 2, "sensors": {"delay_steps": 0}}))
     np.testing.assert_array_equal(a.state, b.state)
 
 

@@ -23,8 +23,9 @@ def cbfl(vehicle):
 
 @pytest.mark.parametrize("traj", ["circle", "paraboloid"])
 def test_cbfl_tracks_paper_paths_from_rest(cbfl, traj):
-    """Eq. (90) and eq. (91) from rest at the origin: 50 s, final error well under 5 cm."""
-    res = simulate(cbfl, birotor.make_reference(traj), SimConfig(duration=50.0, log_every=10))
+    """Eq. (90) and eq. (91) from rest at the origin: 50 s, final error well under 5 cm.  (Every
+    step logged: on eq. (91) the very flight of test_table4.py, compiled once per session.)"""
+    res = simulate(cbfl, birotor.make_reference(traj), SimConfig(duration=50.0))
     assert res.status_enum() is Status.OK
     assert float(res.end_time) == 50.0
     assert float(res.metrics["final_position_error"]) < 0.02
@@ -57,7 +58,7 @@ def test_batch_equals_single_runs_to_round_off(cbfl, vehicle, rng):
 
 
 def test_same_config_is_bit_identical(cbfl):
-    ref = birotor.make_reference("circle")
+    ref = birotor.make_reference("paraboloid")  # the single run of the batch test above
     a = simulate(cbfl, ref, SHORT)
     compiled_flight.cache_clear()  # recompile from scratch
     b = simulate(cbfl, ref, SHORT)
@@ -124,12 +125,16 @@ def test_integrals_cover_exactly_the_kept_steps(cbfl):
 
 
 def test_envelope_reason_names_quantity_value_and_limit(cbfl):
-    cfg = dataclasses.replace(SHORT, max_tilt=0.05)
-    res = simulate(cbfl, birotor.make_reference("paraboloid"), cfg)
+    # the flight of the two tests above, from a roll rate that passes max_tilt (pi/2) in 3 steps
+    cfg = dataclasses.replace(SHORT, max_position=2.0)
+    x0 = np.zeros(12)
+    x0[6], x0[7] = 1.4, 50.0  # phi, phi_dot
+    res = simulate(cbfl, birotor.make_reference("paraboloid"), cfg, x0=x0)
     assert res.status_enum() is Status.DIVERGED
-    assert "roll/pitch |phi| = " in res.reason() and "exceeds sim.max_tilt = 0.05 rad" in res.reason()
+    assert "roll/pitch |phi| = " in res.reason() and "exceeds sim.max_tilt = 1.5708 rad" in res.reason()
     value = float(res.reason().split("|phi| = ")[1].split()[0])
-    assert value > 0.05 and abs(res.final_state[6]) <= 0.05  # the last state inside is kept
+    # the last state inside is kept
+    assert value > cfg.max_tilt and abs(res.final_state[6]) <= cfg.max_tilt
     assert str(res.status_enum()) == "diverged" and f"{res.status_enum()}" == "diverged"
 
 
@@ -400,26 +405,31 @@ def test_a_batch_whose_runs_all_ended_stops_flying_with_the_same_results(cbfl, v
     """Without logged rows a batch stops after the segment in which its last run ended: CBFL on
     eq. (91) from the level start leaves an envelope of 0.02 rad of tilt within the first second
     in every run, so of the 4 segments of 1000 steps only the first is flown, and the results equal
-    those of the same batch logging its errors (which flies every segment)."""
+    those of the same compiled batch made to fly every segment.  (That the results do not depend on
+    what is logged: test_runs_without_series_give_the_same_results.)"""
     from birotor.sim import api
 
     calls = []
-    real = api.cancel.check
+    real, real_fly = api.cancel.check, api.fly
     monkeypatch.setattr(api.cancel, "check", lambda: calls.append(1) or real())
     ref = birotor.make_reference("paraboloid")
     x0 = np.zeros((64, 12))
     x0[:, 0] = np.linspace(0.0, 0.5, 64)  # 64 different runs
+    cfg = SimConfig(duration=4.0, unroll=1, series="none", max_tilt=0.02)
+    assert api.segment_steps(cfg, 64) == 1000
     out = {}
-    for series in ("none", "error"):
+    for stops in (True, False):
         calls.clear()
-        cfg = SimConfig(duration=4.0, unroll=1, series=series, max_tilt=0.02)
-        assert api.segment_steps(cfg, 64) == 1000
-        out[series] = (simulate_batch(cbfl, ref, cfg, stack_vehicles([vehicle] * 64), x0), len(calls) - 1)
-    (a, flown_a), (b, flown_b) = out["none"], out["error"]
+        # fly() stops early on series = "none" only: told "error", it flies every segment
+        monkeypatch.setattr(api, "fly", real_fly if stops else lambda fn, c, *a: real_fly(
+            fn, dataclasses.replace(c, series="error"), *a))
+        out[stops] = (simulate_batch(cbfl, ref, cfg, stack_vehicles([vehicle] * 64), x0), len(calls) - 1)
+    (a, flown_a), (b, flown_b) = out[True], out[False]
     assert (flown_a, flown_b) == (1, 4)
     assert all(s is Status.DIVERGED for s in a.statuses()) and float(np.max(a.end_time)) < 1.0
     np.testing.assert_array_equal(a.end_time, b.end_time)
     np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_array_equal(a.final_state, b.final_state)
     for k in a.metrics:
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
     assert [a.reason(i) for i in range(64)] == [b.reason(i) for i in range(64)]

@@ -197,7 +197,8 @@ def test_trim_start_flies_from_the_command_line(tmp_path):
     import json
 
     out = tmp_path / "run"
-    argv = ["simulate", "--trajectory", "hover", "--duration", "0.05", "--set", "initial.start=trim",
+    # (3 s towards the default hover: the flight of test_controllers.py, compiled once per session)
+    argv = ["simulate", "--trajectory", "hover", "--duration", "3", "--set", "initial.start=trim",
             "--set", "initial.z=1", "--out", str(out), "--quiet"]
     assert main(argv) == 0
     run = json.loads((out / "run.json").read_text())

@@ -170,6 +170,9 @@ def test_mujoco_run_that_goes_unstable_reports_a_status(vehicle):
     assert np.all(np.isfinite(res.final_state)) and res.final_state[11] == 5e8  # the state kept
 
 
+@pytest.mark.slow  # a MuJoCo flight of its own (about 12 s); the plant's step_active and the handler
+# stepping only the active runs: test_mjcf.py (test_mujoco_plant_step_is_the_engine_through_jit_and_vmap,
+# test_handler_steps_only_active_runs_and_threads_give_the_same_bits)
 def test_mujoco_runs_that_ended_are_not_stepped_again(vehicle):
     """In the loop MuJoCo steps only the runs still flying (``step_active``): a run that ends
     at its first step costs one engine step, not one per remaining step."""
@@ -202,7 +205,11 @@ def test_mujoco_refuses_a_vehicle_it_cannot_build(tmp_path, capsys, vehicle):
                  SimConfig(duration=0.01), make_plant("mujoco", dataclasses.replace(vehicle, Jr=3e-3)))
 
 
-@pytest.mark.parametrize("plant", [pytest.param("rigid", marks=pytest.mark.slow), "mujoco"])  # rigid: 14 s
+# a MuJoCo (rigid: 14 s) flight of its own, about 12 s; the default suite flies MuJoCo in the loop in
+# test_cosim_figures_have_no_defects (the co-simulation), reruns a run.json bit for bit in
+# test_boundary.py, and records the plant of --plant in test_user_examples.py
+@pytest.mark.slow
+@pytest.mark.parametrize("plant", ["rigid", "mujoco"])
 def test_simulate_plant_flag_records_plant_and_reruns_bit_identical(tmp_path, plant):
     out = tmp_path / "a"
     assert main(["simulate", "--plant", plant, "--trajectory", "circle", "--duration", "0.3",

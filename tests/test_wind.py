@@ -117,15 +117,23 @@ DRAGGY = {"gamma_x": 0.5, "gamma_y": 0.5, "gamma_z": 0.5}
 
 @pytest.mark.parametrize("plant", ["paper", pytest.param("rigid", marks=pytest.mark.slow)])  # rigid: 40 s
 def test_windy_run_is_reproducible_from_its_seed(plant):
+    """The same seed flies the same windy run (from its run.json's config too); another seed
+    another one: the wind (its turbulence) acts on the flight."""
     spec = resolve({**SHORT, "vehicle": DRAGGY, "wind": GUSTY, "plant": {"name": plant}, "seed": 4})
     a, _ = run(spec)
     b, _ = run(resolve(spec.to_dict()))
     np.testing.assert_array_equal(a.state, b.state)
     c, _ = run(resolve({**spec.to_dict(), "seed": 5}))
     assert not np.array_equal(a.state, c.state)
-    if plant == "paper":  # (one more compilation per plant: the paper's is enough)
-        still, _ = run(resolve({**SHORT, "vehicle": DRAGGY, "plant": {"name": plant}}))
-        assert not np.array_equal(a.state, still.state)
+
+
+@pytest.mark.slow  # two compiled flights (about 25 s); that the wind acts: another seed, another run
+# (test_windy_run_is_reproducible_from_its_seed)
+def test_windy_run_differs_from_the_run_in_still_air():
+    spec = resolve({**SHORT, "vehicle": DRAGGY, "wind": GUSTY, "seed": 4})
+    a, _ = run(spec)
+    still, _ = run(resolve({**SHORT, "vehicle": DRAGGY}))
+    assert not np.array_equal(a.state, still.state)
 
 
 @pytest.mark.slow  # two studies compiled (about 30 s)
